@@ -7,7 +7,7 @@ Kober & Peters, "Policy search for motor primitives in robotics", NIPS 2008 / Ma
   :math:`\varepsilon_i \sim \mathcal N(0, \operatorname{diag}\sigma^2)`, with one standard
   deviation for all weights :math:`w`, one for the goals :math:`g` and one for the starts
   :math:`y_0` (each may also be given per joint);
-- update (eq. 7): every rollout is kept, and the importance sampler is the :math:`L` best so far,
+- update (eq. 7): the importance sampler is the :math:`L` best rollouts so far,
 
   .. math::
 
@@ -33,7 +33,15 @@ Decisions
   throws of a plateau, and since :math:`\theta_{m+1} = \sum_k \theta_k |r_k| / \sum_k |r_k|`
   depends only on the sampler's members, the mean then stops moving.
 
-The whole state (mean, history, generator state, settings) round-trips exactly through
+What is kept. The update depends on the sampler only, and the sampler of any later iteration is
+drawn from today's :math:`L` best and each side's best plus the rollouts still to come (a rollout
+that has fallen out of the :math:`L` best can never climb back: every later rollout only pushes
+it further down). So the learner keeps just those, at most :math:`L + 2` rollouts with their
+positions in the history, and its state stays the same small size over a run of any length: the
+server reads and rewrites it on every rating. Every rollout is still logged by whoever runs the
+learner (the server's throw table, the batch runner's CSV).
+
+The whole state (mean, kept rollouts, generator state, settings) round-trips exactly through
 :meth:`PoWER.to_json`, so a learner restored from the database continues bit for bit.
 """
 
@@ -57,8 +65,8 @@ N_BEST = 10
 HIT_REWARD = 1.0
 """Reward magnitude of a hit: the best a rollout can get, on neither side of the target."""
 
-_FORMAT = "throwlab.power/1"
-_INITIAL_CAPACITY = 128
+_FORMAT = "throwlab.power/2"
+_FORMAT_FULL_HISTORY = "throwlab.power/1"  # every rollout stored; still read
 
 
 class PoWER:
@@ -94,11 +102,10 @@ class PoWER:
         self.sigma: FloatArray = layout.broadcast(**self._sigma_parts)
         """Exploration standard deviation of every entry of θ (n_params,)."""
         self._mean = mean
-        # The history, kept incrementally: rollouts in preallocated arrays (capacity doubles when
-        # full), the ranking as sort keys best first, and each side's best rollout.
+        # The kept rollouts (see the module docstring) by their position in the history, their
+        # ranking as sort keys best first, and each side's best rollout.
         self._n = 0
-        self._theta_buf: FloatArray = np.empty((_INITIAL_CAPACITY, layout.size))
-        self._reward_buf: FloatArray = np.empty(_INITIAL_CAPACITY)
+        self._kept: dict[int, tuple[FloatArray, float]] = {}
         self._rank_keys: list[tuple[float, int]] = []
         self._side_best: list[tuple[float, int] | None] = [None, None]  # short, long
         self._rng = np.random.Generator(np.random.PCG64(seed))
@@ -109,14 +116,19 @@ class PoWER:
         return self._mean.copy()
 
     @property
-    def thetas(self) -> FloatArray:
-        """Every rollout's θ so far, oldest first (N, n_params; a copy)."""
-        return self._theta_buf[: self._n].copy()
+    def n_rollouts(self) -> int:
+        """How many rollouts the learner has been updated with."""
+        return self._n
 
     @property
-    def rewards(self) -> FloatArray:
-        """Every rollout's reward so far, oldest first (N,; a copy)."""
-        return self._reward_buf[: self._n].copy()
+    def kept(self) -> NDArray[np.intp]:
+        """Positions in the history (0 = first rollout) of the kept rollouts, best first."""
+        return np.array([self._index(key) for key in self._rank_keys], dtype=np.intp)
+
+    def rollout(self, index: int) -> tuple[FloatArray, float]:
+        """θ (a copy) and reward of a kept rollout, by its position in the history."""
+        theta, reward = self._kept[index]
+        return theta.copy(), reward
 
     def propose(self, n: int | None = None) -> FloatArray:
         """Draw the next rollout's parameters :math:`\\theta_m + \\varepsilon` (eq. 8).
@@ -164,23 +176,18 @@ class PoWER:
             raise ValueError(f"reward must be finite, got {reward!r}")
         self._append(theta_, float(reward))
         sampler = self.importance_sampler()
-        weights = np.abs(self._reward_buf[sampler])
+        weights = np.abs([self._kept[k][1] for k in sampler])
         total = weights.sum()
         if total > 0:  # all-zero rewards carry no information: keep the mean
             # Eq. 7 is the |r|-weighted average of the sampler's members; computed as such, the
             # mean is exactly the same whenever the sampler is.
-            self._mean = weights @ self._theta_buf[sampler] / total
+            self._mean = weights @ np.stack([self._kept[k][0] for k in sampler]) / total
 
     def _append(self, theta: FloatArray, reward: float) -> None:
-        """Add a rollout to the history: buffers, ranking and the sides' best."""
+        """Add a rollout: ranking and the sides' best, then forget what can no longer count."""
         k = self._n
-        if k == len(self._reward_buf):
-            capacity = 2 * len(self._reward_buf)
-            self._theta_buf = np.concatenate([self._theta_buf, np.empty_like(self._theta_buf)])
-            self._reward_buf = np.concatenate([self._reward_buf, np.empty(capacity - k)])
-        self._theta_buf[k] = theta
-        self._reward_buf[k] = reward
         self._n = k + 1
+        self._kept[k] = (theta, reward)
         key = self._rank_key(reward, k)
         bisect.insort(self._rank_keys, key)
         side = 0 if _is_short(reward) else 1 if _is_long(reward) else None
@@ -188,38 +195,40 @@ class PoWER:
             best = self._side_best[side]
             if best is None or key < best:
                 self._side_best[side] = key
+        if len(self._rank_keys) > self.n_best:
+            keep = self._rank_keys[: self.n_best]
+            keep += [key for key in self._rank_keys[self.n_best:] if key in self._side_best]
+            for key in self._rank_keys[self.n_best:]:
+                if key not in self._side_best:
+                    del self._kept[self._index(key)]
+            self._rank_keys = keep
 
     def _rank_key(self, reward: float, k: int) -> tuple[float, int]:
-        """Sort key of rollout ``k``: ascending keys are best first (:meth:`ranking`)."""
+        """Sort key of rollout ``k``: ascending keys are best first (:math:`|r|`, then recency)."""
         return (-abs(reward), -k if self.tie_break == "newest" else k)
 
     @staticmethod
     def _index(key: tuple[float, int]) -> int:
         return abs(key[1])
 
-    def ranking(self) -> NDArray[np.intp]:
-        """Indices of all rollouts, best first: by :math:`|r|`, ties by :attr:`tie_break`."""
-        return np.array([self._index(key) for key in self._rank_keys], dtype=np.intp)
-
     def importance_sampler(self) -> NDArray[np.intp]:
         """Indices of the rollouts in the importance sampler, in rank order.
 
-        The :attr:`n_best` best by :func:`ranking`; whenever the history has throws on both
-        sides of the target (negative and positive rewards other than hits), the best of each
-        side that is not already in replaces the lowest-ranked member that is neither a hit
-        nor the other side's best.
+        The :attr:`n_best` best by :math:`|r|` (ties by :attr:`tie_break`); whenever the history
+        has throws on both sides of the target (negative and positive rewards other than hits),
+        the best of each side that is not already in replaces the lowest-ranked member that is
+        neither a hit nor the other side's best.
         """
         top = self._rank_keys[: self.n_best]
         short, long = self._side_best
         if short is None or long is None:
             return np.array([self._index(key) for key in top], dtype=np.intp)
         chosen = list(top)
-        rewards = self._reward_buf
         for best in (short, long):
             if best in chosen:
                 continue
             evictable = [key for key in chosen if key != short and key != long
-                         and abs(rewards[self._index(key)]) < HIT_REWARD]
+                         and abs(self._kept[self._index(key)][1]) < HIT_REWARD]
             if evictable:
                 chosen.remove(evictable[-1])
                 chosen.append(best)
@@ -227,7 +236,8 @@ class PoWER:
         return np.array([self._index(key) for key in chosen], dtype=np.intp)
 
     def to_json(self) -> str:
-        """The full learner state as JSON: settings, mean, history and generator state."""
+        """The learner state as JSON: settings, mean, kept rollouts and generator state."""
+        kept = [self._index(key) for key in self._rank_keys]
         state: dict[str, Any] = {
             "format": _FORMAT,
             "layout": {"n_joints": self.layout.n_joints, "n_kernels": self.layout.n_kernels},
@@ -235,28 +245,45 @@ class PoWER:
             "n_best": self.n_best,
             "tie_break": self.tie_break,
             "mean": self._mean.tolist(),
-            "thetas": self._theta_buf[: self._n].tolist(),
-            "rewards": self._reward_buf[: self._n].tolist(),
+            "n_rollouts": self._n,
+            "kept": {"index": kept, "theta": [self._kept[k][0].tolist() for k in kept],
+                     "reward": [self._kept[k][1] for k in kept]},
             "generator": self._rng.bit_generator.state,
         }
         return json.dumps(state, allow_nan=False)
 
     @classmethod
     def from_json(cls, text: str) -> PoWER:
-        """Restore a learner from :meth:`to_json`; it continues exactly where that one was."""
+        """Restore a learner from :meth:`to_json` (or the older format that stored every
+        rollout); it continues exactly where that one was."""
         state = json.loads(text)
-        if not isinstance(state, dict) or state.get("format") != _FORMAT:
+        if not isinstance(state, dict) or state.get("format") not in (_FORMAT,
+                                                                      _FORMAT_FULL_HISTORY):
             raise ValueError(f"not a PoWER state (expected format {_FORMAT!r})")
         sigma = state["sigma"]
         learner = cls(state["mean"], ParameterLayout(**state["layout"]), sigma_w=sigma["w"],
                       sigma_g=sigma["g"], sigma_y0=sigma["y0"], n_best=state["n_best"],
                       tie_break=state["tie_break"])
+        if state["format"] == _FORMAT:
+            kept = state["kept"]
+            rollouts = dict(zip(kept["index"], zip(kept["theta"], kept["reward"], strict=True),
+                                strict=True))
+            n_rollouts = int(state["n_rollouts"])
+        else:
+            rollouts = dict(enumerate(zip(state["thetas"], state["rewards"], strict=True)))
+            n_rollouts = len(rollouts)
         size = learner.layout.size
-        for theta, reward in zip(state["thetas"], state["rewards"], strict=True):
+        # Replaying the kept rollouts in history order rebuilds exactly the same ranking: the
+        # forgotten ones could never have displaced them.
+        for index in sorted(rollouts):
+            theta, reward = rollouts[index]
             theta_ = np.array(theta, dtype=float)
-            if theta_.shape != (size,):
-                raise ValueError(f"not a PoWER state (a θ of shape {theta_.shape})")
+            if theta_.shape != (size,) or not 0 <= index < n_rollouts:
+                raise ValueError(f"not a PoWER state (rollout {index}: θ of shape "
+                                 f"{theta_.shape})")
+            learner._n = index
             learner._append(theta_, float(reward))
+        learner._n = n_rollouts
         learner._rng.bit_generator.state = state["generator"]
         return learner
 

@@ -247,19 +247,65 @@ def test_incremental_history_matches_the_whole_history_rule(tie_break: str, n_be
     rng = np.random.default_rng(n_best)
     power = learner(1, n_best=n_best, tie_break=tie_break)
     rewards: list[float] = []
+    thetas: list[np.ndarray] = []
     values = [-1 / 3, -2 / 3, 1 / 3, 2 / 3, 1.0, 0.2, 0.4, 0.6, 0.8]
     for _ in range(200):
         theta = power.propose()
         reward = float(rng.choice(values))
         rewards.append(reward)
+        thetas.append(theta)
         power.update(theta, reward)
         sampler = _reference_sampler(rewards, n_best, tie_break)
         assert power.importance_sampler().tolist() == sampler
         weights = np.abs(np.array(rewards)[sampler])
         np.testing.assert_array_equal(power.mean,
-                                      weights @ power.thetas[sampler] / weights.sum())
-    assert power.rewards.tolist() == rewards
+                                      weights @ np.array(thetas)[sampler] / weights.sum())
+        assert len(power.kept) <= n_best + 2
+        for k in power.kept:
+            kept_theta, kept_reward = power.rollout(int(k))
+            np.testing.assert_array_equal(kept_theta, thetas[k])
+            assert kept_reward == rewards[k]
+    assert power.n_rollouts == 200
     assert PoWER.from_json(power.to_json()).importance_sampler().tolist() == sampler
+
+
+def test_state_stays_small_over_a_long_run() -> None:
+    """Only the rollouts that can still enter the sampler are kept: the JSON the server reads
+    and rewrites on every rating does not grow with the run."""
+    rng = np.random.default_rng(3)
+    power = learner(2, n_best=5)
+    sizes = []
+    for i in range(400):
+        theta = power.propose()
+        power.update(theta, float(rng.choice([-1 / 3, -2 / 3, 1 / 3, 2 / 3])))
+        if i in (10, 399):
+            sizes.append(len(power.to_json()))
+    assert sizes[1] <= sizes[0] * 1.05
+    assert len(power.kept) <= 7
+
+
+def test_a_state_that_stored_every_rollout_is_still_read() -> None:
+    """``throwlab.power/1`` kept the whole history; restoring it continues bit for bit."""
+    rng = np.random.default_rng(5)
+    original = learner(9, n_best=3)
+    thetas, rewards = [], []
+    for _ in range(25):
+        theta = original.propose()
+        reward = float(rng.choice([-1 / 3, -2 / 3, 1 / 3, 2 / 3]))
+        original.update(theta, reward)
+        thetas.append(theta.tolist())
+        rewards.append(reward)
+    state = json.loads(original.to_json())
+    del state["n_rollouts"], state["kept"]
+    state.update(format="throwlab.power/1", thetas=thetas, rewards=rewards)
+    restored = PoWER.from_json(json.dumps(state))
+    assert restored.to_json() == original.to_json()
+    for _ in range(10):
+        a, b = original.propose(), restored.propose()
+        np.testing.assert_array_equal(a, b)
+        original.update(a, 2 / 3)
+        restored.update(b, 2 / 3)
+    np.testing.assert_array_equal(original.mean, restored.mean)
 
 
 def test_peek_skip_and_batched_proposals_equal_proposing_one_by_one() -> None:
