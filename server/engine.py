@@ -33,6 +33,8 @@ import numpy as np
 
 MAX_PROPOSALS = 20
 """Proposals per iteration before falling back to the mean θ_m."""
+LOOKAHEAD = 5
+"""Upcoming proposals rolled out and limit-checked at once (most iterations need 1–3)."""
 
 
 @dataclass
@@ -107,6 +109,7 @@ class _Setup:
     """What one scene configuration needs, built once per process."""
 
     dmp: Any  # study.dmp.DMP fitted to the demonstration
+    operator: Any  # study.dmp.RolloutOperator of that DMP at dt
     release_time: float
     dt: float
     mode: str
@@ -154,6 +157,7 @@ class LearningEngine:
                                      target_height=scene.preset.target_height)
             setup = _Setup(
                 dmp=dmp,
+                operator=dmp.operator(es.dt),
                 release_time=float(es.release_time or demo.release_time),
                 dt=es.dt,
                 mode=es.mode,
@@ -171,18 +175,16 @@ class LearningEngine:
             if not self._closed:
                 self._setup(config)
 
-    def _throw(self, setup: _Setup, theta: np.ndarray, target: tuple[float, float], kind: str
-               ) -> Attempt:
+    def _throw(self, setup: _Setup, theta: np.ndarray, q: np.ndarray, qd: np.ndarray,
+               target: tuple[float, float], kind: str) -> Attempt:
+        """Simulate and record one rolled-out θ that is within the limits."""
         timings: dict[str, float] = {}
-        t0 = time.perf_counter()
-        traj = setup.dmp.rollout(dt=setup.dt, theta=theta)
-        timings["rollout"] = _ms(t0)
         t1 = time.perf_counter()
-        result = setup.scene.throw(traj.t, traj.q, qd=traj.qd, release_time=setup.release_time,
+        result = setup.scene.throw(setup.operator.t, q, qd=qd, release_time=setup.release_time,
                                    target=target, mode=setup.mode)
         timings["sim"] = _ms(t1)
         values = [float(v) for v in theta]
-        if not result.feasible:
+        if not result.feasible:  # pragma: no cover - the rollout was checked before
             return Attempt(kind="infeasible", theta=values, feasible=False,
                            violation=str(result.violation), timings=timings)
         if result.landing is None:
@@ -206,23 +208,43 @@ class LearningEngine:
             timings=timings,
         )
 
-    def _next_throw(self, setup: _Setup, learner: Any, target: tuple[float, float],
-                    timings: dict[str, float]) -> list[Attempt]:
+    def _try(self, setup: _Setup, thetas: np.ndarray, target: tuple[float, float], kind: str,
+             timings: dict[str, float]) -> list[Attempt]:
+        """Roll out and limit-check ``thetas`` (n, n_params) at once, then throw them in order
+        up to the first showable one; the attempts made, in order."""
+        t0 = time.perf_counter()
+        traj = setup.operator(thetas, accelerations=False)
+        violations = setup.scene.violations(traj.t, traj.q, traj.qd)
+        timings["rollout"] = timings.get("rollout", 0.0) + _ms(t0)
         attempts: list[Attempt] = []
-        for _ in range(MAX_PROPOSALS):
-            t0 = time.perf_counter()
-            theta = learner.propose()
-            timings["learner"] = timings.get("learner", 0.0) + _ms(t0)
-            attempt = self._throw(setup, theta, target, "explore")
+        for i, violation in enumerate(violations):
+            if violation is not None:
+                attempts.append(Attempt(kind="infeasible", theta=[float(v) for v in thetas[i]],
+                                        feasible=False, violation=str(violation)))
+                continue
+            attempt = self._throw(setup, thetas[i], traj.q[i], traj.qd[i], target, kind)
+            for k, v in attempt.timings.items():
+                timings[k] = timings.get(k, 0.0) + v
             attempts.append(attempt)
             if attempt.showable:
                 break
-        else:
-            attempts.append(self._throw(setup, learner.mean, target, "mean"))
-        for a in attempts:
-            for k, v in a.timings.items():
-                timings[k] = timings.get(k, 0.0) + v
         return attempts
+
+    def _next_throw(self, setup: _Setup, learner: Any, target: tuple[float, float],
+                    timings: dict[str, float]) -> list[Attempt]:
+        # The upcoming proposals are peeked a few at a time and the generator skipped past the
+        # ones used, so the learner sees exactly the proposals it would have drawn one by one.
+        attempts: list[Attempt] = []
+        while len(attempts) < MAX_PROPOSALS:
+            t0 = time.perf_counter()
+            thetas = learner.peek(min(LOOKAHEAD, MAX_PROPOSALS - len(attempts)))
+            timings["learner"] = timings.get("learner", 0.0) + _ms(t0)
+            tried = self._try(setup, thetas, target, "explore", timings)
+            learner.skip(len(tried))
+            attempts.extend(tried)
+            if attempts[-1].showable:
+                return attempts
+        return attempts + self._try(setup, learner.mean[None], target, "mean", timings)
 
     def start(self, config: Any, target: tuple[float, float], seed: int) -> Iteration:
         """A fresh PoWER learner at the demonstration's DMP, and its first throw."""

@@ -179,6 +179,14 @@ def first_violation(t: np.ndarray, q: np.ndarray, qd: np.ndarray) -> tuple[
     return joint, kind, time, value, limit
 
 
+def _violations(t: np.ndarray, q: np.ndarray, qd: np.ndarray) -> list[Violation | None]:
+    """:func:`first_violation` as one :class:`Violation` (or ``None``) per trajectory."""
+    joint, kind, time, value, limit = first_violation(t, q, qd)
+    return [None if j < 0 else Violation(joint=JOINT_NAMES[j], joint_index=int(j), kind=str(k),
+                                         time=float(ti), value=float(v), limit=float(lim))
+            for j, k, ti, v, lim in zip(joint.tolist(), kind, time, value, limit, strict=True)]
+
+
 class ThrowScene:
     """A PA-10 on its stand that throws a ball at a target, headless in PyBullet.
 
@@ -354,12 +362,8 @@ class ThrowScene:
         t, q, qd = self._validate(t, q, qd)
         self._check_release(t, release_time)
         tgt = self._target(target)
-        joint, kind, vtime, value, limit = first_violation(t, q[None], qd[None])
-        if joint[0] >= 0:
-            j = int(joint[0])
-            violation = Violation(joint=JOINT_NAMES[j], joint_index=j, kind=str(kind[0]),
-                                  time=float(vtime[0]), value=float(value[0]),
-                                  limit=float(limit[0]))
+        violation = _violations(t, q[None], qd[None])[0]
+        if violation is not None:
             return self._infeasible(t, q, release_time, tgt, mode, violation)
         if mode == "kinematic":
             return self._throw_kinematic(t, q, qd, release_time, tgt)
@@ -388,6 +392,22 @@ class ThrowScene:
             raise ValueError(f"qd must have shape {q.shape}, got {np.shape(qd)}")
         joint, *_ = first_violation(t, q, np.asarray(qd, dtype=float))
         return np.asarray(joint < 0)
+
+    def violations(self, t: np.ndarray, q: np.ndarray, qd: np.ndarray) -> list[Violation | None]:
+        """The first limit each of B trajectories leaves (``None``: within limits), exactly the
+        :attr:`ThrowResult.violation` :meth:`throw` would report, for all B in one check.
+
+        Args:
+            t: (T,) sample times (s).
+            q: (B, T, 7) joint angles (rad).
+            qd: (B, T, 7) joint velocities (rad/s).
+        """
+        t = np.asarray(t, dtype=float)
+        q = np.asarray(q, dtype=float)
+        if q.ndim != 3 or q.shape[1:] != (t.shape[0], 7) or np.shape(qd) != q.shape:
+            raise ValueError(f"q and qd must have shape (B, {t.shape[0]}, 7), got {q.shape} "
+                             f"and {np.shape(qd)}")
+        return _violations(t, q, np.asarray(qd, dtype=float))
 
     def throw_batch(
         self,

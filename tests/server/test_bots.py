@@ -58,5 +58,5 @@ def test_bots_complete_the_protocol_against_a_live_server(data_dir: Path) -> Non
             assert t.timings is not None and t.timings["sim"] > 0
         for r in runs:
             state = json.loads(r.learner_state)
-            assert len(state["rewards"]) == r.iterations
+            assert state["n_rollouts"] == r.iterations
     engine.dispose()

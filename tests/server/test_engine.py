@@ -73,3 +73,43 @@ def test_real_engine_throws_records_and_resumes_bit_for_bit(
         engine.close()
     assert [t[:5] for t in stored] == replay
     assert it.learner_state == final_state  # the state after proposing the 7th throw
+
+
+def test_engine_tries_exactly_the_proposals_a_learner_draws_one_by_one() -> None:
+    """Proposals are rolled out and limit-checked a few at a time; the attempts must be the
+    learner's proposals in order, each infeasible one named with the violation the scene
+    reports for that θ alone, and the learner must end where proposing one by one leaves it."""
+    from sim import ThrowScene, load_demonstration
+    from study.dmp import DMP
+
+    config = default_config()
+    target = (config.targets.distances[-1], 0.0)
+    demo = load_demonstration()
+    dmp = DMP.fit(demo.t, demo.q, n_kernels=config.dmp.n_kernels)
+    reference = config.power.learner(dmp.theta, dmp.slices, 3)
+    engine = LearningEngine()
+    scene = ThrowScene()
+    infeasible = 0
+    try:
+        it = engine.start(config, target, 3)
+        for iteration in range(8):
+            for attempt in it.attempts:
+                theta = reference.propose()
+                assert attempt.theta == theta.tolist()
+                traj = dmp.rollout(config.throw.dt, theta=theta)
+                alone = scene.throw(traj.t, traj.q, qd=traj.qd, release_time=demo.release_time,
+                                    target=target)
+                assert attempt.feasible == alone.feasible
+                if not alone.feasible:
+                    infeasible += 1
+                    assert attempt.kind == "infeasible"
+                    assert attempt.violation == str(alone.violation)
+            shown = it.shown
+            assert shown is not None and shown.kind == "explore"
+            reference.update(shown.theta, 0.4 + 0.05 * iteration)
+            it = engine.step(config, target, it.learner_state, shown.theta,
+                             0.4 + 0.05 * iteration)
+    finally:
+        engine.close()
+        scene.close()
+    assert infeasible >= 3  # the check above saw re-proposals, not only first tries

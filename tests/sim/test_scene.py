@@ -8,6 +8,7 @@ import pytest
 
 from sim import Demonstration, ThrowScene
 from sim import kinematics as kin
+from sim.scene import derivative
 
 
 def _throw(scene: ThrowScene, d: Demonstration, mode: str, **kw: object):  # noqa: ANN202
@@ -283,3 +284,17 @@ def test_within_limits_is_the_check_a_throw_makes(scene: ThrowScene, demo: Demon
     assert ok.tolist() == b.feasible.tolist() and not ok.all() and ok.any()
     with pytest.raises(ValueError, match="shape"):
         scene.within_limits(demo.t, q[:, :-1])
+
+
+def test_violations_of_a_batch_are_what_each_throw_reports(
+        scene: ThrowScene, demo: Demonstration, explored: list[Demonstration]) -> None:
+    throws = [demo, *explored[:3], demo.scaled(2.3), demo.scaled(2.6)]
+    q = np.stack([d.q for d in throws])
+    qd = derivative(q, demo.t, axis=1)
+    found = scene.violations(demo.t, q, qd)
+    alone = [scene.throw(demo.t, d.q, qd=qd[i], release_time=demo.release_time).violation
+             for i, d in enumerate(throws)]
+    assert found == alone
+    assert any(v is None for v in found) and sum(v is not None for v in found) >= 2
+    with pytest.raises(ValueError, match="shape"):
+        scene.violations(demo.t, q, qd[:, :-1])
