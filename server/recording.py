@@ -23,22 +23,32 @@ Hot path
 --------
 ``record()`` runs after every rating, so it sends per frame only what moves: the orientation of
 each revolute joint frame whose angle changed, the ball and its shadow, never meshes. Joint-frame
-orientations for all frames are computed at once in numpy (closed form for revolute joints, the
-same transform ``ViserUrdf.update_cfg`` computes through yourdfpy, which costs about 1.5 ms per
-frame), and the pose messages go straight into the recording (not through the idle live
-server, ~45 µs a message) as the dicts viser's encoder would make (:class:`_PoseWriter`). About
-5 ms and 15 kB for a 1.8 s throw at 60 frames/s, of which 3 ms is viser's zstd (level 12).
-This relies on viser internals (``viser._messages``, ``StateSerializer._insert_message``,
-``._messages``, ``._time``); ``tests/server/test_recording.py`` checks the result against
-``ViserUrdf.update_cfg`` and against viser's own encoding, so an upgrade that changes them fails
-loudly.
+orientations for all frames and joints are computed at once in numpy (closed form for revolute
+joints, the same transform ``ViserUrdf.update_cfg`` computes through yourdfpy, which costs about
+1.5 ms per frame), and the pose messages go straight into the recording (not through the idle
+live server, ~45 µs a message) as the dicts viser's encoder would make (:class:`_PoseWriter`).
+The scene snapshot reuses the message dicts of the static scene from one recording to the next
+(:meth:`ThrowRecorder._snapshot`), and the file is written by :class:`_Recording`: viser's
+``.viser`` format, compressed at zstd level :data:`ZSTD_LEVEL` in one thread instead of viser's
+level 12 on a thread per core. About 0.7 ms and 15.5 kB for the demonstration throw (1.8 s at
+60 frames/s, ~430 messages), up to ~1.5 ms and 24 kB when every joint moves in every frame;
+through viser's own ``get_scene_serializer()`` and ``serialize()`` about 6 ms (3-4 ms of it
+zstd) for a file 5-8 % smaller.
+This relies on viser 1.1 internals (``viser._messages``, the broadcast buffer's
+``message_from_id`` and ``buffer_lock``, ``viser.infra._infra``'s aligned-buffer and placeholder
+helpers, the ``StateSerializer`` attributes ``_messages`` and ``_time``);
+``tests/server/test_recording.py`` checks the result against ``ViserUrdf.update_cfg`` and the
+decoded file against viser's own ``serialize()`` byte for byte
+(:attr:`ThrowRecorder.use_viser_serializer`), so an upgrade that changes them fails loudly.
 """
 
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import io
 import threading
+from collections import Counter
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from functools import partial
@@ -54,6 +64,11 @@ import yourdfpy
 import zstandard
 from viser import _messages as viser_messages
 from viser.extras import ViserUrdf
+from viser.infra._infra import (
+    StateSerializer,
+    _append_aligned_buffers,
+    _remap_binary_placeholder_indices,
+)
 
 LEAD_IN_SECONDS: Final = 0.4
 """Still start pose before the robot moves, so the eye can find the scene."""
@@ -92,6 +107,11 @@ _SHADOW_HEIGHT: Final = _DISC_HEIGHT / 4
 _SHADOW_Z: Final = _SHADOW_HEIGHT / 2
 _MARKER_HEIGHT: Final = _DISC_HEIGHT / 2
 _ANGLE_EPS: Final = 1e-5  # rad: joint changes below this are not re-sent
+
+ZSTD_LEVEL: Final = 3
+"""zstd level of our recordings: 0.1-0.3 ms per recording. viser's own ``serialize()`` uses 12
+with a thread per core, 3-4 ms, for a file 5-8 % smaller; level 4 is as small as 3 here but up to
+three times slower on a throw that moves every joint."""
 
 
 class FrameData(Protocol):
@@ -163,7 +183,7 @@ class ThrowRecorder:
         target_height: height (m) of the target plane; the target disc and the landing marker
             lie on it.
 
-    ``record()`` is thread-safe (one recording at a time, a few milliseconds each).
+    ``record()`` is thread-safe (one recording at a time, about a millisecond each).
     """
 
     def __init__(self, urdf_path: str | Path, *, target_height: float = 0.0) -> None:
@@ -182,6 +202,14 @@ class ThrowRecorder:
         self.fast_messages = True
         """Write per-frame pose messages as ready dicts (see :class:`_PoseWriter`); False goes
         through viser's generic message encoding (same bytes, about twice the time)."""
+        self.use_viser_serializer = False
+        """True records through viser's own ``get_scene_serializer()`` and ``serialize()`` (the
+        reference: the same decoded recording, zstd level 12, several times the CPU); False
+        through :class:`_Recording` (the snapshot's message dicts reused, :data:`ZSTD_LEVEL`)."""
+        self._compressor = zstandard.ZstdCompressor(level=ZSTD_LEVEL)  # used under self._lock
+        # Scene-snapshot message dicts of the last recording, by id() of the buffered message
+        # (kept alive here, so an id is never reused while cached); see _snapshot().
+        self._snapshot_dicts: dict[int, tuple[Any, dict[str, Any]]] = {}
 
     # -- static scene, built once ---------------------------------------------------------
 
@@ -245,6 +273,10 @@ class ThrowRecorder:
                 self._generic_joints = True
         self._frame_handles = {h.name: h for h in frames}
         self._joint_list = joints
+        # The revolute joints stacked, for computing all their frames at once.
+        self._moving_columns = np.array([j.column for j in self._moving], dtype=np.intp)
+        self._moving_origins = np.array([j.origin_wxyz for j in self._moving]).reshape(-1, 4)
+        self._moving_axes = np.array([j.axis for j in self._moving]).reshape(-1, 3)
 
         self._ball = scene.add_icosphere(
             _BALL, radius=1.0, color=BALL_COLOR, subdivisions=3, scale=0.0335
@@ -300,12 +332,15 @@ class ThrowRecorder:
             raise ValueError(f"expected {len(self.joint_names)} joint columns, got {qa.shape[1]}")
         out: dict[str, tuple[npt.NDArray[np.float64], npt.NDArray[np.float64] | None]] = {}
         if not self._generic_joints:
-            for j in self._moving:
-                half = 0.5 * qa[:, j.column]
-                rot = np.concatenate(
-                    [np.cos(half)[:, None], np.sin(half)[:, None] * j.axis[None, :]], axis=1
-                )
-                out[j.node] = (_quat_mul(j.origin_wxyz[None, :], rot), None)
+            # All joints at once, (F, J, 4): per element the same arithmetic as joint by joint.
+            half = 0.5 * qa[:, self._moving_columns]
+            rot = np.concatenate(
+                [np.cos(half)[..., None], np.sin(half)[..., None] * self._moving_axes[None]],
+                axis=-1,
+            )
+            wxyz_all = _quat_mul(self._moving_origins[None], rot)
+            for k, j in enumerate(self._moving):
+                out[j.node] = (wxyz_all[:, k], None)
             return out
         # Generic path (not used by the PA-10): yourdfpy forward kinematics frame by frame.
         wxyz: dict[str, list[npt.NDArray[np.float64]]] = {}
@@ -395,42 +430,53 @@ class ThrowRecorder:
         if target_radius != self._target_radius:
             self._target.scale = (float(target_radius), float(target_radius), 1.0)
             self._target_radius = target_radius
-        self._target.position = (float(target[0]), float(target[1]),
-                                 self._target_height + _DISC_HEIGHT / 2)
-        self._marker.position = _PARKED
-        self._ball.position = _tuple3(ball_xyz[0])
-        self._shadow.position = (float(ball_xyz[0, 0]), float(ball_xyz[0, 1]), _SHADOW_Z)
+        _set_position(self._target, (float(target[0]), float(target[1]),
+                                     self._target_height + _DISC_HEIGHT / 2))
+        _set_position(self._marker, _PARKED)
+        _set_position(self._ball, _tuple3(ball_xyz[0]))
+        _set_position(self._shadow, (float(ball_xyz[0, 0]), float(ball_xyz[0, 1]), _SHADOW_Z))
         for node, (wxyz, pos) in poses.items():
             handle = self._frame_handles[node]
-            handle.wxyz = _tuple4(wxyz[0])
+            _set_wxyz(handle, _tuple4(wxyz[0]))
             if pos is not None:
-                handle.position = _tuple3(pos[0])
+                _set_position(handle, _tuple3(pos[0]))
 
         # 2. Snapshot (static meshes + start state), then only what moves, frame by frame.
-        serializer = self._server.get_scene_serializer()
+        serializer: _Recording | StateSerializer
+        if self.use_viser_serializer:
+            serializer = self._server.get_scene_serializer()
+        else:
+            serializer = _Recording(self._compressor)
+            self._snapshot(serializer)
         out = _PoseWriter(serializer, fast=self.fast_messages)
         serializer.insert_sleep(LEAD_IN_SECONDS)
-        # Which rows change (decided in numpy, not per frame in Python): a joint frame is
-        # re-sent when its orientation moved more than _ANGLE_EPS since it was last sent.
-        sends: list[tuple[str, list[Any], npt.NDArray[np.bool_], list[Any] | None]] = []
-        for node, (wxyz, pos) in poses.items():
-            sends.append((node, wxyz.tolist(), _changed_rows(wxyz, _ANGLE_EPS),
-                          None if pos is None else pos.tolist()))
+        # Which rows change (decided in numpy for all joints at once, not per frame in Python):
+        # a joint frame is re-sent when its orientation moved more than _ANGLE_EPS since it was
+        # last sent.
+        n_frames = len(times)
+        nodes = list(poses)
+        wxyz_all = (np.stack([w for w, _ in poses.values()], axis=1) if nodes
+                    else np.zeros((n_frames, 0, 4)))
+        # The orientations to send, frame by frame and in node order within a frame (only
+        # those rows go to Python: converting all of them would cost more than the messages).
+        frame_of, node_of = np.nonzero(_changed_rows(wxyz_all, _ANGLE_EPS))
+        joint_sends = [(nodes[k], tuple(w)) for k, w in
+                       zip(node_of.tolist(), wxyz_all[frame_of, node_of].tolist(), strict=True)]
+        bounds = np.searchsorted(frame_of, np.arange(n_frames + 1)).tolist()
+        p_rows = [(node, pos.tolist()) for node, (_, pos) in poses.items() if pos is not None]
         ball_rows = ball_xyz.tolist()
-        ball_changed = _changed_rows(ball_xyz, 1e-6)
+        ball_send = _changed_rows(ball_xyz, 1e-6).tolist()
         dts = np.diff(times).tolist()
-        orientation, position = out.orientation, out.position
-        n_messages = 0
-        for i in range(1, len(times)):
-            serializer.insert_sleep(dts[i - 1])
-            for node, w_rows, changed, p_rows in sends:
-                if changed[i]:
-                    orientation(node, tuple(w_rows[i]))
-                    n_messages += 1
-                if p_rows is not None:
-                    position(node, tuple(p_rows[i]))
-                    n_messages += 1
-            if ball_changed[i]:
+        orientation, position, sleep = out.orientation, out.position, serializer.insert_sleep
+        n_messages = len(joint_sends)
+        for i in range(1, n_frames):
+            sleep(dts[i - 1])
+            for node, w in joint_sends[bounds[i]:bounds[i + 1]]:
+                orientation(node, w)
+            for node, rows in p_rows:  # generic joints (not the PA-10): every frame's position
+                position(node, tuple(rows[i]))
+            n_messages += len(p_rows)
+            if ball_send[i]:
                 bx, by, bz = ball_rows[i]
                 position(_BALL, (bx, by, bz))
                 position(_SHADOW, (bx, by, _SHADOW_Z))
@@ -446,12 +492,44 @@ class ThrowRecorder:
         serializer.insert_sleep(HOLD_SECONDS)
         data = serializer.serialize()
         self.last_stats = RecordingStats(
-            frames=len(times),
+            frames=n_frames,
             messages=n_messages,
             duration_s=LEAD_IN_SECONDS + float(times[-1] - times[0]) + HOLD_SECONDS,
             nbytes=len(data),
         )
         return data
+
+    def _snapshot(self, recording: _Recording) -> None:
+        """Insert the live scene's state into ``recording`` at its current time, as
+        ``ViserServer.get_scene_serializer()`` does: every buffered message that belongs in a
+        scene recording, in buffer order.
+
+        The static scene (URDF meshes, lights, camera, discs: ~95 of ~105 messages) is the same
+        for every recording, so the dict of a buffered message is made once and reused while
+        that message object stays in the buffer (viser never changes a queued message: a handle
+        keeps a copy of its props and sends a new message per change). Messages with binary
+        arrays (none in this scene) are converted each time, since their placeholders index
+        this recording's buffers.
+        """
+        buffer = self._server._websock_server._broadcast_buffer
+        with buffer.buffer_lock:
+            messages = list(buffer.message_from_id.values())
+        cached = self._snapshot_dicts
+        kept: dict[int, tuple[Any, dict[str, Any]]] = {}
+        time, out, binary = recording._time, recording._messages, recording._binary_buffers
+        for message in messages:
+            if not message.include_in_scene_serialization:
+                continue
+            hit = cached.get(id(message))
+            if hit is None or hit[0] is not message:
+                n_binary = len(binary)
+                hit = (message, message.as_serializable_dict(binary))
+                if len(binary) != n_binary:
+                    out.append((time, hit[1]))
+                    continue
+            kept[id(message)] = hit
+            out.append((time, hit[1]))
+        self._snapshot_dicts = kept  # drops messages that left the buffer
 
     # -- lifetime ---------------------------------------------------------------------------
 
@@ -479,11 +557,11 @@ class _PoseWriter:
     """Appends per-frame pose messages to a recording.
 
     ``StateSerializer._insert_message`` turns each message into a dict through viser's generic,
-    type-hint driven encoder (~7 µs per message, half the cost of a recording). For the two
-    message types sent per frame the dict is fixed; this writes a copy of the dict viser makes
-    for a prototype message with ``name`` and the pose replaced, when the prototype has exactly
-    the expected fields (else it falls back to ``_insert_message``). A test checks that both
-    paths give identical recordings.
+    type-hint driven encoder (~7 µs per message, a few times all the rest of a recording). For
+    the two message types sent per frame the dict is fixed; this writes a copy of the dict viser
+    makes for a prototype message with ``name`` and the pose replaced, when the prototype has
+    exactly the expected fields (else it falls back to ``_insert_message``). A test checks that
+    both paths give identical recordings.
     """
 
     _ORIENTATION = viser_messages.SetOrientationMessage("", (1.0, 0.0, 0.0, 0.0))
@@ -521,6 +599,86 @@ class _PoseWriter:
         else:
             self._serializer._insert_message(
                 viser_messages.SetPositionMessage(name, xyz))  # type: ignore[arg-type]
+
+
+class _Recording:
+    """The messages of one recording and their ``.viser`` encoding.
+
+    What viser 1.1's ``StateSerializer`` records and what its ``serialize()`` writes: the same
+    container (8-byte little-endian size of the inner payload, then one zstd frame of it) and
+    the same inner payload byte for byte (8-byte msgpack length, msgpack ``{durationSeconds,
+    messages, viserVersion, binaryBufferLengths}``, the deduplicated binary buffers 8-byte
+    aligned). Unlike viser's it is not registered with the live server (its messages come from
+    :meth:`ThrowRecorder._snapshot` and :class:`_PoseWriter` only), and it compresses in one
+    single-threaded pass at :data:`ZSTD_LEVEL` instead of level 12 with a thread per core (the
+    browser's libzstd decodes any level). ``tests/server/test_recording.py`` checks the payload
+    against viser's ``serialize()``.
+    """
+
+    __slots__ = ("_compressor", "_time", "_messages", "_binary_buffers")
+
+    def __init__(self, compressor: zstandard.ZstdCompressor) -> None:
+        self._compressor = compressor  # not thread-safe: one recording at a time uses it
+        self._time = 0.0
+        self._messages: list[tuple[float, dict[str, Any]]] = []
+        self._binary_buffers: list[memoryview] = []
+
+    def _insert_message(self, message: viser_messages.Message) -> None:
+        """Append a message at the current time (as ``StateSerializer._insert_message``)."""
+        if message.include_in_scene_serialization:
+            self._messages.append(
+                (self._time, message.as_serializable_dict(self._binary_buffers)))
+
+    def insert_sleep(self, duration: float) -> None:
+        """Advance the recording's clock."""
+        if duration < 0.0:
+            raise ValueError(f"insert_sleep duration must be >= 0, got {duration}.")
+        self._time += duration
+
+    def serialize(self) -> bytes:
+        """The ``.viser`` file (once per recording: it renumbers binary placeholders)."""
+        buffers = self._binary_buffers
+        # Identical binary buffers are stored once (viser 1.1 does this too).
+        size_counts = Counter(buf.nbytes for buf in buffers)
+        unique: list[memoryview] = []
+        remap: list[int] = []
+        index_from_digest: dict[bytes, int] = {}
+        for buf in buffers:
+            if size_counts[buf.nbytes] == 1:
+                remap.append(len(unique))
+                unique.append(buf)
+                continue
+            digest = hashlib.sha256(buf).digest()
+            if digest not in index_from_digest:
+                index_from_digest[digest] = len(unique)
+                unique.append(buf)
+            remap.append(index_from_digest[digest])
+        if len(unique) != len(buffers):
+            for _, message_dict in self._messages:
+                _remap_binary_placeholder_indices(message_dict, remap)
+        payload = msgspec.msgpack.encode({
+            "durationSeconds": self._time,
+            "messages": self._messages,
+            "viserVersion": viser.__version__,
+            "binaryBufferLengths": tuple(b.nbytes for b in unique),
+        })
+        parts: list[bytes | memoryview] = [len(payload).to_bytes(8, "little"), payload]
+        _append_aligned_buffers(parts, unique, 8 + len(payload))
+        inner = b"".join(parts)
+        return len(inner).to_bytes(8, "little") + self._compressor.compress(inner)
+
+
+def _set_position(handle: viser.SceneNodeHandle, xyz: tuple[float, float, float]) -> None:
+    """``handle.position = xyz``, skipped when it is exactly that already (the setter costs
+    ~20 µs even when it finds nothing to send)."""
+    if handle.position.tolist() != list(xyz):
+        handle.position = xyz
+
+
+def _set_wxyz(handle: viser.SceneNodeHandle, wxyz: tuple[float, float, float, float]) -> None:
+    """``handle.wxyz = wxyz``, skipped when it is exactly that already."""
+    if handle.wxyz.tolist() != list(wxyz):
+        handle.wxyz = wxyz
 
 
 def _matte_materials(meshes: Iterable[Any]) -> None:
@@ -566,16 +724,24 @@ def _changed_rows(rows: npt.NDArray[np.float64], eps: float) -> npt.NDArray[np.b
     """Mask of the rows to send: those that moved more than ``eps`` (max-abs) since the row
     before, and the last row whenever it differs from the last one sent (so the final pose is
     exact; creeping below ``eps`` per frame drifts by at most a few mrad in between). Row 0 is
-    in the snapshot and never re-sent."""
-    changed = np.zeros(len(rows), dtype=bool)
-    if len(rows) < 2:
-        return changed
-    changed[1:] = np.max(np.abs(np.diff(rows, axis=0)), axis=1) > eps
-    sent = np.flatnonzero(changed)
-    last_sent = rows[sent[-1]] if len(sent) else rows[0]
-    if not changed[-1] and np.max(np.abs(rows[-1] - last_sent)) > 0:
-        changed[-1] = True
-    return changed
+    in the snapshot and never re-sent.
+
+    Args:
+        rows: (F, D) values of one node per frame, or (F, K, D) of K nodes.
+
+    Returns:
+        (F,) or (F, K) booleans.
+    """
+    stacked = rows[:, None, :] if rows.ndim == 2 else rows  # (F, K, D)
+    n, k = stacked.shape[:2]
+    changed = np.zeros((n, k), dtype=bool)
+    if n >= 2 and k:
+        changed[1:] = np.max(np.abs(np.diff(stacked, axis=0)), axis=2) > eps
+        # Last sent row of each node: the last True in its column, or row 0.
+        last = np.where(changed.any(axis=0), n - 1 - np.argmax(changed[::-1], axis=0), 0)
+        last_sent = stacked[last, np.arange(k)]
+        changed[-1] |= np.max(np.abs(stacked[-1] - last_sent), axis=1) > 0
+    return changed.reshape(rows.shape[:-1])
 
 
 def _tuple3(v: npt.NDArray[np.float64]) -> tuple[float, float, float]:

@@ -7,9 +7,11 @@ import threading
 from collections.abc import Iterator
 from pathlib import Path
 from types import SimpleNamespace
+from typing import Any
 
 import numpy as np
 import pytest
+import zstandard
 
 import sim
 from server.recording import (
@@ -48,6 +50,30 @@ def fake_throw(n: int = 61, duration: float = 1.0, landing: tuple[float, float] 
 
 def messages_of(data: bytes) -> list[tuple[float, dict]]:
     return [(float(t), m) for t, m in read_recording(data)["messages"]]
+
+
+def inner_payload(data: bytes) -> bytes:
+    """The uncompressed payload of a ``.viser`` file, read as the viser client reads it: an
+    8-byte little-endian size, then one zstd frame of exactly that size and nothing after it."""
+    inner_size = int.from_bytes(data[:8], "little")
+    assert zstandard.get_frame_parameters(data[8:]).content_size == inner_size
+    reader = zstandard.ZstdDecompressor().decompressobj()
+    inner = reader.decompress(data[8:])
+    assert reader.eof and reader.unused_data == b""
+    assert len(inner) == inner_size
+    return inner
+
+
+def record_ours_and_viser(recorder: ThrowRecorder, throw: Any, target: tuple[float, float],
+                          target_radius: float, ball_radius: float) -> tuple[bytes, bytes]:
+    """The same throw through our encoder and through viser's own serializer."""
+    ours = recorder.record(throw, target, target_radius, ball_radius)
+    recorder.use_viser_serializer = True
+    try:
+        theirs = recorder.record(throw, target, target_radius, ball_radius)
+    finally:
+        recorder.use_viser_serializer = False
+    return ours, theirs
 
 
 def test_recording_timeline_and_contents(recorder: ThrowRecorder) -> None:
@@ -105,6 +131,13 @@ def test_a_real_simulated_throw(recorder: ThrowRecorder) -> None:
             and m["type"] == "SetPositionMessage"]
     assert ball[-1][:2] == pytest.approx(list(result.landing))
     assert len(data) < 64_000  # small: static meshes once, then poses only
+    # What viser's own serializer writes, decoded byte for byte; the cheaper zstd level costs
+    # only a few per cent of size.
+    ours, theirs = record_ours_and_viser(recorder, result, (3.2, 0.0), p.target_radius,
+                                         p.ball_radius)
+    assert ours == data
+    assert inner_payload(ours) == inner_payload(theirs)
+    assert len(ours) < 1.15 * len(theirs)
 
 
 def test_ball_never_drawn_below_the_floor(recorder: ThrowRecorder) -> None:
@@ -232,3 +265,78 @@ def test_a_creeping_joint_ends_at_its_exact_pose(recorder: ThrowRecorder) -> Non
     sent = [m["wxyz"] for t, m in msgs if t > 0 and m.get("name") == s1]
     expect = recorder.joint_frame_poses(q[-1:])[s1][0][0]
     assert len(sent) == 1 and sent[0] == pytest.approx(list(expect), abs=1e-12)
+
+
+def test_recording_equals_viser_serializer(recorder: ThrowRecorder) -> None:
+    """Our encoder (reused snapshot dicts, cheap zstd) writes the payload that viser's
+    get_scene_serializer() + serialize() write, byte for byte, also after the start state
+    (target, radii, poses) changed since the last recording."""
+    recorder.record(fake_throw(landing=(2.2, 0.1)), (2.4, 0.2), 0.08, 0.05)
+    throw = fake_throw()
+    ours, theirs = record_ours_and_viser(recorder, throw, (3.1, 0.0), 0.05, 0.0335)
+    assert inner_payload(ours) == inner_payload(theirs)
+    assert read_recording(ours) == read_recording(theirs)
+    # Encoding a recording leaves the reused dicts as they were: the same throw again.
+    assert recorder.record(throw, (3.1, 0.0), 0.05, 0.0335) == ours
+    stats = recorder.last_stats
+    assert stats is not None and stats.nbytes == len(ours)
+
+
+def test_binary_buffers_are_written_as_viser_writes_them() -> None:
+    """Scene nodes with arrays (the throw scene has none yet): their buffers are deduplicated,
+    aligned and indexed as viser's serializer does it, in every recording."""
+    rec = ThrowRecorder(URDF)
+    try:
+        vertices = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], dtype=np.float32)
+        faces = np.array([[0, 1, 2]], dtype=np.uint32)
+        scene = rec._server.scene
+        scene.add_mesh_simple("/extra/a", vertices, faces)
+        scene.add_mesh_simple("/extra/b", vertices, faces)  # the same arrays: stored once
+        scene.add_mesh_simple("/extra/c", 2 * vertices, faces)
+        throw = fake_throw()
+        first = rec.record(throw, (3.1, 0.0), 0.05, 0.0335)
+        ours, theirs = record_ours_and_viser(rec, throw, (3.1, 0.0), 0.05, 0.0335)
+        assert ours == first
+        assert inner_payload(ours) == inner_payload(theirs)
+        assert sorted(read_recording(ours)["binaryBufferLengths"]) == [12, 36, 36]
+    finally:
+        rec.close()
+
+
+def test_changed_rows_of_stacked_nodes_equal_each_node_alone() -> None:
+    from server.recording import _changed_rows
+
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        n, k = int(rng.integers(1, 25)), int(rng.integers(1, 5))
+        steps = rng.normal(scale=rng.choice([1e-7, 1e-5, 1e-3]), size=(n, k, 4))
+        rows = np.cumsum(steps * (rng.random((n, k, 1)) < 0.5), axis=0)
+        stacked = _changed_rows(rows, 1e-5)
+        assert stacked.shape == (n, k)
+        for j in range(k):
+            assert np.array_equal(stacked[:, j], _changed_rows(rows[:, j], 1e-5))
+
+
+def test_generic_joint_path_sends_positions_every_frame(recorder: ThrowRecorder) -> None:
+    """The yourdfpy fallback (robots with non-revolute joints; not the PA-10) sends each moving
+    frame's position every frame, and ends on the same orientations as the closed form."""
+    throw = fake_throw(n=11)
+    fast = messages_of(recorder.record(throw, (3.1, 0.0), 0.05, 0.0335))
+    recorder._generic_joints = True
+    try:
+        generic = messages_of(recorder.record(throw, (3.1, 0.0), 0.05, 0.0335))
+    finally:
+        recorder._generic_joints = False
+        recorder._robot.update_cfg(np.zeros(7))
+    nodes = set(recorder.joint_frame_poses(throw.frames.joint_angles[:1]))
+    positions = [m["name"] for t, m in generic if t > 0 and m["type"] == "SetPositionMessage"
+                 and m["name"] in nodes]
+    assert sorted(positions) == sorted(list(nodes) * 10)
+
+    def last_wxyz(msgs: list[tuple[float, dict]]) -> dict[str, list[float]]:
+        return {m["name"]: m["wxyz"] for _, m in msgs if m["type"] == "SetOrientationMessage"}
+
+    expect, got = last_wxyz(fast), last_wxyz(generic)
+    for node in nodes:
+        e, g = np.array(expect[node]), np.array(got[node])
+        assert min(np.abs(e - g).max(), np.abs(e + g).max()) < 1e-9
