@@ -101,6 +101,25 @@ def begin_write(session: Session) -> None:
         raise
 
 
+def begin_read(session: Session) -> None:
+    """Start ``session``'s transaction as a read that needs no snapshot across its statements.
+
+    On PostgreSQL (any database but SQLite) its statements run in autocommit mode: each sees
+    what was committed before it, exactly as each statement of a ``READ COMMITTED`` transaction
+    (PostgreSQL's default) does, without the BEGIN and ROLLBACK round trips. It also keeps
+    psycopg's prepared statements: psycopg drops them all at every ROLLBACK (``DEALLOCATE ALL``),
+    so reads that end in a rollback kept the hot statements from ever being prepared. SQLite
+    reads stay a (deferred) transaction: one snapshot, no round trips to save. Must be called
+    before the transaction's first statement; end the read with ``session.rollback()`` as usual.
+    """
+    bind = session.get_bind()
+    if not isinstance(bind, Engine) or bind.dialect.name == "sqlite":
+        return
+    conn = session.connection(execution_options={"isolation_level": "AUTOCOMMIT"})
+    if conn.get_execution_options().get("isolation_level") != "AUTOCOMMIT":
+        raise RuntimeError("begin_read() must come before the transaction's first statement")
+
+
 class _WriteLock:
     """Serialises the writers of one SQLite database: this process's threads (a lock) and every
     process using the file (``flock`` on ``<database>-writelock``, e.g. the workers of

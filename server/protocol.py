@@ -27,8 +27,15 @@ Design decisions (also in the README's "Participant protocol" section):
   updates; the other sees 0 rows and answers like a repeat (same label: the current state;
   another label: 409). The rating, the learner state, the next throw and the events are committed
   in one transaction before the answer.
-- The learner is computed *outside* the write transaction (no lock held during simulation); the
-  write is guarded by the conditional UPDATE, so a lost race only wastes the computation.
+- The learner is computed *outside* the write transaction (no lock held during simulation), and
+  the new recordings are written before it too (an SQLite writer holds the write lock only for
+  the statements); the write is guarded by the conditional UPDATE, so a lost race only wastes
+  the computation (and its files are deleted).
+- **The hot path** (a throw shown, rated, its recording fetched: every few seconds per person or
+  bot) reads the participant, the run and the throw in one Core statement and writes with Core
+  statements; the answer is made from what the request read and wrote, not read back: a won
+  conditional UPDATE proves the throw was still the current one, and only rating it changes a
+  participant's runs or phase. (A repeat, or a lost race, answers with a fresh read.)
 """
 
 from __future__ import annotations
@@ -45,12 +52,21 @@ from itertools import permutations
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import func, select, update
+from sqlalchemy import Connection, bindparam, func, insert, select, update
 from sqlalchemy.orm import Session
 
-from server.db import begin_write
+from server.db import begin_read, begin_write
 from server.engine import Attempt, Engine, Iteration
-from server.models import Event, Participant, Run, Study, StudyConfigVersion, Throw, utcnow
+from server.models import (
+    Base,
+    Event,
+    Participant,
+    Run,
+    Study,
+    StudyConfigVersion,
+    Throw,
+    utcnow,
+)
 from server.schemas import (
     JoinOut,
     NextRequest,
@@ -65,6 +81,20 @@ from server.schemas import (
 from server.studyconfig import StudyParams, study_params
 
 log = logging.getLogger(__name__)
+
+# The tables, for the Core statements of the throw requests (the hot path: a bot or a person
+# reports a throw shown and rates it every few seconds; the ORM's unit of work costs more there
+# than the statements themselves).
+_P = Base.metadata.tables["participants"]
+_R = Base.metadata.tables["runs"]
+_T = Base.metadata.tables["throws"]
+_E = Base.metadata.tables["events"]
+_S = Base.metadata.tables["studies"]
+_C = Base.metadata.tables["study_configs"]
+_INSERT_EVENTS = insert(_E)
+# One statement for all of an iteration's attempts on PostgreSQL (SQLite: one per row); the ids
+# come back in the order of the rows.
+_INSERT_THROWS = insert(_T).returning(_T.c.id, sort_by_parameter_order=True)
 
 
 class ProtocolError(Exception):
@@ -114,6 +144,25 @@ def _event(
     )
 
 
+def _event_row(
+    participant_id: int,
+    kind: str,
+    now: dt.datetime,
+    run_id: int | None = None,
+    throw_id: int | None = None,
+    **data: Any,
+) -> dict[str, Any]:
+    """An ``events`` row for a Core insert (what :func:`_event` adds through the ORM)."""
+    return {
+        "participant_id": participant_id,
+        "run_id": run_id,
+        "throw_id": throw_id,
+        "kind": kind,
+        "server_time": now,
+        "data": data or None,
+    }
+
+
 def load_config(session: Session, config_id: int) -> StudyParams:
     """The parsed configuration version ``config_id`` (cached: versions never change)."""
     row = session.get(StudyConfigVersion, config_id)
@@ -150,6 +199,60 @@ def recording_url(token: str, throw_id: int) -> str:
     return f"/api/participants/{token}/throws/{throw_id}/recording"
 
 
+def _throw_out(
+    params: StudyParams,
+    token: str,
+    throw_id: int,
+    iteration: int,
+    landing: tuple[float | None, float | None],
+    target: tuple[float, float],
+    shown: bool,
+) -> ThrowOut:
+    x, y = landing
+    return ThrowOut(
+        id=throw_id,
+        iteration=iteration,
+        recording_url=recording_url(token, throw_id),
+        landing=(x, y) if x is not None and y is not None else None,
+        target=target,
+        target_radius=params.target_radius,
+        shown=shown,
+    )
+
+
+def _compose_state(
+    params: StudyParams,
+    phase: Phase,
+    study: StudyOut,
+    condition_order: list[str],
+    current_run: int | None,
+    runs: list[RunSummary],
+    throw: ThrowOut | None,
+    completion_code: str | None,
+) -> ParticipantState:
+    """The state from what is known of the participant (``runs`` in condition order)."""
+    cond_index: int | None = None
+    if phase in (Phase.consent, Phase.instructions):
+        cond_index = 0
+    elif phase in (Phase.rating, Phase.break_):
+        cond_index = current_run if phase is Phase.rating else len(runs)
+    condition = condition_order[cond_index] if cond_index is not None else None
+    return ParticipantState(
+        phase=phase,
+        study=study,
+        condition=condition,
+        condition_index=cond_index,
+        n_conditions=len(condition_order),
+        iteration=throw.iteration if throw is not None else None,
+        max_iterations=params.max_iterations,
+        throw=throw,
+        labels=params.labels(condition) if condition is not None else [],
+        runs=runs,
+        questionnaire=params.questions if phase is Phase.questionnaire else [],
+        completion_code=completion_code if phase is Phase.done else None,
+    )
+
+
 def build_state(session: Session, participant: Participant) -> ParticipantState:
     """The participant's state as the API returns it (reads only)."""
     params = load_config(session, participant.config_id)
@@ -157,53 +260,27 @@ def build_state(session: Session, participant: Participant) -> ParticipantState:
     assert study is not None
     runs = _runs(session, participant)
     phase = Phase(participant.phase)
-    cond_index: int | None = None
-    if phase in (Phase.consent, Phase.instructions):
-        cond_index = 0
-    elif phase in (Phase.rating, Phase.break_):
-        cond_index = participant.current_run if phase is Phase.rating else len(runs)
-    condition = participant.condition_order[cond_index] if cond_index is not None else None
     throw_out: ThrowOut | None = None
-    iteration: int | None = None
     if phase is Phase.rating:
         run = next((r for r in runs if r.condition_index == participant.current_run), None)
         throw = session.get(Throw, run.current_throw_id) if run and run.current_throw_id else None
         if run is not None and throw is not None:
-            iteration = throw.iteration
-            throw_out = ThrowOut(
-                id=throw.id,
-                iteration=throw.iteration,
-                recording_url=recording_url(participant.token, throw.id),
-                landing=(
-                    (throw.landing_x, throw.landing_y)
-                    if throw.landing_x is not None and throw.landing_y is not None
-                    else None
-                ),
-                target=(run.target_x, run.target_y),
-                target_radius=params.target_radius,
-                shown=throw.shown_at is not None,
-            )
-    return ParticipantState(
-        phase=phase,
-        study=StudyOut(slug=study.slug, title=study.title),
-        condition=condition,
-        condition_index=cond_index,
-        n_conditions=len(participant.condition_order),
-        iteration=iteration,
-        max_iterations=params.max_iterations,
-        throw=throw_out,
-        labels=params.labels(condition) if condition is not None else [],
-        runs=[
-            RunSummary(
-                condition=r.condition,
-                iterations=r.iterations,
-                status=r.status,
-                end_reason=r.end_reason,
-            )
+            throw_out = _throw_out(params, participant.token, throw.id, throw.iteration,
+                                   (throw.landing_x, throw.landing_y),
+                                   (run.target_x, run.target_y), throw.shown_at is not None)
+    return _compose_state(
+        params,
+        phase,
+        StudyOut(slug=study.slug, title=study.title),
+        participant.condition_order,
+        participant.current_run,
+        [
+            RunSummary(condition=r.condition, iterations=r.iterations, status=r.status,
+                       end_reason=r.end_reason)
             for r in runs
         ],
-        questionnaire=params.questions if phase is Phase.questionnaire else [],
-        completion_code=participant.completion_code if phase is Phase.done else None,
+        throw_out,
+        participant.completion_code,
     )
 
 
@@ -215,20 +292,27 @@ def state(session: Session, participant: Participant) -> ParticipantState:
         session.rollback()
 
 
+def participant_state(session: Session, token: str) -> ParticipantState:
+    """The state of the participant holding ``token`` (404 otherwise), read in a new
+    transaction (a read: :func:`~server.db.begin_read`) that ends here."""
+    begin_read(session)
+    return state(session, participant_by_token(session, token))
+
+
 def _refetch(session: Session, token: str) -> ParticipantState:
     session.rollback()
-    return state(session, participant_by_token(session, token))
+    return participant_state(session, token)
 
 
 # ------------------------------------------------------------------------------ recordings
 
 
-def _write_recording(ctx: Context, participant: Participant, run_index: int, a: Attempt,
+def _write_recording(ctx: Context, participant_id: int, run_index: int, a: Attempt,
                      iteration: int) -> tuple[str, int]:
     """Write a recording atomically; returns (path relative to recordings/, size)."""
     assert a.recording is not None
     name = f"r{run_index}-i{iteration:03d}-{uuid.uuid4().hex[:12]}.viser"
-    rel = Path(f"p{participant.id}") / name
+    rel = Path(f"p{participant_id}") / name
     path = ctx.recordings_dir / rel
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp")
@@ -238,57 +322,77 @@ def _write_recording(ctx: Context, participant: Participant, run_index: int, a: 
     return rel.as_posix(), len(a.recording)
 
 
-def _add_throws(
-    session: Session,
+def _throw_rows(
     ctx: Context,
-    participant: Participant,
-    run: Run,
+    participant_id: int,
+    run_index: int,
     it: Iteration,
     iteration: int,
     written: list[Path],
-    now: dt.datetime,
     timings: dict[str, float] | None = None,
-) -> Throw | None:
-    """Insert an iteration's attempts (infeasible ones, then the shown one); returns the shown."""
-    shown: Throw | None = None
+) -> list[dict[str, Any]]:
+    """An iteration's attempts as ``throws`` rows (without ``run_id`` and ``created_at``), their
+    recordings written (and listed in ``written``): all of it before the write transaction, so
+    an SQLite writer holds the write lock only for the statements."""
+    rows: list[dict[str, Any]] = []
     for n, a in enumerate(it.attempts):
         rel, size = (None, None)
         if a.recording is not None and a.showable:
             tw = time.perf_counter()
-            rel, size = _write_recording(ctx, participant, run.condition_index, a, iteration)
+            rel, size = _write_recording(ctx, participant_id, run_index, a, iteration)
             written.append(ctx.recordings_dir / rel)
             if timings is not None:
                 timings["files"] = timings.get("files", 0.0) + _ms(tw)
         landing = a.landing
-        throw = Throw(
-            run_id=run.id,
-            iteration=iteration,
-            attempt=n,
-            kind=a.kind,
-            theta=a.theta,
-            feasible=a.feasible,
-            violation=a.violation,
-            landing_x=landing[0] if landing is not None else None,
-            landing_y=landing[1] if landing is not None else None,
-            signed_error=a.signed_error,
-            lateral_error=a.lateral_error,
-            distance=a.distance,
-            flight_time=a.flight_time,
-            created_at=now,
-            recording_path=rel,
-            recording_bytes=size,
-            timings=dict(it.timings) if a is it.shown else (a.timings or None),
-        )
-        session.add(throw)
-        session.flush()
-        if a is it.shown:
-            shown = throw
-            _event(session, participant, "throw_created", run=run, throw_id=throw.id, now=now,
-                   iteration=iteration, throw_kind=a.kind)
+        rows.append({
+            "iteration": iteration,
+            "attempt": n,
+            "kind": a.kind,
+            "theta": a.theta,
+            "feasible": a.feasible,
+            "violation": a.violation,
+            "landing_x": landing[0] if landing is not None else None,
+            "landing_y": landing[1] if landing is not None else None,
+            "signed_error": a.signed_error,
+            "lateral_error": a.lateral_error,
+            "distance": a.distance,
+            "flight_time": a.flight_time,
+            "recording_path": rel,
+            "recording_bytes": size,
+            "timings": dict(it.timings) if a is it.shown else (a.timings or None),
+        })
+    return rows
+
+
+def _insert_throws(
+    conn: Connection,
+    events: list[dict[str, Any]],
+    participant_id: int,
+    run_id: int,
+    it: Iteration,
+    rows: list[dict[str, Any]],
+    now: dt.datetime,
+) -> int | None:
+    """Insert an iteration's attempts (``rows`` from :func:`_throw_rows`: infeasible ones, then
+    the shown one) in one call and queue their events; returns the shown throw's id."""
+    if not rows:
+        return None
+    for row in rows:
+        row["run_id"] = run_id
+        row["created_at"] = now
+    ids = conn.execute(_INSERT_THROWS, rows).scalars().all()
+    shown_id: int | None = None
+    shown = it.shown
+    for a, row, throw_id in zip(it.attempts, rows, ids, strict=True):
+        if a is shown:
+            shown_id = throw_id
+            events.append(_event_row(participant_id, "throw_created", now, run_id, throw_id,
+                                     iteration=row["iteration"], throw_kind=a.kind))
         else:
-            _event(session, participant, "throw_rejected", run=run, throw_id=throw.id, now=now,
-                   iteration=iteration, throw_kind=a.kind, violation=a.violation)
-    return shown
+            events.append(_event_row(participant_id, "throw_rejected", now, run_id, throw_id,
+                                     iteration=row["iteration"], throw_kind=a.kind,
+                                     violation=a.violation))
+    return shown_id
 
 
 def _ms(t0: float) -> float:
@@ -418,17 +522,20 @@ def _start_run(
     target = params.targets[participant.target_index]
     seed = params.run_seed(participant.seq * len(params.conditions) + index)
     condition = participant.condition_order[index]
+    participant_id = participant.id
     session.rollback()
     it = ctx.engine.start(params.config, target, seed)
-    begin_write(session)
     written: list[Path] = []
     try:
+        rows = _throw_rows(ctx, participant_id, index, it, 1, written)
+        begin_write(session)
         if not _set_phase(session, participant, expect, Phase.rating.value, current_run=index):
             session.rollback()
+            _cleanup(written)
             return
         now = utcnow()
         run = Run(
-            participant_id=participant.id,
+            participant_id=participant_id,
             condition_index=index,
             condition=condition,
             target_index=participant.target_index,
@@ -443,11 +550,16 @@ def _start_run(
         session.flush()
         _event(session, participant, "run_started", run=run, condition=condition,
                target=list(target), seed=seed)
-        shown = _add_throws(session, ctx, participant, run, it, 1, written, now)
-        if shown is None:
+        session.flush()  # the events so far first, in order
+        events: list[dict[str, Any]] = []
+        shown_id = _insert_throws(session.connection(), events, participant_id, run.id, it, rows,
+                                  now)
+        if events:
+            session.connection().execute(_INSERT_EVENTS, events)
+        if shown_id is None:
             _finish_run(session, participant, run, "infeasible", now)
         else:
-            run.current_throw_id = shown.id
+            run.current_throw_id = shown_id
         session.commit()
     except BaseException:
         session.rollback()
@@ -536,75 +648,252 @@ def _check_answers(params: StudyParams, answers: dict[str, Any]) -> dict[str, An
 # ---------------------------------------------------------------------------------- throws
 
 
-def _participant_throw(
-    session: Session, participant: Participant, throw_id: int
-) -> tuple[Throw, Run]:
+@dataclass(frozen=True, slots=True)
+class _Current:
+    """What a request about one throw reads in one statement: the participant, the throw's run
+    and the throw (``learner_state`` only for a rating)."""
+
+    participant_id: int
+    phase: str
+    current_run: int | None
+    condition_order: list[str]
+    config_id: int
+    config_sha256: str
+    study_slug: str
+    study_title: str
+    run_id: int
+    condition_index: int
+    condition: str
+    target_x: float
+    target_y: float
+    max_iterations: int
+    version: int
+    iterations: int
+    status: str
+    end_reason: str | None
+    current_throw_id: int | None
+    throw_id: int
+    iteration: int
+    theta: list[float]
+    landing_x: float | None
+    landing_y: float | None
+    shown_at: dt.datetime | None
+    rated_at: dt.datetime | None
+    label: str | None
+    learner_state: str | None = None
+
+    def require_current(self) -> None:
+        """409 unless this is the throw waiting for the participant's rating."""
+        if (
+            self.phase != Phase.rating.value
+            or self.current_run != self.condition_index
+            or self.current_throw_id != self.throw_id
+        ):
+            raise ProtocolError(409, f"throw {self.throw_id} is not the current throw")
+
+
+_CURRENT_COLUMNS = (
+    _P.c.id.label("participant_id"),
+    _P.c.phase,
+    _P.c.current_run,
+    _P.c.condition_order,
+    _P.c.config_id,
+    _C.c.sha256.label("config_sha256"),
+    _S.c.slug.label("study_slug"),
+    _S.c.title.label("study_title"),
+    _R.c.id.label("run_id"),
+    _R.c.condition_index,
+    _R.c.condition,
+    _R.c.target_x,
+    _R.c.target_y,
+    _R.c.max_iterations,
+    _R.c.version,
+    _R.c.iterations,
+    _R.c.status,
+    _R.c.end_reason,
+    _R.c.current_throw_id,
+    _T.c.id.label("throw_id"),
+    _T.c.iteration,
+    _T.c.theta,
+    _T.c.landing_x,
+    _T.c.landing_y,
+    _T.c.shown_at,
+    _T.c.rated_at,
+    _T.c.label,
+)
+_CURRENT_FROM = (
+    _T.join(_R, _T.c.run_id == _R.c.id)
+    .join(_P, _R.c.participant_id == _P.c.id)
+    .join(_S, _S.c.id == _P.c.study_id)
+    .join(_C, _C.c.id == _P.c.config_id)
+)
+_CURRENT_WHERE = (_T.c.id == bindparam("throw_id"), _P.c.token == bindparam("token"))
+_SELECT_CURRENT = select(*_CURRENT_COLUMNS).select_from(_CURRENT_FROM).where(*_CURRENT_WHERE)
+_SELECT_CURRENT_FOR_RATING = (
+    select(*_CURRENT_COLUMNS, _R.c.learner_state).select_from(_CURRENT_FROM).where(*_CURRENT_WHERE)
+)
+_SELECT_EARLIER_RUNS = (
+    select(_R.c.condition, _R.c.iterations, _R.c.status, _R.c.end_reason)
+    .where(_R.c.participant_id == bindparam("participant_id"),
+           _R.c.condition_index < bindparam("condition_index"))
+    .order_by(_R.c.condition_index)
+)
+_SELECT_RECORDING = (
+    select(_T.c.recording_path)
+    .select_from(_T.join(_R, _T.c.run_id == _R.c.id).join(_P, _R.c.participant_id == _P.c.id))
+    .where(*_CURRENT_WHERE)
+)
+_SELECT_LABEL = select(_T.c.label).where(_T.c.id == bindparam("throw_id"))
+# The SET clauses come from the parameters' names; the WHERE parameters are named b_*.
+_SHOW_THROW = update(_T).where(_T.c.id == bindparam("b_throw"), _T.c.shown_at.is_(None))
+_RATE_THROW = update(_T).where(_T.c.id == bindparam("b_throw"), _T.c.rated_at.is_(None))
+_REPLAY_THROW = (
+    update(_T).where(_T.c.id == bindparam("b_throw")).values(replays=_T.c.replays + 1)
+)
+_UPDATE_RUN = update(_R).where(_R.c.id == bindparam("b_run"),
+                               _R.c.version == bindparam("b_version"))
+_TOUCH_PARTICIPANT = update(_P).where(_P.c.id == bindparam("b_participant"))
+_MOVE_PARTICIPANT = _TOUCH_PARTICIPANT.where(_P.c.phase == bindparam("b_phase"))
+
+
+def _params(session: Session, config_id: int, sha256: str) -> StudyParams:
+    """The parsed configuration version ``config_id`` whose text has hash ``sha256``, without
+    reading the text again once parsed (the hash is in the key: a database that reuses the id
+    for another text, e.g. a test's fresh one, gets its own entry)."""
+    key = (config_id, sha256)
+    params = _PARAMS.get(key)
+    if params is None:
+        params = load_config(session, config_id)
+        if len(_PARAMS) >= 256:
+            _PARAMS.clear()
+        _PARAMS[key] = params
+    return params
+
+
+_PARAMS: dict[tuple[int, str], StudyParams] = {}
+
+
+def _current(session: Session, token: str, throw_id: int, *, rating: bool = False) -> _Current:
+    """The participant holding ``token`` with their throw ``throw_id`` and its run; 404
+    otherwise. Starts the session's transaction (a read: :func:`~server.db.begin_read`)."""
+    if has_control_chars(token):  # never a token; PostgreSQL refuses a NUL in a query
+        raise not_found("unknown participant token")
+    begin_read(session)
     row = session.execute(
-        select(Throw, Run)
-        .join(Run, Throw.run_id == Run.id)
-        .where(Throw.id == throw_id, Run.participant_id == participant.id)
+        _SELECT_CURRENT_FOR_RATING if rating else _SELECT_CURRENT,
+        {"token": token, "throw_id": throw_id},
     ).first()
     if row is None:
+        participant_by_token(session, token)  # 404 for an unknown token
         raise not_found(f"no throw {throw_id} for this participant")
-    return row[0], row[1]
+    return _Current(**row._mapping)
 
 
-def _require_current(participant: Participant, run: Run, throw: Throw) -> None:
-    if (
-        participant.phase != Phase.rating.value
-        or participant.current_run != run.condition_index
-        or run.current_throw_id != throw.id
-    ):
-        raise ProtocolError(409, f"throw {throw.id} is not the current throw")
+def _earlier_runs(session: Session, cur: _Current) -> list[RunSummary]:
+    """The runs before ``cur``'s (read while it is current). While run k is being rated, runs
+    0..k-1 exist and are finished and no later one exists: a run is made only when the
+    participant enters it from the phase before, and rating run k is what ends it."""
+    if cur.condition_index == 0:
+        return []
+    rows = session.execute(
+        _SELECT_EARLIER_RUNS,
+        {"participant_id": cur.participant_id, "condition_index": cur.condition_index},
+    )
+    return [
+        RunSummary(condition=r.condition, iterations=r.iterations, status=r.status,
+                   end_reason=r.end_reason)
+        for r in rows
+    ]
 
 
-def throw_for_recording(session: Session, token: str, throw_id: int) -> Throw:
-    """A throw of the participant's (any of them, for replay), to serve its recording."""
-    participant = participant_by_token(session, token)
-    throw, _ = _participant_throw(session, participant, throw_id)
-    # Detached with its loaded attributes: after the rollback nothing reloads it, so no database
-    # connection is held while the file is sent (that exhausted the pool under load).
-    session.expunge(throw)
-    session.rollback()
-    if throw.recording_path is None:
+def _state_after(
+    cur: _Current,
+    token: str,
+    params: StudyParams,
+    earlier: list[RunSummary],
+    run: RunSummary,
+    phase: Phase,
+    throw: ThrowOut | None,
+) -> ParticipantState:
+    """The state after a write to ``cur``'s run, from what the request knows (no re-read)."""
+    return _compose_state(
+        params,
+        phase,
+        StudyOut(slug=cur.study_slug, title=cur.study_title),
+        cur.condition_order,
+        cur.condition_index if phase is Phase.rating else None,
+        [*earlier, run],
+        throw,
+        None,
+    )
+
+
+def recording_path(session: Session, token: str, throw_id: int) -> str:
+    """Where (relative to recordings/) a throw of the participant's is recorded (any of their
+    throws, for replay); 404 if it is not theirs or has no recording. The read transaction
+    ends here, so no database connection is held while the file is sent (that exhausted the
+    pool under load)."""
+    if has_control_chars(token):
+        raise not_found("unknown participant token")
+    try:
+        begin_read(session)
+        row = session.execute(_SELECT_RECORDING, {"token": token, "throw_id": throw_id}).first()
+        if row is None:
+            participant_by_token(session, token)  # 404 for an unknown token
+            raise not_found(f"no throw {throw_id} for this participant")
+    finally:
+        session.rollback()
+    if row.recording_path is None:
         raise not_found(f"throw {throw_id} has no recording")
-    return throw
+    path: str = row.recording_path
+    return path
 
 
 def shown(session: Session, token: str, throw_id: int) -> ParticipantState:
     """The client played the throw to the end: rating is enabled (logged every time)."""
-    participant = participant_by_token(session, token)
-    throw, run = _participant_throw(session, participant, throw_id)
-    _require_current(participant, run, throw)
+    cur = _current(session, token, throw_id)
+    cur.require_current()
+    params = _params(session, cur.config_id, cur.config_sha256)
+    earlier = _earlier_runs(session, cur)
     session.rollback()
     begin_write(session)
+    conn = session.connection()
     now = utcnow()
-    first = session.execute(
-        update(Throw).where(Throw.id == throw.id, Throw.shown_at.is_(None)).values(shown_at=now)
-    ).rowcount == 1  # type: ignore[attr-defined]
-    session.execute(
-        update(Participant).where(Participant.id == participant.id).values(last_activity_at=now)
-    )
-    _event(session, participant, "shown", run=run, throw_id=throw.id, now=now, first=first)
+    first = conn.execute(
+        _SHOW_THROW, {"b_throw": cur.throw_id, "shown_at": now}
+    ).rowcount == 1
+    conn.execute(_TOUCH_PARTICIPANT, {"b_participant": cur.participant_id,
+                                      "last_activity_at": now})
+    conn.execute(_INSERT_EVENTS, [_event_row(cur.participant_id, "shown", now, cur.run_id,
+                                             cur.throw_id, first=first)])
     session.commit()
-    return _refetch(session, token)
+    if not first:  # shown before: it may have been rated since, so read what is current now
+        return _refetch(session, token)
+    # It was not shown until now, so not rated either: it is still the current throw and
+    # nothing else of the participant has changed (only rating it moves them on).
+    return _state_after(
+        cur, token, params, earlier,
+        RunSummary(condition=cur.condition, iterations=cur.iterations, status=cur.status,
+                   end_reason=cur.end_reason),
+        Phase.rating,
+        _throw_out(params, token, cur.throw_id, cur.iteration, (cur.landing_x, cur.landing_y),
+                   (cur.target_x, cur.target_y), shown=True),
+    )
 
 
 def replayed(session: Session, token: str, throw_id: int) -> ParticipantState:
     """The participant replayed the throw (logged)."""
-    participant = participant_by_token(session, token)
-    throw, run = _participant_throw(session, participant, throw_id)
-    _require_current(participant, run, throw)
+    cur = _current(session, token, throw_id)
+    cur.require_current()
     session.rollback()
     begin_write(session)
+    conn = session.connection()
     now = utcnow()
-    session.execute(
-        update(Throw).where(Throw.id == throw.id).values(replays=Throw.replays + 1)
-    )
-    session.execute(
-        update(Participant).where(Participant.id == participant.id).values(last_activity_at=now)
-    )
-    _event(session, participant, "replayed", run=run, throw_id=throw.id, now=now)
+    conn.execute(_REPLAY_THROW, {"b_throw": cur.throw_id})
+    conn.execute(_TOUCH_PARTICIPANT, {"b_participant": cur.participant_id,
+                                      "last_activity_at": now})
+    conn.execute(_INSERT_EVENTS, [_event_row(cur.participant_id, "replayed", now, cur.run_id,
+                                             cur.throw_id)])
     session.commit()
     return _refetch(session, token)
 
@@ -618,10 +907,13 @@ def _finish_run(
     run.current_throw_id = None
     _event(session, participant, "run_finished", run=run, now=now, end_reason=reason,
            iterations=run.iterations)
-    nxt = Phase.break_ if run.condition_index + 1 < len(participant.condition_order) \
-        else Phase.questionnaire
+    nxt = _phase_after_run(run.condition_index, len(participant.condition_order))
     if not _set_phase(session, participant, Phase.rating.value, nxt.value, current_run=None):
         raise ProtocolError(409, "participant moved on concurrently")
+
+
+def _phase_after_run(condition_index: int, n_conditions: int) -> Phase:
+    return Phase.break_ if condition_index + 1 < n_conditions else Phase.questionnaire
 
 
 def rate(
@@ -635,111 +927,146 @@ def rate(
     """Rate the current throw: update the learner, make the next throw, store all at once.
 
     ``timings`` (if given) receives where the time went, in ms: ``db_read``, the engine's parts
-    (``learner``, ``rollout``, ``sim``, ``record``), ``files`` (writing the recording),
-    ``db_write`` (the write transaction with its commit) and ``state`` (reading the answer).
+    (``learner``, ``rollout``, ``sim``, ``record``), ``files`` (writing the recording, before
+    the write transaction), ``db_write`` (the write transaction with its commit) and ``state``
+    (making the answer).
+
+    One read (the participant, run and throw in one statement), the engine outside any
+    transaction, the recordings written, then one write transaction: the conditional UPDATE of
+    the throw first (the loser of a race stops there), the next throws, the run, the
+    participant and the events. The answer is made from what this request read and wrote: the
+    won UPDATE proves the throw was still the current one, and only rating it changes the
+    participant's runs or phase.
     """
     t0 = time.perf_counter()
     timings = timings if timings is not None else {}
-    participant = participant_by_token(session, token)
-    throw, run = _participant_throw(session, participant, throw_id)
-    params = load_config(session, participant.config_id)
-    allowed = [lab.value for lab in params.labels(run.condition)]
+    cur = _current(session, token, throw_id, rating=True)
+    params = _params(session, cur.config_id, cur.config_sha256)
+    allowed = [lab.value for lab in params.labels(cur.condition)]
     if body.label not in allowed:
         raise ProtocolError(
             422,
-            f"label '{body.label}' is not allowed in the {run.condition} condition; "
+            f"label '{body.label}' is not allowed in the {cur.condition} condition; "
             f"allowed labels: {', '.join(allowed)}",
         )
-    if throw.rated_at is not None:
-        return _repeat(session, token, throw, body.label)
-    _require_current(participant, run, throw)
-    if throw.shown_at is None:
+    if cur.rated_at is not None:
+        return _repeat(session, token, cur.throw_id, cur.label, body.label)
+    cur.require_current()
+    if cur.shown_at is None:
         raise ProtocolError(
-            409, f"throw {throw.id} has not been shown yet: report it shown when it has played"
+            409, f"throw {cur.throw_id} has not been shown yet: report it shown when it has played"
         )
-    reward = params.reward(run.condition, body.label)
-    iteration = throw.iteration
-    success = params.ends_run(run.condition, body.label)
-    last = iteration >= run.max_iterations
-    version = run.version
-    learner_state = run.learner_state
-    target = (run.target_x, run.target_y)
-    shown_at = throw.shown_at
-    theta = list(throw.theta)
+    earlier = _earlier_runs(session, cur)
     session.rollback()
+    reward = params.reward(cur.condition, body.label)
+    iteration = cur.iteration
+    success = params.ends_run(cur.condition, body.label)
+    last = iteration >= cur.max_iterations
+    assert cur.learner_state is not None
     timings["db_read"] = _ms(t0)
 
-    it = ctx.engine.step(params.config, target, learner_state, theta, reward,
-                         propose=not (success or last))
+    it = ctx.engine.step(params.config, (cur.target_x, cur.target_y), cur.learner_state,
+                         list(cur.theta), reward, propose=not (success or last))
     timings.update(it.timings)
 
-    t1 = time.perf_counter()
-    begin_write(session)
     written: list[Path] = []
     try:
+        rows = [] if success or last else _throw_rows(
+            ctx, cur.participant_id, cur.condition_index, it, iteration + 1, written, timings)
+        t1 = time.perf_counter()
+        begin_write(session)
+        conn = session.connection()
         now = utcnow()
-        won = session.execute(
-            update(Throw)
-            .where(Throw.id == throw.id, Throw.rated_at.is_(None))
-            .values(
-                rated_at=now,
-                label=body.label,
-                reward=reward,
-                response_time_ms=body.response_time_ms,
-                server_response_ms=(now - shown_at).total_seconds() * 1000.0,
-            )
-        ).rowcount == 1  # type: ignore[attr-defined]
+        won = conn.execute(
+            _RATE_THROW,
+            {
+                "b_throw": cur.throw_id,
+                "rated_at": now,
+                "label": body.label,
+                "reward": reward,
+                "response_time_ms": body.response_time_ms,
+                "server_response_ms": (now - cur.shown_at).total_seconds() * 1000.0,
+            },
+        ).rowcount == 1
         if not won:
             session.rollback()
-            fresh = session.get(Throw, throw.id, populate_existing=True)
-            assert fresh is not None
-            return _repeat(session, token, fresh, body.label)
-        bumped = session.execute(
-            update(Run)
-            .where(Run.id == run.id, Run.version == version)
-            .values(version=version + 1, iterations=iteration, learner_state=it.learner_state)
-        ).rowcount  # type: ignore[attr-defined]
-        if bumped != 1:  # pragma: no cover - the throw guard above already serialises
-            raise ProtocolError(409, "the run changed concurrently; fetch the state again")
-        session.refresh(run)
-        session.refresh(participant)
-        _event(session, participant, "rated", run=run, throw_id=throw.id, now=now,
-               label=body.label, reward=reward, iteration=iteration,
-               response_time_ms=body.response_time_ms)
-        session.execute(
-            update(Participant).where(Participant.id == participant.id)
-            .values(last_activity_at=now)
-        )
+            _cleanup(written)
+            label = session.scalar(_SELECT_LABEL, {"throw_id": cur.throw_id})
+            return _repeat(session, token, cur.throw_id, label, body.label)
+        pid, run_id = cur.participant_id, cur.run_id
+        events = [_event_row(pid, "rated", now, run_id, cur.throw_id, label=body.label,
+                             reward=reward, iteration=iteration,
+                             response_time_ms=body.response_time_ms)]
+        next_id: int | None = None
+        reason: str | None = None
         if success:
-            run.first_success_iteration = iteration
-            _finish_run(session, participant, run, "success", now)
+            reason = "success"
         elif last:
-            _finish_run(session, participant, run, "max_iterations", now)
+            reason = "max_iterations"
         else:
-            nxt = _add_throws(session, ctx, participant, run, it, iteration + 1, written, now,
-                              timings)
-            if nxt is None:
-                _finish_run(session, participant, run, "infeasible", now)
-            else:
-                run.current_throw_id = nxt.id
+            next_id = _insert_throws(conn, events, pid, run_id, it, rows, now)
+            if next_id is None:
+                reason = "infeasible"
+        run_values: dict[str, Any] = {
+            "b_run": run_id,
+            "b_version": cur.version,
+            "version": cur.version + 1,
+            "iterations": iteration,
+            "learner_state": it.learner_state,
+            "current_throw_id": next_id,
+        }
+        phase = Phase.rating
+        if reason is not None:
+            run_values.update(status="finished", end_reason=reason, finished_at=now)
+            if success:
+                run_values["first_success_iteration"] = iteration
+            events.append(_event_row(pid, "run_finished", now, run_id, end_reason=reason,
+                                     iterations=iteration))
+            phase = _phase_after_run(cur.condition_index, len(cur.condition_order))
+            events.append(_event_row(pid, "phase", now, previous=Phase.rating.value,
+                                     phase=phase.value))
+        if conn.execute(_UPDATE_RUN, run_values).rowcount != 1:  # pragma: no cover
+            # the throw guard above already serialises the ratings of a run
+            raise ProtocolError(409, "the run changed concurrently; fetch the state again")
+        if reason is None:
+            conn.execute(_TOUCH_PARTICIPANT, {"b_participant": pid, "last_activity_at": now})
+        elif conn.execute(
+            _MOVE_PARTICIPANT,
+            {"b_participant": pid, "b_phase": Phase.rating.value, "phase": phase.value,
+             "current_run": None, "last_activity_at": now},
+        ).rowcount != 1:  # pragma: no cover - as above
+            raise ProtocolError(409, "participant moved on concurrently")
+        conn.execute(_INSERT_EVENTS, events)
         session.commit()
     except BaseException:
         session.rollback()
         _cleanup(written)
         raise
-    timings["db_write"] = _ms(t1) - timings.get("files", 0.0)
+    timings["db_write"] = _ms(t1)
     t2 = time.perf_counter()
-    out = _refetch(session, token)
+    throw_out: ThrowOut | None = None
+    if next_id is not None:
+        shown_row = rows[-1]
+        throw_out = _throw_out(params, token, next_id, iteration + 1,
+                               (shown_row["landing_x"], shown_row["landing_y"]),
+                               (cur.target_x, cur.target_y), shown=False)
+    run = RunSummary(condition=cur.condition, iterations=iteration,
+                     status="finished" if reason is not None else cur.status,
+                     end_reason=reason if reason is not None else cur.end_reason)
+    out = _state_after(cur, token, params, earlier, run, phase, throw_out)
     timings["state"] = _ms(t2)
     return out
 
 
-def _repeat(session: Session, token: str, throw: Throw, label: str) -> ParticipantState:
-    if throw.label == label:
+def _repeat(
+    session: Session, token: str, throw_id: int, stored: str | None, label: str
+) -> ParticipantState:
+    """A rating of a throw that is already rated: the current state if it is the same label."""
+    if stored == label:
         return _refetch(session, token)
     session.rollback()
     raise ProtocolError(
-        409, f"throw {throw.id} was already rated '{throw.label}'; a throw is rated once"
+        409, f"throw {throw_id} was already rated '{stored}'; a throw is rated once"
     )
 
 
@@ -751,9 +1078,10 @@ __all__ = [
     "consent",
     "join",
     "participant_by_token",
+    "participant_state",
     "rate",
+    "recording_path",
     "replayed",
     "shown",
     "state",
-    "throw_for_recording",
 ]

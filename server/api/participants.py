@@ -53,7 +53,7 @@ def join_study(
 @router.get("/participants/{token}", response_model=ParticipantState, summary="Current state")
 def get_state(token: Token, session: SessionDep) -> ParticipantState:
     """Where the participant is: phase, condition, the current throw, the allowed labels."""
-    return protocol.state(session, protocol.participant_by_token(session, token))
+    return protocol.participant_state(session, token)
 
 
 @router.post("/participants/{token}/consent", response_model=ParticipantState)
@@ -118,9 +118,7 @@ def throw_recording(
     token: Token, throw_id: DbId, session: SessionDep, settings: SettingsDep
 ) -> FileResponse:
     """The throw's ``.viser`` scene recording (for the viser client's ``?playbackPath=``)."""
-    throw = protocol.throw_for_recording(session, token, throw_id)
-    assert throw.recording_path is not None
-    path = settings.recordings_dir / throw.recording_path
+    path = settings.recordings_dir / protocol.recording_path(session, token, throw_id)
     if not path.is_file():
         raise protocol.not_found(f"the recording of throw {throw_id} is missing")
     return FileResponse(

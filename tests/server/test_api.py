@@ -5,11 +5,25 @@ from __future__ import annotations
 from typing import Any
 
 import pytest
+import sqlalchemy
 from fastapi.testclient import TestClient
-from server_helpers import SIGNED, UNSIGNED, ending, join, non_ending, rate, rows, show, to_rating
+from server_helpers import (
+    SIGNED,
+    UNSIGNED,
+    ScriptedEngine,
+    ending,
+    join,
+    non_ending,
+    rate,
+    rows,
+    show,
+    to_rating,
+)
 from sqlalchemy import select, update
 
+from server.app import create_app
 from server.db import make_engine, make_sessionmaker
+from server.engine import Attempt, Iteration
 from server.models import Event, Participant, Run, Study, Throw
 from server.settings import Settings
 
@@ -306,3 +320,97 @@ def test_double_click_on_continue_never_skips_a_phase(client: TestClient) -> Non
     assert second.json() == first.json() and first.json()["condition_index"] == 1
     assert client.post(f"{base}/next", json={"from_phase": "questionnaire"}).status_code == 409
     assert client.post(f"{base}/next", json={"from_phase": "instructions"}).json() == first.json()
+
+
+def test_every_answer_is_the_state_stored(client: TestClient) -> None:
+    """The answers to shown and rating are made from what the request wrote, not read back: each
+    equals the state read afterwards, through both runs (rejected proposals included) and the
+    break, for first and repeated shown reports."""
+    token = join(client)
+    base = f"/api/participants/{token}"
+    state = to_rating(client, token)
+    assert client.get(base).json() == state
+    while state["phase"] in ("rating", "break"):
+        if state["phase"] == "break":
+            state = client.post(f"{base}/next", json={"from_phase": "break"}).json()
+            assert client.get(base).json() == state
+            continue
+        tid = state["throw"]["id"]
+        for _ in range(2):  # first report, then a repeat
+            shown = client.post(f"{base}/throws/{tid}/shown").json()
+            assert shown["throw"]["shown"] is True and client.get(base).json() == shown
+        label = non_ending(state) if state["iteration"] < 5 else ending(state)
+        r = client.post(f"{base}/throws/{tid}/rating", json={"label": label})
+        assert r.status_code == 200, r.text
+        state = r.json()
+        assert client.get(base).json() == state
+    assert state["phase"] == "questionnaire"
+    assert [(r["iterations"], r["end_reason"]) for r in state["runs"]] == [(5, "success")] * 2
+
+
+class NoFeasibleThrow(ScriptedEngine):
+    """Finds no feasible throw after ``after`` ratings of a run (0: not even the first)."""
+
+    def __init__(self, after: int) -> None:
+        super().__init__()
+        self.after = after
+
+    def _iteration(self, target: tuple[float, float], state: dict[str, Any]) -> Iteration:
+        it = super()._iteration(target, state)
+        if state["n"] < self.after:
+            return it
+        rejected = Attempt(kind="infeasible", theta=[9.0, 9.0], feasible=False,
+                           violation="joint S1 beyond limit")
+        return Iteration(learner_state=it.learner_state, attempts=[rejected, rejected])
+
+
+@pytest.mark.parametrize("after", [0, 1])
+def test_a_run_without_a_feasible_throw_ends(settings: Settings, after: int) -> None:
+    app = create_app(settings, engine_factory=lambda: NoFeasibleThrow(after))
+    with TestClient(app) as client:
+        token = join(client)
+        base = f"/api/participants/{token}"
+        state = to_rating(client, token) if after else None
+        if state is None:  # the first throw already: the run ends as it starts
+            assert client.post(f"{base}/consent").status_code == 200
+            state = client.post(f"{base}/next", json={"from_phase": "instructions"}).json()
+        else:
+            state = rate(client, token, state, non_ending(state))
+        assert state["phase"] == "break" and state["throw"] is None
+        assert state["runs"] == [{"condition": state["runs"][0]["condition"],
+                                  "iterations": after, "status": "finished",
+                                  "end_reason": "infeasible"}]
+        assert client.get(base).json() == state
+    engine = make_engine(settings.database_url)
+    with make_sessionmaker(engine)() as s:
+        run = s.scalars(select(Run)).one()
+        assert run.status == "finished" and run.current_throw_id is None
+        rejected = s.scalars(select(Throw).where(Throw.iteration == after + 1)).all()
+        assert [(t.kind, t.attempt, t.recording_path) for t in rejected] == [
+            ("infeasible", 0, None), ("infeasible", 1, None)]
+        kinds = [e.kind for e in s.scalars(select(Event).order_by(Event.id))]
+    engine.dispose()
+    assert kinds[-4:] == ["throw_rejected", "throw_rejected", "run_finished", "phase"]
+
+
+def test_a_rating_is_one_write_transaction_and_reads_nothing_after_it(
+    settings: Settings,
+) -> None:
+    app = create_app(settings, engine_factory=ScriptedEngine)
+    with TestClient(app) as client:
+        token = join(client)
+        state = to_rating(client, token)
+        for _ in range(2):  # rating the third throw makes a rejected proposal and the fourth
+            state = rate(client, token, state, non_ending(state))
+        statements: list[str] = []
+        commits: list[int] = []
+        db = app.state.db_engine
+        sqlalchemy.event.listen(db, "before_cursor_execute",
+                                lambda _c, _cur, sql, *_a: statements.append(sql))
+        sqlalchemy.event.listen(db, "commit", lambda _c: commits.append(len(statements)))
+        nxt = rate(client, token, state, non_ending(state))  # reports it shown, then rates
+    assert nxt["iteration"] == 4 and len(commits) == 2  # shown's and the rating's
+    assert commits[-1] == len(statements)  # each answer is made without reading it back
+    shown, rating = statements[:commits[0]], statements[commits[0]:]
+    for sqls in (shown, rating):  # one read (participant, run, throw), then the writes
+        assert sum(sql.lstrip().upper().startswith("SELECT") for sql in sqls) == 1
