@@ -125,6 +125,13 @@ class ServerProcess:
             if ready == 0:
                 time.sleep(0.1)
 
+    def problems(self, most: int = 5) -> list[str]:
+        """The server log's first error lines and worker restarts so far."""
+        self.log.flush()
+        text = (self.data_dir / "server.log").read_text(errors="replace")
+        marks = ("ERROR", "Traceback", "died", "not ready")
+        return [line for line in text.splitlines() if any(m in line for m in marks)][:most]
+
     def stop(self) -> None:
         """SIGTERM, then SIGKILL the group."""
         self.proc.terminate()
@@ -246,6 +253,8 @@ def run_step(server: ServerProcess, n: int, think: float, ramp: float, seconds: 
     step.window_s = w1 - w0
     for b in bots:
         step.errors += [f"bot {b.result.index}: {e}" for e in b.result.errors]
+    if step.errors:  # the server's side of it, before its log goes with the data directory
+        step.errors += [f"server log: {line}" for line in server.problems()]
         step.ratings_all += len(b.result.latencies_ms)
         timings = b.result.server_timings
         for k, (lat, at) in enumerate(zip(b.result.latencies_ms, b.acked_at, strict=True)):

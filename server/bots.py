@@ -184,24 +184,23 @@ class Bot:
         token = joined["token"]
         self.result.token = token
         base = f"/api/participants/{token}"
-        state = await self._call("GET", base)
+        state: dict[str, Any] | None = None  # None: (re-)read it first
         while len(self.result.errors) < self.max_errors:
-            # Checked before every step: a resumed participant can already be done (its last
-            # request was committed by a server that died before answering).
-            if state["phase"] == "done":
-                self.result.completed = bool(state.get("completion_code"))
-                self.result.completion_code = state.get("completion_code")
-                self.result.runs = state.get("runs", [])
-                break
             try:
+                if state is None:
+                    state = await self._call("GET", base)
+                # Checked before every step: a resumed participant can already be done (its
+                # last request was committed by a server that died before answering).
+                if state["phase"] == "done":
+                    self.result.completed = bool(state.get("completion_code"))
+                    self.result.completion_code = state.get("completion_code")
+                    self.result.runs = state.get("runs", [])
+                    break
                 state = await self._step(base, state)
             except (BotError, httpx.HTTPError) as exc:
                 self.result.errors.append(f"{type(exc).__name__}: {exc}")
                 await asyncio.sleep(0.2)
-                try:
-                    state = await self._call("GET", base)
-                except (BotError, httpx.HTTPError) as exc2:
-                    self.result.errors.append(f"{type(exc2).__name__}: {exc2}")
+                state = None
                 continue
             if (self.deadline is not None and time.perf_counter() > self.deadline
                     and state["phase"] != "done"):

@@ -11,7 +11,7 @@ import pytest
 from sqlalchemy import func, select
 
 from server.bench import live_server
-from server.bots import run_bots, throw_errors
+from server.bots import Bot, BotResult, run_bots, throw_errors
 from server.db import make_engine, make_sessionmaker
 from server.models import Event, Participant, Run, Throw
 from server.studyconfig import rater_factory
@@ -60,3 +60,28 @@ def test_bots_complete_the_protocol_against_a_live_server(data_dir: Path) -> Non
             state = json.loads(r.learner_state)
             assert state["n_rollouts"] == r.iterations
     engine.dispose()
+
+
+def test_a_bot_that_loses_its_connection_reads_its_state_again_and_goes_on() -> None:
+    """A connection cut on any request (here the first state read after joining) is an error
+    the bot records, not one that ends the whole run of bots; it re-reads its state."""
+    calls: list[str] = []
+
+    def server(request: httpx.Request) -> httpx.Response:
+        calls.append(f"{request.method} {request.url.path}")
+        if request.method == "POST":
+            return httpx.Response(200, json={"token": "t" * 43})
+        if calls.count("GET /api/participants/" + "t" * 43) == 1:
+            raise httpx.ReadError("connection reset", request=request)
+        return httpx.Response(200, json={"phase": "done", "completion_code": "CODE-1"})
+
+    async def go() -> BotResult:
+        async with httpx.AsyncClient(transport=httpx.MockTransport(server),
+                                     base_url="http://test") as client:
+            return await Bot(client, "demo", 0, 0.0, rater_factory(None), 1).run()
+
+    result = asyncio.run(go())
+    assert result.completed and result.completion_code == "CODE-1"
+    assert len(result.errors) == 1 and "ReadError" in result.errors[0]
+    read = "GET /api/participants/" + "t" * 43
+    assert calls == ["POST /api/studies/demo/participants", read, read]
