@@ -1,7 +1,7 @@
 """The learning engine: one PoWER iteration of a run, through the PyBullet scene.
 
 The server keeps no learner state in memory between requests. For every rating,
-:mod:`server.protocol` loads the run's learner state (``PoWER.to_json()``) from the database and
+:mod:`server.throws` loads the run's learner state (``PoWER.to_json()``) from the database and
 hands it to :meth:`LearningEngine.step`, which updates PoWER with the rated throw, proposes the
 next θ, rolls the DMP out, simulates the throw in the scene (dynamic mode) and records it for the
 3D view (:class:`server.recording.ThrowRecorder`). The result goes back to the database in one
@@ -80,7 +80,7 @@ class Iteration:
 
 
 class Engine(Protocol):
-    """What :mod:`server.protocol` needs from a learning engine."""
+    """What :mod:`server.protocol` and :mod:`server.throws` need from a learning engine."""
 
     def start(self, config: Any, target: tuple[float, float], seed: int) -> Iteration:
         """A fresh learner for a run, and its first throw."""

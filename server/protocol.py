@@ -1,9 +1,15 @@
-"""The participant protocol on top of the database: joining, phases, throws, ratings.
+"""The participant protocol on top of the database: joining, the phases, the state.
 
 consent → instructions → rating (condition 1) → break → rating (condition 2) → questionnaire →
 done. Every function here takes a :class:`~sqlalchemy.orm.Session` whose transaction it ends
 (commit or rollback) and returns the participant's :class:`~server.schemas.ParticipantState` or
 raises :class:`ProtocolError` (turned into a JSON error with its status by the API).
+
+The requests about one throw (shown, replayed, rated, its recording fetched) are in
+:mod:`server.throws`, written with SQLAlchemy Core; this module has the phases (join, consent,
+``next``, the questionnaire, a run's start), the participant's state, and what both share: the
+errors, :class:`Context`, the configuration, the state's composition, the throws' rows and
+events.
 
 Design decisions (also in the README's "Participant protocol" section):
 
@@ -21,21 +27,11 @@ Design decisions (also in the README's "Participant protocol" section):
 - **Seeds.** Each run gets its own PoWER seed, stored with the run: with a base seed in the
   configuration (``[power] seed``) run number ``participant seq × conditions + condition index``
   gets ``config.power.seed_for_run(n)`` (the whole study replays); without one, fresh entropy.
-- **Ratings.** A rating is accepted only for the current throw of the current run, after the
-  client reported it shown. It is written with ``UPDATE throws ... WHERE id = :id AND rated_at IS
-  NULL``: of two clients rating one throw at once (threads, workers or hosts) exactly one
-  updates; the other sees 0 rows and answers like a repeat (same label: the current state;
-  another label: 409). The rating, the learner state, the next throw and the events are committed
-  in one transaction before the answer.
 - The learner is computed *outside* the write transaction (no lock held during simulation), and
   the new recordings are written before it too (an SQLite writer holds the write lock only for
-  the statements); the write is guarded by the conditional UPDATE, so a lost race only wastes
+  the statements); the write is guarded by a conditional UPDATE, so a lost race only wastes
   the computation (and its files are deleted).
-- **The hot path** (a throw shown, rated, its recording fetched: every few seconds per person or
-  bot) reads the participant, the run and the throw in one Core statement and writes with Core
-  statements; the answer is made from what the request read and wrote, not read back: a won
-  conditional UPDATE proves the throw was still the current one, and only rating it changes a
-  participant's runs or phase. (A repeat, or a lost race, answers with a fresh read.)
+- **Ratings** and **the hot path**: see :mod:`server.throws`.
 """
 
 from __future__ import annotations
@@ -52,7 +48,7 @@ from itertools import permutations
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import Connection, bindparam, func, insert, select, update
+from sqlalchemy import Connection, func, insert, select, update
 from sqlalchemy.orm import Session
 
 from server.db import begin_read, begin_write
@@ -73,7 +69,6 @@ from server.schemas import (
     ParticipantState,
     Phase,
     QuestionOut,
-    RatingRequest,
     RunSummary,
     StudyOut,
     ThrowOut,
@@ -82,16 +77,10 @@ from server.studyconfig import StudyParams, study_params
 
 log = logging.getLogger(__name__)
 
-# The tables, for the Core statements of the throw requests (the hot path: a bot or a person
-# reports a throw shown and rates it every few seconds; the ORM's unit of work costs more there
-# than the statements themselves).
-_P = Base.metadata.tables["participants"]
-_R = Base.metadata.tables["runs"]
+# Core inserts of the throws and events a run's start and a rating make (the ones of
+# :mod:`server.throws`' statements are there).
 _T = Base.metadata.tables["throws"]
-_E = Base.metadata.tables["events"]
-_S = Base.metadata.tables["studies"]
-_C = Base.metadata.tables["study_configs"]
-_INSERT_EVENTS = insert(_E)
+INSERT_EVENTS = insert(Base.metadata.tables["events"])
 # One statement for all of an iteration's attempts on PostgreSQL (SQLite: one per row); the ids
 # come back in the order of the rows.
 _INSERT_THROWS = insert(_T).returning(_T.c.id, sort_by_parameter_order=True)
@@ -144,7 +133,7 @@ def _event(
     )
 
 
-def _event_row(
+def event_row(
     participant_id: int,
     kind: str,
     now: dt.datetime,
@@ -199,7 +188,7 @@ def recording_url(token: str, throw_id: int) -> str:
     return f"/api/participants/{token}/throws/{throw_id}/recording"
 
 
-def _throw_out(
+def compose_throw(
     params: StudyParams,
     token: str,
     throw_id: int,
@@ -220,7 +209,7 @@ def _throw_out(
     )
 
 
-def _compose_state(
+def compose_state(
     params: StudyParams,
     phase: Phase,
     study: StudyOut,
@@ -265,10 +254,10 @@ def build_state(session: Session, participant: Participant) -> ParticipantState:
         run = next((r for r in runs if r.condition_index == participant.current_run), None)
         throw = session.get(Throw, run.current_throw_id) if run and run.current_throw_id else None
         if run is not None and throw is not None:
-            throw_out = _throw_out(params, participant.token, throw.id, throw.iteration,
-                                   (throw.landing_x, throw.landing_y),
-                                   (run.target_x, run.target_y), throw.shown_at is not None)
-    return _compose_state(
+            throw_out = compose_throw(params, participant.token, throw.id, throw.iteration,
+                                      (throw.landing_x, throw.landing_y),
+                                      (run.target_x, run.target_y), throw.shown_at is not None)
+    return compose_state(
         params,
         phase,
         StudyOut(slug=study.slug, title=study.title),
@@ -299,7 +288,7 @@ def participant_state(session: Session, token: str) -> ParticipantState:
     return state(session, participant_by_token(session, token))
 
 
-def _refetch(session: Session, token: str) -> ParticipantState:
+def refetch(session: Session, token: str) -> ParticipantState:
     session.rollback()
     return participant_state(session, token)
 
@@ -322,7 +311,7 @@ def _write_recording(ctx: Context, participant_id: int, run_index: int, a: Attem
     return rel.as_posix(), len(a.recording)
 
 
-def _throw_rows(
+def throw_rows(
     ctx: Context,
     participant_id: int,
     run_index: int,
@@ -342,7 +331,7 @@ def _throw_rows(
             rel, size = _write_recording(ctx, participant_id, run_index, a, iteration)
             written.append(ctx.recordings_dir / rel)
             if timings is not None:
-                timings["files"] = timings.get("files", 0.0) + _ms(tw)
+                timings["files"] = timings.get("files", 0.0) + elapsed_ms(tw)
         landing = a.landing
         rows.append({
             "iteration": iteration,
@@ -364,7 +353,7 @@ def _throw_rows(
     return rows
 
 
-def _insert_throws(
+def insert_throws(
     conn: Connection,
     events: list[dict[str, Any]],
     participant_id: int,
@@ -373,7 +362,7 @@ def _insert_throws(
     rows: list[dict[str, Any]],
     now: dt.datetime,
 ) -> int | None:
-    """Insert an iteration's attempts (``rows`` from :func:`_throw_rows`: infeasible ones, then
+    """Insert an iteration's attempts (``rows`` from :func:`throw_rows`: infeasible ones, then
     the shown one) in one call and queue their events; returns the shown throw's id."""
     if not rows:
         return None
@@ -386,20 +375,20 @@ def _insert_throws(
     for a, row, throw_id in zip(it.attempts, rows, ids, strict=True):
         if a is shown:
             shown_id = throw_id
-            events.append(_event_row(participant_id, "throw_created", now, run_id, throw_id,
-                                     iteration=row["iteration"], throw_kind=a.kind))
+            events.append(event_row(participant_id, "throw_created", now, run_id, throw_id,
+                                    iteration=row["iteration"], throw_kind=a.kind))
         else:
-            events.append(_event_row(participant_id, "throw_rejected", now, run_id, throw_id,
-                                     iteration=row["iteration"], throw_kind=a.kind,
-                                     violation=a.violation))
+            events.append(event_row(participant_id, "throw_rejected", now, run_id, throw_id,
+                                    iteration=row["iteration"], throw_kind=a.kind,
+                                    violation=a.violation))
     return shown_id
 
 
-def _ms(t0: float) -> float:
+def elapsed_ms(t0: float) -> float:
     return (time.perf_counter() - t0) * 1000.0
 
 
-def _cleanup(paths: list[Path]) -> None:
+def cleanup(paths: list[Path]) -> None:
     for p in paths:
         with contextlib.suppress(FileNotFoundError):
             p.unlink()
@@ -511,7 +500,7 @@ def consent(session: Session, token: str) -> ParticipantState:
                   consent_at=now):
         _event(session, participant, "consent", now=now)
     session.commit()
-    return _refetch(session, token)
+    return refetch(session, token)
 
 
 def _start_run(
@@ -527,11 +516,11 @@ def _start_run(
     it = ctx.engine.start(params.config, target, seed)
     written: list[Path] = []
     try:
-        rows = _throw_rows(ctx, participant_id, index, it, 1, written)
+        rows = throw_rows(ctx, participant_id, index, it, 1, written)
         begin_write(session)
         if not _set_phase(session, participant, expect, Phase.rating.value, current_run=index):
             session.rollback()
-            _cleanup(written)
+            cleanup(written)
             return
         now = utcnow()
         run = Run(
@@ -552,10 +541,10 @@ def _start_run(
                target=list(target), seed=seed)
         session.flush()  # the events so far first, in order
         events: list[dict[str, Any]] = []
-        shown_id = _insert_throws(session.connection(), events, participant_id, run.id, it, rows,
-                                  now)
+        shown_id = insert_throws(session.connection(), events, participant_id, run.id, it, rows,
+                                 now)
         if events:
-            session.connection().execute(_INSERT_EVENTS, events)
+            session.connection().execute(INSERT_EVENTS, events)
         if shown_id is None:
             _finish_run(session, participant, run, "infeasible", now)
         else:
@@ -563,7 +552,7 @@ def _start_run(
         session.commit()
     except BaseException:
         session.rollback()
-        _cleanup(written)
+        cleanup(written)
         raise
 
 
@@ -601,7 +590,7 @@ def advance(session: Session, ctx: Context, token: str, body: NextRequest) -> Pa
     else:
         session.rollback()
         raise ProtocolError(409, "the session is complete")
-    return _refetch(session, token)
+    return refetch(session, token)
 
 
 def _position(participant: Participant, phase: str | None = None) -> int:
@@ -645,259 +634,6 @@ def _check_answers(params: StudyParams, answers: dict[str, Any]) -> dict[str, An
     return clean
 
 
-# ---------------------------------------------------------------------------------- throws
-
-
-@dataclass(frozen=True, slots=True)
-class _Current:
-    """What a request about one throw reads in one statement: the participant, the throw's run
-    and the throw (``learner_state`` only for a rating)."""
-
-    participant_id: int
-    phase: str
-    current_run: int | None
-    condition_order: list[str]
-    config_id: int
-    config_sha256: str
-    study_slug: str
-    study_title: str
-    run_id: int
-    condition_index: int
-    condition: str
-    target_x: float
-    target_y: float
-    max_iterations: int
-    version: int
-    iterations: int
-    status: str
-    end_reason: str | None
-    current_throw_id: int | None
-    throw_id: int
-    iteration: int
-    theta: list[float]
-    landing_x: float | None
-    landing_y: float | None
-    shown_at: dt.datetime | None
-    rated_at: dt.datetime | None
-    label: str | None
-    learner_state: str | None = None
-
-    def require_current(self) -> None:
-        """409 unless this is the throw waiting for the participant's rating."""
-        if (
-            self.phase != Phase.rating.value
-            or self.current_run != self.condition_index
-            or self.current_throw_id != self.throw_id
-        ):
-            raise ProtocolError(409, f"throw {self.throw_id} is not the current throw")
-
-
-_CURRENT_COLUMNS = (
-    _P.c.id.label("participant_id"),
-    _P.c.phase,
-    _P.c.current_run,
-    _P.c.condition_order,
-    _P.c.config_id,
-    _C.c.sha256.label("config_sha256"),
-    _S.c.slug.label("study_slug"),
-    _S.c.title.label("study_title"),
-    _R.c.id.label("run_id"),
-    _R.c.condition_index,
-    _R.c.condition,
-    _R.c.target_x,
-    _R.c.target_y,
-    _R.c.max_iterations,
-    _R.c.version,
-    _R.c.iterations,
-    _R.c.status,
-    _R.c.end_reason,
-    _R.c.current_throw_id,
-    _T.c.id.label("throw_id"),
-    _T.c.iteration,
-    _T.c.theta,
-    _T.c.landing_x,
-    _T.c.landing_y,
-    _T.c.shown_at,
-    _T.c.rated_at,
-    _T.c.label,
-)
-_CURRENT_FROM = (
-    _T.join(_R, _T.c.run_id == _R.c.id)
-    .join(_P, _R.c.participant_id == _P.c.id)
-    .join(_S, _S.c.id == _P.c.study_id)
-    .join(_C, _C.c.id == _P.c.config_id)
-)
-_CURRENT_WHERE = (_T.c.id == bindparam("throw_id"), _P.c.token == bindparam("token"))
-_SELECT_CURRENT = select(*_CURRENT_COLUMNS).select_from(_CURRENT_FROM).where(*_CURRENT_WHERE)
-_SELECT_CURRENT_FOR_RATING = (
-    select(*_CURRENT_COLUMNS, _R.c.learner_state).select_from(_CURRENT_FROM).where(*_CURRENT_WHERE)
-)
-_SELECT_EARLIER_RUNS = (
-    select(_R.c.condition, _R.c.iterations, _R.c.status, _R.c.end_reason)
-    .where(_R.c.participant_id == bindparam("participant_id"),
-           _R.c.condition_index < bindparam("condition_index"))
-    .order_by(_R.c.condition_index)
-)
-_SELECT_RECORDING = (
-    select(_T.c.recording_path)
-    .select_from(_T.join(_R, _T.c.run_id == _R.c.id).join(_P, _R.c.participant_id == _P.c.id))
-    .where(*_CURRENT_WHERE)
-)
-_SELECT_LABEL = select(_T.c.label).where(_T.c.id == bindparam("throw_id"))
-# The SET clauses come from the parameters' names; the WHERE parameters are named b_*.
-_SHOW_THROW = update(_T).where(_T.c.id == bindparam("b_throw"), _T.c.shown_at.is_(None))
-_RATE_THROW = update(_T).where(_T.c.id == bindparam("b_throw"), _T.c.rated_at.is_(None))
-_REPLAY_THROW = (
-    update(_T).where(_T.c.id == bindparam("b_throw")).values(replays=_T.c.replays + 1)
-)
-_UPDATE_RUN = update(_R).where(_R.c.id == bindparam("b_run"),
-                               _R.c.version == bindparam("b_version"))
-_TOUCH_PARTICIPANT = update(_P).where(_P.c.id == bindparam("b_participant"))
-_MOVE_PARTICIPANT = _TOUCH_PARTICIPANT.where(_P.c.phase == bindparam("b_phase"))
-
-
-def _params(session: Session, config_id: int, sha256: str) -> StudyParams:
-    """The parsed configuration version ``config_id`` whose text has hash ``sha256``, without
-    reading the text again once parsed (the hash is in the key: a database that reuses the id
-    for another text, e.g. a test's fresh one, gets its own entry)."""
-    key = (config_id, sha256)
-    params = _PARAMS.get(key)
-    if params is None:
-        params = load_config(session, config_id)
-        if len(_PARAMS) >= 256:
-            _PARAMS.clear()
-        _PARAMS[key] = params
-    return params
-
-
-_PARAMS: dict[tuple[int, str], StudyParams] = {}
-
-
-def _current(session: Session, token: str, throw_id: int, *, rating: bool = False) -> _Current:
-    """The participant holding ``token`` with their throw ``throw_id`` and its run; 404
-    otherwise. Starts the session's transaction (a read: :func:`~server.db.begin_read`)."""
-    if has_control_chars(token):  # never a token; PostgreSQL refuses a NUL in a query
-        raise not_found("unknown participant token")
-    begin_read(session)
-    row = session.execute(
-        _SELECT_CURRENT_FOR_RATING if rating else _SELECT_CURRENT,
-        {"token": token, "throw_id": throw_id},
-    ).first()
-    if row is None:
-        participant_by_token(session, token)  # 404 for an unknown token
-        raise not_found(f"no throw {throw_id} for this participant")
-    return _Current(**row._mapping)
-
-
-def _earlier_runs(session: Session, cur: _Current) -> list[RunSummary]:
-    """The runs before ``cur``'s (read while it is current). While run k is being rated, runs
-    0..k-1 exist and are finished and no later one exists: a run is made only when the
-    participant enters it from the phase before, and rating run k is what ends it."""
-    if cur.condition_index == 0:
-        return []
-    rows = session.execute(
-        _SELECT_EARLIER_RUNS,
-        {"participant_id": cur.participant_id, "condition_index": cur.condition_index},
-    )
-    return [
-        RunSummary(condition=r.condition, iterations=r.iterations, status=r.status,
-                   end_reason=r.end_reason)
-        for r in rows
-    ]
-
-
-def _state_after(
-    cur: _Current,
-    token: str,
-    params: StudyParams,
-    earlier: list[RunSummary],
-    run: RunSummary,
-    phase: Phase,
-    throw: ThrowOut | None,
-) -> ParticipantState:
-    """The state after a write to ``cur``'s run, from what the request knows (no re-read)."""
-    return _compose_state(
-        params,
-        phase,
-        StudyOut(slug=cur.study_slug, title=cur.study_title),
-        cur.condition_order,
-        cur.condition_index if phase is Phase.rating else None,
-        [*earlier, run],
-        throw,
-        None,
-    )
-
-
-def recording_path(session: Session, token: str, throw_id: int) -> str:
-    """Where (relative to recordings/) a throw of the participant's is recorded (any of their
-    throws, for replay); 404 if it is not theirs or has no recording. The read transaction
-    ends here, so no database connection is held while the file is sent (that exhausted the
-    pool under load)."""
-    if has_control_chars(token):
-        raise not_found("unknown participant token")
-    try:
-        begin_read(session)
-        row = session.execute(_SELECT_RECORDING, {"token": token, "throw_id": throw_id}).first()
-        if row is None:
-            participant_by_token(session, token)  # 404 for an unknown token
-            raise not_found(f"no throw {throw_id} for this participant")
-    finally:
-        session.rollback()
-    if row.recording_path is None:
-        raise not_found(f"throw {throw_id} has no recording")
-    path: str = row.recording_path
-    return path
-
-
-def shown(session: Session, token: str, throw_id: int) -> ParticipantState:
-    """The client played the throw to the end: rating is enabled (logged every time)."""
-    cur = _current(session, token, throw_id)
-    cur.require_current()
-    params = _params(session, cur.config_id, cur.config_sha256)
-    earlier = _earlier_runs(session, cur)
-    session.rollback()
-    begin_write(session)
-    conn = session.connection()
-    now = utcnow()
-    first = conn.execute(
-        _SHOW_THROW, {"b_throw": cur.throw_id, "shown_at": now}
-    ).rowcount == 1
-    conn.execute(_TOUCH_PARTICIPANT, {"b_participant": cur.participant_id,
-                                      "last_activity_at": now})
-    conn.execute(_INSERT_EVENTS, [_event_row(cur.participant_id, "shown", now, cur.run_id,
-                                             cur.throw_id, first=first)])
-    session.commit()
-    if not first:  # shown before: it may have been rated since, so read what is current now
-        return _refetch(session, token)
-    # It was not shown until now, so not rated either: it is still the current throw and
-    # nothing else of the participant has changed (only rating it moves them on).
-    return _state_after(
-        cur, token, params, earlier,
-        RunSummary(condition=cur.condition, iterations=cur.iterations, status=cur.status,
-                   end_reason=cur.end_reason),
-        Phase.rating,
-        _throw_out(params, token, cur.throw_id, cur.iteration, (cur.landing_x, cur.landing_y),
-                   (cur.target_x, cur.target_y), shown=True),
-    )
-
-
-def replayed(session: Session, token: str, throw_id: int) -> ParticipantState:
-    """The participant replayed the throw (logged)."""
-    cur = _current(session, token, throw_id)
-    cur.require_current()
-    session.rollback()
-    begin_write(session)
-    conn = session.connection()
-    now = utcnow()
-    conn.execute(_REPLAY_THROW, {"b_throw": cur.throw_id})
-    conn.execute(_TOUCH_PARTICIPANT, {"b_participant": cur.participant_id,
-                                      "last_activity_at": now})
-    conn.execute(_INSERT_EVENTS, [_event_row(cur.participant_id, "replayed", now, cur.run_id,
-                                             cur.throw_id)])
-    session.commit()
-    return _refetch(session, token)
-
-
 def _finish_run(
     session: Session, participant: Participant, run: Run, reason: str, now: dt.datetime
 ) -> None:
@@ -907,181 +643,39 @@ def _finish_run(
     run.current_throw_id = None
     _event(session, participant, "run_finished", run=run, now=now, end_reason=reason,
            iterations=run.iterations)
-    nxt = _phase_after_run(run.condition_index, len(participant.condition_order))
+    nxt = phase_after_run(run.condition_index, len(participant.condition_order))
     if not _set_phase(session, participant, Phase.rating.value, nxt.value, current_run=None):
         raise ProtocolError(409, "participant moved on concurrently")
 
 
-def _phase_after_run(condition_index: int, n_conditions: int) -> Phase:
+def phase_after_run(condition_index: int, n_conditions: int) -> Phase:
+    """The phase after run ``condition_index`` of ``n_conditions`` ends: the break, or the
+    questionnaire after the last."""
     return Phase.break_ if condition_index + 1 < n_conditions else Phase.questionnaire
 
 
-def rate(
-    session: Session,
-    ctx: Context,
-    token: str,
-    throw_id: int,
-    body: RatingRequest,
-    timings: dict[str, float] | None = None,
-) -> ParticipantState:
-    """Rate the current throw: update the learner, make the next throw, store all at once.
-
-    ``timings`` (if given) receives where the time went, in ms: ``db_read``, the engine's parts
-    (``learner``, ``rollout``, ``sim``, ``record``), ``files`` (writing the recording, before
-    the write transaction), ``db_write`` (the write transaction with its commit) and ``state``
-    (making the answer).
-
-    One read (the participant, run and throw in one statement), the engine outside any
-    transaction, the recordings written, then one write transaction: the conditional UPDATE of
-    the throw first (the loser of a race stops there), the next throws, the run, the
-    participant and the events. The answer is made from what this request read and wrote: the
-    won UPDATE proves the throw was still the current one, and only rating it changes the
-    participant's runs or phase.
-    """
-    t0 = time.perf_counter()
-    timings = timings if timings is not None else {}
-    cur = _current(session, token, throw_id, rating=True)
-    params = _params(session, cur.config_id, cur.config_sha256)
-    allowed = [lab.value for lab in params.labels(cur.condition)]
-    if body.label not in allowed:
-        raise ProtocolError(
-            422,
-            f"label '{body.label}' is not allowed in the {cur.condition} condition; "
-            f"allowed labels: {', '.join(allowed)}",
-        )
-    if cur.rated_at is not None:
-        return _repeat(session, token, cur.throw_id, cur.label, body.label)
-    cur.require_current()
-    if cur.shown_at is None:
-        raise ProtocolError(
-            409, f"throw {cur.throw_id} has not been shown yet: report it shown when it has played"
-        )
-    earlier = _earlier_runs(session, cur)
-    session.rollback()
-    reward = params.reward(cur.condition, body.label)
-    iteration = cur.iteration
-    success = params.ends_run(cur.condition, body.label)
-    last = iteration >= cur.max_iterations
-    assert cur.learner_state is not None
-    timings["db_read"] = _ms(t0)
-
-    it = ctx.engine.step(params.config, (cur.target_x, cur.target_y), cur.learner_state,
-                         list(cur.theta), reward, propose=not (success or last))
-    timings.update(it.timings)
-
-    written: list[Path] = []
-    try:
-        rows = [] if success or last else _throw_rows(
-            ctx, cur.participant_id, cur.condition_index, it, iteration + 1, written, timings)
-        t1 = time.perf_counter()
-        begin_write(session)
-        conn = session.connection()
-        now = utcnow()
-        won = conn.execute(
-            _RATE_THROW,
-            {
-                "b_throw": cur.throw_id,
-                "rated_at": now,
-                "label": body.label,
-                "reward": reward,
-                "response_time_ms": body.response_time_ms,
-                "server_response_ms": (now - cur.shown_at).total_seconds() * 1000.0,
-            },
-        ).rowcount == 1
-        if not won:
-            session.rollback()
-            _cleanup(written)
-            label = session.scalar(_SELECT_LABEL, {"throw_id": cur.throw_id})
-            return _repeat(session, token, cur.throw_id, label, body.label)
-        pid, run_id = cur.participant_id, cur.run_id
-        events = [_event_row(pid, "rated", now, run_id, cur.throw_id, label=body.label,
-                             reward=reward, iteration=iteration,
-                             response_time_ms=body.response_time_ms)]
-        next_id: int | None = None
-        reason: str | None = None
-        if success:
-            reason = "success"
-        elif last:
-            reason = "max_iterations"
-        else:
-            next_id = _insert_throws(conn, events, pid, run_id, it, rows, now)
-            if next_id is None:
-                reason = "infeasible"
-        run_values: dict[str, Any] = {
-            "b_run": run_id,
-            "b_version": cur.version,
-            "version": cur.version + 1,
-            "iterations": iteration,
-            "learner_state": it.learner_state,
-            "current_throw_id": next_id,
-        }
-        phase = Phase.rating
-        if reason is not None:
-            run_values.update(status="finished", end_reason=reason, finished_at=now)
-            if success:
-                run_values["first_success_iteration"] = iteration
-            events.append(_event_row(pid, "run_finished", now, run_id, end_reason=reason,
-                                     iterations=iteration))
-            phase = _phase_after_run(cur.condition_index, len(cur.condition_order))
-            events.append(_event_row(pid, "phase", now, previous=Phase.rating.value,
-                                     phase=phase.value))
-        if conn.execute(_UPDATE_RUN, run_values).rowcount != 1:  # pragma: no cover
-            # the throw guard above already serialises the ratings of a run
-            raise ProtocolError(409, "the run changed concurrently; fetch the state again")
-        if reason is None:
-            conn.execute(_TOUCH_PARTICIPANT, {"b_participant": pid, "last_activity_at": now})
-        elif conn.execute(
-            _MOVE_PARTICIPANT,
-            {"b_participant": pid, "b_phase": Phase.rating.value, "phase": phase.value,
-             "current_run": None, "last_activity_at": now},
-        ).rowcount != 1:  # pragma: no cover - as above
-            raise ProtocolError(409, "participant moved on concurrently")
-        conn.execute(_INSERT_EVENTS, events)
-        session.commit()
-    except BaseException:
-        session.rollback()
-        _cleanup(written)
-        raise
-    timings["db_write"] = _ms(t1)
-    t2 = time.perf_counter()
-    throw_out: ThrowOut | None = None
-    if next_id is not None:
-        shown_row = rows[-1]
-        throw_out = _throw_out(params, token, next_id, iteration + 1,
-                               (shown_row["landing_x"], shown_row["landing_y"]),
-                               (cur.target_x, cur.target_y), shown=False)
-    run = RunSummary(condition=cur.condition, iterations=iteration,
-                     status="finished" if reason is not None else cur.status,
-                     end_reason=reason if reason is not None else cur.end_reason)
-    out = _state_after(cur, token, params, earlier, run, phase, throw_out)
-    timings["state"] = _ms(t2)
-    return out
-
-
-def _repeat(
-    session: Session, token: str, throw_id: int, stored: str | None, label: str
-) -> ParticipantState:
-    """A rating of a throw that is already rated: the current state if it is the same label."""
-    if stored == label:
-        return _refetch(session, token)
-    session.rollback()
-    raise ProtocolError(
-        409, f"throw {throw_id} was already rated '{stored}'; a throw is rated once"
-    )
-
-
 __all__ = [
+    "INSERT_EVENTS",
     "Context",
     "ProtocolError",
     "advance",
     "build_state",
+    "cleanup",
+    "compose_state",
+    "compose_throw",
     "consent",
+    "elapsed_ms",
+    "event_row",
+    "has_control_chars",
+    "insert_throws",
     "join",
+    "load_config",
+    "not_found",
     "participant_by_token",
     "participant_state",
-    "rate",
-    "recording_path",
-    "replayed",
-    "shown",
+    "phase_after_run",
+    "recording_url",
+    "refetch",
     "state",
+    "throw_rows",
 ]

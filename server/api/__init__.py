@@ -1,1 +1,1 @@
-"""HTTP routes: thin wrappers over :mod:`server.protocol`."""
+"""HTTP routes: thin wrappers over :mod:`server.protocol` and :mod:`server.throws`."""

@@ -8,7 +8,7 @@ from typing import Annotated
 from fastapi import APIRouter, Body, Request, Response, status
 from fastapi.responses import FileResponse
 
-from server import protocol
+from server import protocol, throws
 from server.deps import ContextDep, DbId, SessionDep, SettingsDep, Token
 from server.schemas import (
     ErrorOut,
@@ -76,13 +76,13 @@ def next_phase(
 @router.post("/participants/{token}/throws/{throw_id}/shown", response_model=ParticipantState)
 def throw_shown(token: Token, throw_id: DbId, session: SessionDep) -> ParticipantState:
     """The client played the throw to its end; rating it is now possible."""
-    return protocol.shown(session, token, throw_id)
+    return throws.shown(session, token, throw_id)
 
 
 @router.post("/participants/{token}/throws/{throw_id}/replayed", response_model=ParticipantState)
 def throw_replayed(token: Token, throw_id: DbId, session: SessionDep) -> ParticipantState:
     """The participant replayed the throw (logged)."""
-    return protocol.replayed(session, token, throw_id)
+    return throws.replayed(session, token, throw_id)
 
 
 @router.post("/participants/{token}/throws/{throw_id}/rating", response_model=ParticipantState)
@@ -101,7 +101,7 @@ def rate_throw(
     """
     t0 = time.perf_counter()
     timings: dict[str, float] = {}
-    out = protocol.rate(session, ctx, token, throw_id, body, timings)
+    out = throws.rate(session, ctx, token, throw_id, body, timings)
     timings["total"] = (time.perf_counter() - t0) * 1000.0
     response.headers["Server-Timing"] = ", ".join(
         f"{name};dur={value:.2f}" for name, value in timings.items()
@@ -118,7 +118,7 @@ def throw_recording(
     token: Token, throw_id: DbId, session: SessionDep, settings: SettingsDep
 ) -> FileResponse:
     """The throw's ``.viser`` scene recording (for the viser client's ``?playbackPath=``)."""
-    path = settings.recordings_dir / protocol.recording_path(session, token, throw_id)
+    path = settings.recordings_dir / throws.recording_path(session, token, throw_id)
     if not path.is_file():
         raise protocol.not_found(f"the recording of throw {throw_id} is missing")
     return FileResponse(

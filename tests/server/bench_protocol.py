@@ -1,15 +1,16 @@
 """Micro-benchmark (not a test) of the server's rating cycle outside the learning engine.
 
 One cycle is what a bot does per throw: look up the recording
-(:func:`server.protocol.recording_path`; ``throw_for_recording`` before it), report the throw
-shown (:func:`~server.protocol.shown`) and rate it (:func:`~server.protocol.rate`), in-process,
+(:func:`server.throws.recording_path`; ``throw_for_recording`` before it), report the throw
+shown (:func:`~server.throws.shown`) and rate it (:func:`~server.throws.rate`), in-process,
 single-threaded, with the instant :class:`server_helpers.ScriptedEngine`, on an SQLite file
 (synchronous FULL, as served) and on a throwaway PostgreSQL database
 (``THROWLAB_TEST_POSTGRES_URL``, as ``tests/run.sh`` sets it).
 
-It compares the working tree's ``server/protocol.py`` + ``server/db.py`` ("new") with the same
-files at a git revision ("old", ``--old-ref``, default ``HEAD``; ``70bc1ad`` is the code before
-the throw requests were rewritten with Core statements and answers made without a re-read),
+It compares the working tree's ``server/protocol.py`` + ``server/throws.py`` + ``server/db.py``
+("new") with the same files at a git revision ("old", ``--old-ref``, default ``HEAD``;
+``70bc1ad`` is the code before the throw requests were rewritten with Core statements and answers
+made without a re-read; before ``server/throws.py`` existed they were in ``server/protocol.py``),
 loaded as separate modules and alternated in every repeat (ABBA), so both run at the same
 machine load. Reported per backend and implementation: the median over repeats of the
 per-repeat medians (ms) of the whole cycle, of each request, the process CPU per cycle, and
@@ -45,13 +46,17 @@ from server.pgtemp import temporary_database  # noqa: E402
 from server.schemas import NextRequest, Phase, RatingRequest  # noqa: E402
 
 
-def load_old(ref: str, tmp: Path) -> tuple[types.ModuleType, types.ModuleType]:
-    """``server/db.py`` and ``server/protocol.py`` at ``ref`` as modules of their own."""
+def load_old(ref: str, tmp: Path) -> tuple[types.ModuleType, types.ModuleType, types.ModuleType]:
+    """``server/db.py``, ``server/protocol.py`` and ``server/throws.py`` at ``ref`` as modules of
+    their own (at a revision without ``server/throws.py`` the protocol module stands for it)."""
+    split = subprocess.run(["git", "cat-file", "-e", f"{ref}:server/throws.py"], cwd=ROOT,
+                           capture_output=True).returncode == 0
     mods = []
-    for name in ("db", "protocol"):
+    for name in ("db", "protocol", "throws") if split else ("db", "protocol"):
         src = subprocess.run(["git", "show", f"{ref}:server/{name}.py"], cwd=ROOT, check=True,
                              capture_output=True, text=True).stdout
         src = src.replace("from server.db import", "from throwlab_old_db import")
+        src = src.replace("from server.protocol import", "from throwlab_old_protocol import")
         path = tmp / f"throwlab_old_{name}.py"
         path.write_text(src)
         spec = importlib.util.spec_from_file_location(f"throwlab_old_{name}", path)
@@ -60,23 +65,24 @@ def load_old(ref: str, tmp: Path) -> tuple[types.ModuleType, types.ModuleType]:
         sys.modules[spec.name] = mod
         spec.loader.exec_module(mod)
         mods.append(mod)
-    return mods[0], mods[1]
+    return mods[0], mods[1], mods[2] if split else mods[1]
 
 
 HOLDS: list[float] = []  # how long each write held the SQLite write lock (ms)
 
 
 class Impl:
-    """One implementation (its db and protocol modules) on one database."""
+    """One implementation (its db, protocol and throws modules) on one database."""
 
-    def __init__(self, name: str, db: Any, protocol: Any, url: str, recordings: Path) -> None:
-        self.name, self.db, self.protocol = name, db, protocol
+    def __init__(self, name: str, db: Any, protocol: Any, throws: Any, url: str,
+                 recordings: Path) -> None:
+        self.name, self.db, self.protocol, self.throws = name, db, protocol, throws
         self.engine = db.make_engine(url)
         self.factory = db.make_sessionmaker(self.engine)
         self.ctx = protocol.Context(engine=ScriptedEngine(), recordings_dir=recordings)
         self.tokens: list[str] = []
         # the recording's lookup: recording_path() now, throw_for_recording() before
-        self.recording = getattr(protocol, "recording_path", None) or protocol.throw_for_recording
+        self.recording = getattr(throws, "recording_path", None) or throws.throw_for_recording
         self.states: dict[str, Any] = {}
         self.hold = HOLDS
         lock_cls = getattr(db, "_WriteLock", None)
@@ -121,11 +127,11 @@ class Impl:
             self.recording(s, token, tid)
         t1 = time.perf_counter()
         with self.session() as s:
-            self.protocol.shown(s, token, tid)
+            self.throws.shown(s, token, tid)
         t2 = time.perf_counter()
         with self.session() as s:
-            st = self.protocol.rate(s, self.ctx, token, tid,
-                                    RatingRequest(label=label, response_time_ms=900.0))
+            st = self.throws.rate(s, self.ctx, token, tid,
+                                  RatingRequest(label=label, response_time_ms=900.0))
         t3 = time.perf_counter()
         t["recording"].append((t1 - t0) * 1000.0)
         t["shown"].append((t2 - t1) * 1000.0)
@@ -170,15 +176,15 @@ def main() -> None:
 
     from server import db as new_db
     from server import protocol as new_protocol
+    from server import throws as new_throws
 
     with tempfile.TemporaryDirectory() as tmpdir, ExitStack() as stack:
         tmp = Path(tmpdir)
-        impls_src: list[tuple[str, Any, Any]] = []
+        impls_src: list[tuple[str, Any, Any, Any]] = []
         if args.only != "new":
-            old_db, old_protocol = load_old(args.old_ref, tmp)
-            impls_src.append(("old", old_db, old_protocol))
+            impls_src.append(("old", *load_old(args.old_ref, tmp)))
         if args.only != "old":
-            impls_src.append(("new", new_db, new_protocol))
+            impls_src.append(("new", new_db, new_protocol, new_throws))
         print(f"load average {os.getloadavg()[0]:.2f}; {args.cycles} cycles × {args.repeats} "
               f"repeats, old = {args.old_ref}")
         for backend in args.backends.split(","):
@@ -192,7 +198,7 @@ def main() -> None:
                     sys.exit("set THROWLAB_TEST_POSTGRES_URL for the postgres backend")
                 url = stack.enter_context(temporary_database(server, "throwlab_bench"))
             settings = prepare(url, data)
-            impls = [Impl(n, d, p, url, settings.recordings_dir) for n, d, p in impls_src]
+            impls = [Impl(n, d, p, t, url, settings.recordings_dir) for n, d, p, t in impls_src]
             for impl in impls:  # warm-up: connections, statement caches, imports
                 impl.run(20, args.width)
             results: dict[str, list[dict[str, float]]] = {i.name: [] for i in impls}
