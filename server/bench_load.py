@@ -253,8 +253,6 @@ def run_step(server: ServerProcess, n: int, think: float, ramp: float, seconds: 
     step.window_s = w1 - w0
     for b in bots:
         step.errors += [f"bot {b.result.index}: {e}" for e in b.result.errors]
-    if step.errors:  # the server's side of it, before its log goes with the data directory
-        step.errors += [f"server log: {line}" for line in server.problems()]
         step.ratings_all += len(b.result.latencies_ms)
         timings = b.result.server_timings
         for k, (lat, at) in enumerate(zip(b.result.latencies_ms, b.acked_at, strict=True)):
@@ -262,6 +260,8 @@ def run_step(server: ServerProcess, n: int, think: float, ramp: float, seconds: 
                 step.latencies.append(lat)
                 if k < len(timings):
                     step.timings.append(timings[k])
+    if step.errors:  # the server's side of it, before its log goes with the data directory
+        step.errors += [f"server log: {line}" for line in server.problems()]
     return step
 
 
