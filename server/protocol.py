@@ -397,6 +397,24 @@ def cleanup(paths: list[Path]) -> None:
 # ------------------------------------------------------------------------------------ join
 
 
+def check_join(session: Session, slug: str, external_id: str | None) -> str:
+    """What :func:`join` would refuse (unknown or closed study), without enrolling anyone; the
+    study's title otherwise. A closed study still lets a known external id back in."""
+    if has_control_chars(slug) or (external_id is not None and has_control_chars(external_id)):
+        raise not_found(f"unknown study {slug!r}")
+    try:
+        study = session.scalars(select(Study).where(Study.slug == slug)).first()
+        if study is None:
+            raise not_found(f"unknown study '{slug}'")
+        if not study.is_open and (external_id is None or session.scalar(
+                select(Participant.id).where(Participant.study_id == study.id,
+                                             Participant.external_id == external_id)) is None):
+            raise ProtocolError(409, f"study '{slug}' is closed")
+        return study.title
+    finally:
+        session.rollback()
+
+
 def join(session: Session, slug: str, external_id: str | None, base_url: str) -> JoinOut:
     """Enrol a participant in study ``slug`` (or find the one with this external id)."""
     if has_control_chars(slug):
@@ -672,6 +690,7 @@ __all__ = [
     "load_config",
     "not_found",
     "participant_by_token",
+    "check_join",
     "participant_state",
     "phase_after_run",
     "recording_url",

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from html import escape
 from pathlib import Path
 
 from fastapi import APIRouter, Request
@@ -20,9 +21,9 @@ router = APIRouter(include_in_schema=False)
 def _message(status: int, title: str, text: str) -> HTMLResponse:
     html = (
         "<!doctype html><html lang=en><meta charset=utf-8>"
-        f"<title>{title}</title>"
+        f"<title>{escape(title)}</title>"
         "<body style='font-family:sans-serif;max-width:40em;margin:3em auto'>"
-        f"<h1>{title}</h1><p>{text}</p></body></html>"
+        f"<h1>{escape(title)}</h1><p>{escape(text)}</p></body></html>"
     )
     return HTMLResponse(html, status_code=status)
 
@@ -33,21 +34,53 @@ def root() -> Response:
     return _message(200, "ThrowLab", "Open the study link you were given to take part.")
 
 
+def _external_id(session: SessionDep, slug: str, request: Request) -> str | None:
+    from server.studyconfig import external_id_param_names
+
+    names = external_id_param_names(session, slug) or EXTERNAL_ID_PARAMS
+    external_id = next((request.query_params[n] for n in names if request.query_params.get(n)),
+                       None)
+    return None if external_id is None else external_id[:200]
+
+
 @router.get("/join/{slug}", name="join_page")
 def join_page(slug: str, request: Request, session: SessionDep) -> Response:
+    """The study link: a page that enrols the visitor by posting itself at once.
+
+    A GET enrols no one: link previews, mail scanners and crawlers fetch links people share, and
+    every participant they made would count in the counterbalancing. The page's form posts to
+    the same URL (query included) as soon as it loads; a browser without scripts shows its
+    button.
+    """
+    try:
+        title = protocol.check_join(session, slug, _external_id(session, slug, request))
+    except protocol.ProtocolError as exc:
+        return _message(exc.status, "Cannot join", exc.detail)
+    action = request.url.path + (f"?{request.url.query}" if request.url.query else "")
+    page = (
+        "<!doctype html><html lang=en><meta charset=utf-8>"
+        "<meta name=viewport content='width=device-width,initial-scale=1'>"
+        "<meta name=robots content=noindex>"
+        f"<title>{escape(title)}</title>"
+        "<body style='font-family:sans-serif;max-width:40em;margin:3em auto'>"
+        f"<h1>{escape(title)}</h1>"
+        f"<form method=post action='{escape(action, quote=True)}'>"
+        "<p>Opening the study…</p><button type=submit>Continue to the study</button></form>"
+        "<script>document.forms[0].submit()</script></body></html>"
+    )
+    return HTMLResponse(page, headers={"Cache-Control": "no-store"})
+
+
+@router.post("/join/{slug}", name="join")
+def join(slug: str, request: Request, session: SessionDep) -> Response:
     """Enrol a participant from a study link and send them to their page.
 
     An external id may come as a query parameter (``PROLIFIC_PID`` or the name the study
     configuration sets); the same external id joining again resumes that participant.
     """
     from server.api.participants import base_url
-    from server.studyconfig import external_id_param_names
 
-    names = external_id_param_names(session, slug) or EXTERNAL_ID_PARAMS
-    external_id = next((request.query_params[n] for n in names if request.query_params.get(n)),
-                       None)
-    if external_id is not None:
-        external_id = external_id[:200]
+    external_id = _external_id(session, slug, request)
     try:
         joined = protocol.join(session, slug, external_id, base_url(request))
     except protocol.ProtocolError as exc:

@@ -215,9 +215,10 @@ def test_whole_session(server: LiveServer, browser: Any, tmp_path: Path) -> None
     page = context.new_page()
     page.on("pageerror", lambda exc: errors.append(str(exc)))
 
-    # Join from a recruiting-platform link; the server sends us to the token page.
+    # Join from a recruiting-platform link: its page posts itself, the server enrols us and
+    # sends us on to the token page.
     page.goto(f"{server.url}/join/{SLUG}?PROLIFIC_PID=BT-0001")
-    assert re.fullmatch(re.escape(server.url) + r"/p/[A-Za-z0-9_-]{16,}", page.url)
+    page.wait_for_url(re.compile(re.escape(server.url) + r"/p/[A-Za-z0-9_-]{16,}$"))
     token = page.url.rsplit("/", 1)[1]
 
     page.get_by_role("heading", name="Welcome").wait_for()
@@ -355,6 +356,7 @@ def test_a_click_survives_a_reload_while_it_is_being_sent(server: LiveServer, br
     context.route("**/rating", rating_route)
     page = context.new_page()
     page.goto(f"{server.url}/join/{SLUG}?PROLIFIC_PID=BT-0002")
+    page.wait_for_url(re.compile(r".*/p/[A-Za-z0-9_-]{16,}$"))
     token = page.url.rsplit("/", 1)[1]
     page.get_by_role("button", name="I agree, start the study").click()
     page.get_by_role("button", name="Start", exact=True).click()

@@ -192,12 +192,14 @@ def test_create_study_validates_with_the_cli_messages(settings: Settings) -> Non
 def test_open_close_and_the_participant_link(settings: Settings) -> None:
     with admin_client(settings) as c:
         create_study(c, "pilot")
-        r = c.get("/join/pilot", follow_redirects=False)
+        assert c.get("/join/pilot", follow_redirects=False).status_code == 200
+        r = c.post("/join/pilot", follow_redirects=False)
         assert r.status_code == 303 and r.headers["location"].rsplit("/", 2)[-2] == "p"
         closed = c.patch("/api/admin/studies/pilot", headers=BEARER, json={"is_open": False})
         assert closed.status_code == 200 and closed.json()["is_open"] is False
         assert c.post("/api/studies/pilot/participants").status_code == 409
         assert c.get("/join/pilot", follow_redirects=False).status_code == 409
+        assert c.post("/join/pilot", follow_redirects=False).status_code == 409
         c.patch("/api/admin/studies/pilot", headers=BEARER, json={"is_open": True})
         assert c.post("/api/studies/pilot/participants").status_code == 201
         assert c.patch("/api/admin/studies/nope", headers=BEARER,

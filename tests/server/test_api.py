@@ -19,7 +19,7 @@ from server_helpers import (
     show,
     to_rating,
 )
-from sqlalchemy import select, update
+from sqlalchemy import func, select, update
 
 from server.app import create_app
 from server.db import make_engine, make_sessionmaker
@@ -215,14 +215,41 @@ def test_external_id_resumes_and_join_link_redirects(client: TestClient) -> None
     a = join(client, external_id="P-42")
     assert join(client, external_id="P-42") == a
     assert join(client, external_id="P-43") != a
-    r = client.get("/join/demo?PROLIFIC_PID=P-42", follow_redirects=False)
+    r = client.post("/join/demo?PROLIFIC_PID=P-42", follow_redirects=False)
     assert r.status_code == 303 and r.headers["location"].endswith(f"/p/{a}")
-    r = client.get("/join/demo?PROLIFIC_PID=P-44", follow_redirects=False)
+    r = client.post("/join/demo?PROLIFIC_PID=P-44", follow_redirects=False)
     assert r.status_code == 303
     token = r.headers["location"].rsplit("/", 1)[1]
     assert token != a
     assert client.get(f"/api/participants/{token}").status_code == 200
     assert client.get("/join/nope", follow_redirects=False).status_code == 404
+    assert client.post("/join/nope", follow_redirects=False).status_code == 404
+
+
+def test_opening_the_study_link_enrols_no_one_until_the_page_posts(
+        client: TestClient, settings: Settings) -> None:
+    """Link previews and mail scanners GET shared links: a GET must not make a participant
+    (each would count in the counterbalancing). The page posts itself to the same URL."""
+    def participants() -> int:
+        db = make_engine(settings.database_url)
+        try:
+            with make_sessionmaker(db)() as s:
+                return int(s.scalar(select(func.count()).select_from(Participant)) or 0)
+        finally:
+            db.dispose()
+
+    before = participants()
+    for _ in range(3):
+        page = client.get("/join/demo?PROLIFIC_PID=P-77&x=<b>", follow_redirects=False)
+        assert page.status_code == 200 and page.headers["cache-control"] == "no-store"
+    assert participants() == before
+    html = page.text
+    assert "<form method=post action='/join/demo?PROLIFIC_PID=P-77&amp;x=%3Cb%3E'>" in html
+    assert "document.forms[0].submit()" in html and "noindex" in html
+    r = client.post("/join/demo?PROLIFIC_PID=P-77&x=<b>", follow_redirects=False)
+    assert r.status_code == 303 and participants() == before + 1
+    unknown = client.get("/join/<script>x", follow_redirects=False)
+    assert unknown.status_code == 404 and "<script>" not in unknown.text
     assert client.get("/p/not-a-token").status_code == 404
 
 

@@ -46,6 +46,7 @@ URLSAFE = re.compile(r"^[A-Za-z0-9_-]+$")
 PUBLIC = {
     ("GET", "/"),
     ("GET", "/join/{slug}"),
+    ("POST", "/join/{slug}"),
     ("GET", "/api/studies/{slug}"),
     ("POST", "/api/studies/{slug}/participants"),
     ("GET", "/api/health"),
@@ -312,7 +313,8 @@ def test_live_server_refuses_and_limits_and_its_log_holds_no_secrets(
     check_experimenter_routes_cookie_and_body_limits(live)
     pid = "PROLIFIC-5f1d9a0c7e"
     with httpx.Client(base_url=live.url, timeout=30) as c:
-        r = c.get(f"/join/demo?PROLIFIC_PID={pid}", follow_redirects=False)
+        assert c.get(f"/join/demo?PROLIFIC_PID={pid}").status_code == 200  # the page
+        r = c.post(f"/join/demo?PROLIFIC_PID={pid}", follow_redirects=False)  # what it posts
         assert r.status_code == 303
         token = r.headers["location"].rsplit("/", 1)[1]
         assert c.get(f"/p/{token}").status_code == 200
