@@ -111,7 +111,6 @@ class _Setup:
     dmp: Any  # study.dmp.DMP fitted to the demonstration
     operator: Any  # study.dmp.RolloutOperator of that DMP at dt
     release_time: float
-    dt: float
     mode: str
     scene: Any  # sim.ThrowScene
     recorder: Any  # server.recording.ThrowRecorder
@@ -159,7 +158,6 @@ class LearningEngine:
                 dmp=dmp,
                 operator=dmp.operator(es.dt),
                 release_time=float(es.release_time or demo.release_time),
-                dt=es.dt,
                 mode=es.mode,
                 scene=scene,
                 recorder=recorder,

@@ -187,6 +187,20 @@ def _violations(t: np.ndarray, q: np.ndarray, qd: np.ndarray) -> list[Violation 
             for j, k, ti, v, lim in zip(joint.tolist(), kind, time, value, limit, strict=True)]
 
 
+def _candidates(t: np.ndarray, q: np.ndarray, qd: np.ndarray | None
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(t, q, qd)`` of a batch to limit-check, shapes checked; ``qd`` from ``q`` if omitted."""
+    t = np.asarray(t, dtype=float)
+    q = np.asarray(q, dtype=float)
+    if q.ndim != 3 or q.shape[1:] != (t.shape[0], 7):
+        raise ValueError(f"q must have shape (B, {t.shape[0]}, 7), got {q.shape}")
+    if qd is None:
+        return t, q, derivative(q, t, axis=1)
+    if np.shape(qd) != q.shape:
+        raise ValueError(f"qd must have shape {q.shape}, got {np.shape(qd)}")
+    return t, q, np.asarray(qd, dtype=float)
+
+
 class ThrowScene:
     """A PA-10 on its stand that throws a ball at a target, headless in PyBullet.
 
@@ -382,32 +396,17 @@ class ThrowScene:
             q: (B, T, 7) joint angles (rad).
             qd: optional (B, T, 7) joint velocities; finite differences of ``q`` otherwise.
         """
-        t = np.asarray(t, dtype=float)
-        q = np.asarray(q, dtype=float)
-        if q.ndim != 3 or q.shape[1:] != (t.shape[0], 7):
-            raise ValueError(f"q must have shape (B, {t.shape[0]}, 7), got {q.shape}")
-        if qd is None:
-            qd = derivative(q, t, axis=1)
-        elif np.shape(qd) != q.shape:
-            raise ValueError(f"qd must have shape {q.shape}, got {np.shape(qd)}")
-        joint, *_ = first_violation(t, q, np.asarray(qd, dtype=float))
+        joint, *_ = first_violation(*_candidates(t, q, qd))
         return np.asarray(joint < 0)
 
-    def violations(self, t: np.ndarray, q: np.ndarray, qd: np.ndarray) -> list[Violation | None]:
+    def violations(self, t: np.ndarray, q: np.ndarray, qd: np.ndarray | None = None
+                   ) -> list[Violation | None]:
         """The first limit each of B trajectories leaves (``None``: within limits), exactly the
         :attr:`ThrowResult.violation` :meth:`throw` would report, for all B in one check.
 
-        Args:
-            t: (T,) sample times (s).
-            q: (B, T, 7) joint angles (rad).
-            qd: (B, T, 7) joint velocities (rad/s).
+        Args: as :meth:`within_limits`.
         """
-        t = np.asarray(t, dtype=float)
-        q = np.asarray(q, dtype=float)
-        if q.ndim != 3 or q.shape[1:] != (t.shape[0], 7) or np.shape(qd) != q.shape:
-            raise ValueError(f"q and qd must have shape (B, {t.shape[0]}, 7), got {q.shape} "
-                             f"and {np.shape(qd)}")
-        return _violations(t, q, np.asarray(qd, dtype=float))
+        return _violations(*_candidates(t, q, qd))
 
     def throw_batch(
         self,

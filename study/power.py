@@ -195,13 +195,12 @@ class PoWER:
             best = self._side_best[side]
             if best is None or key < best:
                 self._side_best[side] = key
-        if len(self._rank_keys) > self.n_best:
-            keep = self._rank_keys[: self.n_best]
-            keep += [key for key in self._rank_keys[self.n_best:] if key in self._side_best]
-            for key in self._rank_keys[self.n_best:]:
+        tail = self._rank_keys[self.n_best:]
+        if tail:
+            for key in tail:
                 if key not in self._side_best:
                     del self._kept[self._index(key)]
-            self._rank_keys = keep
+            self._rank_keys[self.n_best:] = [key for key in tail if key in self._side_best]
 
     def _rank_key(self, reward: float, k: int) -> tuple[float, int]:
         """Sort key of rollout ``k``: ascending keys are best first (:math:`|r|`, then recency)."""
@@ -237,7 +236,7 @@ class PoWER:
 
     def to_json(self) -> str:
         """The learner state as JSON: settings, mean, kept rollouts and generator state."""
-        kept = [self._index(key) for key in self._rank_keys]
+        kept = self.kept.tolist()
         state: dict[str, Any] = {
             "format": _FORMAT,
             "layout": {"n_joints": self.layout.n_joints, "n_kernels": self.layout.n_kernels},

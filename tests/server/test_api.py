@@ -19,7 +19,7 @@ from server_helpers import (
     show,
     to_rating,
 )
-from sqlalchemy import func, select, update
+from sqlalchemy import select, update
 
 from server.app import create_app
 from server.db import make_engine, make_sessionmaker
@@ -231,12 +231,7 @@ def test_opening_the_study_link_enrols_no_one_until_the_page_posts(
     """Link previews and mail scanners GET shared links: a GET must not make a participant
     (each would count in the counterbalancing). The page posts itself to the same URL."""
     def participants() -> int:
-        db = make_engine(settings.database_url)
-        try:
-            with make_sessionmaker(db)() as s:
-                return int(s.scalar(select(func.count()).select_from(Participant)) or 0)
-        finally:
-            db.dispose()
+        return rows(settings, Participant)
 
     before = participants()
     for _ in range(3):
