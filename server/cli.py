@@ -47,7 +47,7 @@ def bench_sim(
     batch: int = typer.Option(1000, help="Throws in the kinematic batch."),
 ) -> None:
     """Scene throw times (dynamic, kinematic, batch) against the raw stepSimulation rate."""
-    from sim.bench import main as run_sim_bench
+    from sim.scene_bench import main as run_sim_bench
 
     run_sim_bench(repeats=repeats, throws=throws, batch=batch)
 
@@ -68,7 +68,7 @@ def bench_dmp(
         20, help="Rollouts per repeat of the baselines (they have no batch mode)."),
 ) -> None:
     """DMP rollout time, one and per rollout in a batch, against movement_primitives and pydmps."""
-    from study.bench import main as run_dmp_bench
+    from study.dmp_bench import main as run_dmp_bench
 
     run_dmp_bench(repeats=repeats, batch=batch, baseline_rollouts=baseline_rollouts)
 

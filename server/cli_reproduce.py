@@ -1,8 +1,8 @@
 """``throwlab reproduce``: the paper's computer-simulated study from one command.
 
-Registered on the main CLI in :mod:`server.cli`; the work itself is :mod:`study.experiment`
-(grid, trials, store), :mod:`study.executors` (where it runs), :mod:`study.analysis` (numbers,
-``summary.md``) and :mod:`study.figures`.
+Registered on the main CLI in :mod:`server.cli`; the work itself is :mod:`study.batch`: the
+settings and grid, the runner and its store, the executors (where it runs), the analysis
+(numbers, ``summary.md``) and the figures.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ DEFAULT_OUT = "results/reproduce-<physics>-<date>"
 
 
 class _Bar:
-    """The rich progress bar behind :class:`study.experiment.RunProgress`."""
+    """The rich progress bar behind :class:`study.batch.runner.RunProgress`."""
 
     def __init__(self, progress: Progress) -> None:
         self.progress = progress
@@ -123,15 +123,18 @@ def reproduce(
     Writes throws.csv (every throw), summary.md (the statistics and the paper's claims checked)
     and the figures (Fig. 2, 3, 5 as PNG and SVG) into one output folder.
     """
-    from study import executors as ex
-    from study import experiment as xp
+    from study.batch import executors as ex
+    from study.batch.outputs import write_outputs
+    from study.batch.runner import run_grid
+    from study.batch.settings import SettingsError
+    from study.batch.store import check_output
 
     # ---- everything is checked before anything is written
     try:
         settings = _settings(rewards, targets, trials, iterations, config, physics, seed,
                              relative_labels, borders)
         settings.validate()
-    except (xp.SettingsError, ValueError, OSError) as exc:
+    except (SettingsError, ValueError, OSError) as exc:
         raise _fail(str(exc)) from exc
     if executor not in ex.EXECUTORS:
         raise _fail(f"unknown executor {executor!r}; choose one of {', '.join(ex.EXECUTORS)}")
@@ -139,8 +142,8 @@ def reproduce(
         raise _fail("--ray-address needs --executor ray")
     out_dir = out or Path(f"results/reproduce-{physics}-{_dt.date.today().isoformat()}")
     try:
-        xp.check_output(out_dir, settings)
-    except xp.SettingsError as exc:
+        check_output(out_dir, settings)
+    except SettingsError as exc:
         raise _fail(str(exc)) from exc
 
     n_workers = workers or ex.default_workers()
@@ -175,7 +178,7 @@ def reproduce(
     warm.start()
     try:
         with progress:
-            store = xp.run_grid(settings, out_dir, pool, chunk_size=chunk_size,
+            store = run_grid(settings, out_dir, pool, chunk_size=chunk_size,
                                 lockstep=lockstep, progress=bar)
     except KeyboardInterrupt:
         pool.close()
@@ -183,7 +186,7 @@ def reproduce(
             f"interrupted: finished trials are kept in {out_dir}; run the same command to continue"
         )
         raise typer.Exit(130) from None
-    except xp.SettingsError as exc:
+    except SettingsError as exc:
         pool.close()
         raise _fail(str(exc)) from exc
     pool.close()
@@ -195,18 +198,18 @@ def reproduce(
     )
     t1 = time.perf_counter()
     warm.join()
-    outputs = xp.write_outputs(settings, out_dir, store)
+    outputs = write_outputs(settings, out_dir, store)
     parts = ", ".join(f"{name} {secs:.1f} s" for name, secs in outputs.seconds.items())
     console.print(f"outputs written in {time.perf_counter() - t1:.1f} s ({parts})")
-    from study.analysis import results_table
+    from study.batch.analysis import results_table
 
     typer.echo(results_table(outputs.summaries))
     typer.echo(f"wrote {', '.join(sorted(outputs.paths))} in {out_dir}")
 
 
 def _import_outputs() -> None:
-    import study.analysis
-    import study.figures  # noqa: F401
+    import study.batch.analysis
+    import study.batch.figures  # noqa: F401
 
 
 def _settings(
@@ -220,11 +223,11 @@ def _settings(
     relative_labels: str,
     borders: str = "metres",
 ) -> Any:
-    from study import experiment as xp
+    from study.batch.settings import load_study_config, settings_from_config
 
-    cfg = xp.load_study_config(config_path)
+    cfg = load_study_config(config_path)
     reward_list = tuple(r.strip() for r in rewards.split(",") if r.strip())
-    return xp.settings_from_config(
+    return settings_from_config(
         cfg,
         rewards=reward_list,
         n_targets=targets,
@@ -255,7 +258,7 @@ def bench_reproduce(
     trials: Annotated[int, typer.Option(min=1, help="Trials per target of the full grid.")] = 30,
 ) -> None:
     """Wall time of the default reproduce grid per physics mode, throws/s per core, baselines."""
-    from study.bench_reproduce import bench, report
+    from study.batch.bench import bench, report
 
     modes = tuple(m.strip() for m in physics.split(",") if m.strip())
     bad = [m for m in modes if m not in ("kinematic", "dynamic")]

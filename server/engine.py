@@ -122,7 +122,7 @@ class LearningEngine:
     """The real engine: PoWER over the DMP of the demonstration, thrown in PyBullet.
 
     The settings come from the study configuration (``[dmp]``, ``[power]``, ``[throw]``,
-    ``[targets]``), exactly as the batch runner (:mod:`study.experiment`) reads them; the throw
+    ``[targets]``), exactly as the batch runner (:mod:`study.batch`) reads them; the throw
     mode is the configuration's (``dynamic`` by default).
 
     One instance per process (the app builds it on first use). Scenes, recorders and fitted DMPs

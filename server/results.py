@@ -12,7 +12,7 @@ Learning curves
 
 Simulated-rater baseline
     The same conditions, learned from the study configuration's simulated raters, computed with
-    the batch runner (:func:`study.experiment.run_grid`) for the configuration's targets, in
+    the batch runner (:func:`study.batch.runner.run_grid`) for the configuration's targets, in
     **kinematic** mode (forward kinematics at release + closed-form ballistics; the design's two
     modes agree on landing points), :data:`BASELINE_TRIALS` trials per condition spread over the
     targets. A batch trial continues to the maximum iteration; to compare like with like it is
@@ -408,7 +408,7 @@ class BaselineCache:
 
     def settings_for(self, config: Any, trials: int = BASELINE_TRIALS) -> Any:
         """Batch-run settings of the baseline for a ``study.config.StudyConfig``."""
-        from study.experiment import params_of, settings_from_config
+        from study.batch.settings import params_of, settings_from_config
 
         conditions = _baseline_conditions(config)
         n_targets = len(params_of(config).targets)
@@ -515,7 +515,7 @@ def write_baseline(settings: Any, directory: Path, success_labels: dict[str, str
 
 def _main(argv: list[str]) -> int:
     """``python -m server.results REQUEST.json``: the baseline child process."""
-    from study.experiment import RunSettings
+    from study.batch.settings import RunSettings
 
     with contextlib.suppress(OSError):
         os.nice(10)  # participants' requests come first
@@ -526,7 +526,7 @@ def _main(argv: list[str]) -> int:
 
 
 def _baseline_conditions(config: Any) -> tuple[str, ...]:
-    from study.experiment import REWARD_TYPES
+    from study.rewards import REWARD_TYPES
 
     conds = tuple(getattr(config, "conditions", ()) or ("unsigned", "signed"))
     return tuple(c for c in conds if c in REWARD_TYPES)
@@ -535,8 +535,9 @@ def _baseline_conditions(config: Any) -> tuple[str, ...]:
 def compute_baseline(settings: Any, directory: Path, success_labels: dict[str, str]
                      ) -> BaselineTrials:
     """Run the batch grid (serially, in this process) and cut each trial at its first success."""
-    from study.executors import SerialExecutor
-    from study.experiment import load_results, run_grid
+    from study.batch.executors import SerialExecutor
+    from study.batch.runner import run_grid
+    from study.batch.store import load_results
 
     store = run_grid(settings, directory, SerialExecutor())
     results = load_results(settings, store)

@@ -34,12 +34,9 @@ from study.raters import (
     RELATIVE_NOISE,
     SIGNED_BORDER,
     STAR_BORDERS,
-    ExactSensor,
     Rater,
-    RelativeRater,
+    RaterModel,
     Seed,
-    SignedRater,
-    StarRater,
 )
 from study.rewards import REWARD_TYPES, RewardType, reward_for
 
@@ -135,14 +132,14 @@ class DMPSettings(_Section):
 class PowerSettings(_Section):
     """``[power]``: exploration and update of the learner (:mod:`study.power`).
 
-    The default σ come from the sweep of ``python -m study.tune`` (report: ``study/tuning.md``),
-    run on the kinematic model over all three paper rewards with the shipped raters, one setting
-    for all of them: only the joints the demonstration moves (S2, E1, W1) explore, their weights
-    with σ_w = 50 s times each joint's speed limit; goals and starts do not explore (σ_g = σ_y0
-    = 0: at every σ_w of the sweep, exploring the goals too made the mean first hit later; y0
-    does not move the landing, the spring forgets the start long before the release); L = 5.
-    Exploring S1, S3 and E2 only scatters throws sideways (none of the labelled rewards tells
-    the side).
+    The default σ come from the sweep of ``python -m study.batch.tune`` (report:
+    ``study/batch/tuning.md``), run on the kinematic model over all three paper rewards with the
+    shipped raters, one setting for all of them: only the joints the demonstration moves (S2,
+    E1, W1) explore, their weights with σ_w = 50 s times each joint's speed limit; goals and
+    starts do not explore (σ_g = σ_y0 = 0: at every σ_w of the sweep, exploring the goals too
+    made the mean first hit later; y0 does not move the landing, the spring forgets the start
+    long before the release); L = 5. Exploring S1, S3 and E2 only scatters throws sideways (none
+    of the labelled rewards tells the side).
     """
 
     sigma_w: Sigma = (0.0, 49.742, 0.0, 99.484, 0.0, 314.159, 0.0)
@@ -192,7 +189,7 @@ class RewardSettings(_Section):
     """``[rewards]``: the reward functions' settings (:mod:`study.rewards`)."""
 
     exact_scale: Metres = 0.2
-    """Length scale s (m) of the exact reward r = exp(−d/s) (0.2 m; ``python -m study.tune``
+    """Length scale s (m) of the exact reward r = exp(−d/s) (0.2 m; ``python -m study.batch.tune``
     keeps it fixed while it sweeps the learner)."""
 
 
@@ -282,6 +279,21 @@ class StudyConfig(_Section):
         """The reward of a rating (:func:`study.reward_for` with this exact scale)."""
         return reward_for(reward_type, rating, scale=self.rewards.exact_scale)
 
+    def rater_model(self) -> RaterModel:
+        """The simulated people and sensor of this configuration (``[raters.*]``)."""
+        r = self.raters
+        return RaterModel(
+            target_radius=self.targets.radius,
+            star_borders=r.unsigned.borders,
+            star_noise=r.unsigned.noise,
+            signed_short_border=r.signed.short_border,
+            signed_long_border=r.signed.long_border,
+            signed_noise=r.signed.noise,
+            relative_jnd=r.relative.jnd,
+            relative_noise=r.relative.noise,
+            exact_noise=r.exact.noise,
+        )
+
     def rater(self, reward_type: str, seed: Seed = None, *,
               relative: bool = False) -> Rater:
         """The simulated rater of ``reward_type`` with these settings.
@@ -292,23 +304,13 @@ class StudyConfig(_Section):
             relative: judge against the previous throw (:class:`study.RelativeRater`,
                 unsigned or signed labels).
         """
-        radius, settings = self.targets.radius, self.raters
-        absolute: StarRater | SignedRater
-        if reward_type == "exact" and not relative:
-            return ExactSensor(settings.exact.noise, seed)
-        if reward_type == "unsigned":
-            absolute = StarRater(radius, settings.unsigned.borders, settings.unsigned.noise,
-                                        seed)
-        elif reward_type == "signed":
-            absolute = SignedRater(radius, settings.signed.short_border,
-                                          settings.signed.long_border, settings.signed.noise,
-                                          seed)
-        else:
+        if reward_type not in REWARD_TYPES or (relative and reward_type == "exact"):
             raise ValueError(f"no {'relative ' if relative else ''}rater for {reward_type!r}; "
                              f"expected {'unsigned or signed' if relative else REWARD_TYPES}")
+        model = self.rater_model()
         if relative:
-            return RelativeRater(absolute, settings.relative.jnd, settings.relative.noise)
-        return absolute
+            return model.rater("relative", seed, relative_labels=reward_type)  # type: ignore[arg-type]
+        return model.rater(reward_type, seed)  # type: ignore[arg-type]
 
     def to_toml(self) -> str:
         """This configuration as TOML text that :func:`parse_config` reads back equal."""

@@ -33,7 +33,8 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Sequence
-from typing import Any, ClassVar, Protocol
+from dataclasses import dataclass
+from typing import Any, ClassVar, Literal, Protocol, get_args
 
 import numpy as np
 
@@ -50,6 +51,27 @@ RELATIVE_NOISE = 0.05
 
 Seed = int | np.random.Generator | None
 """An integer seed, a generator to draw from, or None for fresh OS entropy."""
+
+Condition = Literal["exact", "unsigned", "signed", "relative"]
+"""A rating condition of a simulated study: the paper's three reward types (:data:`study.rewards.
+REWARD_TYPES`, in that order) and, beyond the paper, ``relative`` (:class:`RelativeRater`)."""
+CONDITIONS: tuple[Condition, ...] = get_args(Condition)
+"""Every simulated rating condition, the paper's three first."""
+
+RelativeLabels = Literal["unsigned", "signed"]
+"""The labels a :class:`RelativeRater` gives: five stars or the signed buttons."""
+RELATIVE_LABELS: tuple[RelativeLabels, ...] = get_args(RelativeLabels)
+
+BorderModel = Literal["metres", "proportional"]
+"""How a simulated person's rating borders depend on the target's distance.
+
+``metres`` (the default): the configured borders and noise are distances on the floor, the same
+for every target. ``proportional`` (a sensitivity analysis, Weber's law): borders, border noise
+and the relative rater's just-noticeable difference and noise scale with the target distance,
+equal to the configured values at the middle of the configured target range (3.2 m by
+default), so on average over the targets they are as wide as in metres. The hit border is the
+target's rim in either model (:meth:`RaterModel.rater`'s ``scale``)."""
+BORDER_MODELS: tuple[BorderModel, ...] = get_args(BorderModel)
 
 
 def _generator(seed: Seed) -> np.random.Generator:
@@ -305,6 +327,58 @@ def rater_from_json(text: str) -> StarRater | SignedRater | RelativeRater | Exac
         raise ValueError(f"not a rater state (kind must be one of {', '.join(kinds)})")
     rater: StarRater | SignedRater | RelativeRater | ExactSensor = kinds[kind]._from_state(state)
     return rater
+
+
+@dataclass(frozen=True)
+class RaterModel:
+    """The simulated people and the sensor of a study: every border and noise (m).
+
+    The one place raters are built from settings, for batch runs (:mod:`study.batch`), bots and
+    the dashboard's baseline (:meth:`study.config.StudyConfig.rater`).
+    """
+
+    target_radius: float
+    star_borders: tuple[float, float, float]
+    star_noise: float
+    signed_short_border: float
+    signed_long_border: float
+    signed_noise: float
+    relative_jnd: float
+    relative_noise: float
+    exact_noise: float
+
+    def rater(self, condition: Condition, seed: Seed = None, *,
+              relative_labels: RelativeLabels = "unsigned", scale: float = 1.0
+              ) -> StarRater | SignedRater | RelativeRater | ExactSensor:
+        """The simulated rater of a condition.
+
+        Args:
+            condition: ``exact``, ``unsigned``, ``signed`` or ``relative``.
+            seed: integer seed, a generator to draw from, or None; one generator serves the
+                whole rater (a relative rater's absolute judgements included).
+            relative_labels: the labels of a ``relative`` rater.
+            scale: factor on every border and noise of the person model (:data:`BorderModel`);
+                not on the hit border (the target's rim) nor on the sensor's noise.
+        """
+        rng = _generator(seed)
+        if condition == "exact":
+            return ExactSensor(self.exact_noise, rng)
+        if condition == "relative":
+            return RelativeRater(self._absolute(relative_labels, rng, scale),
+                                 scale * self.relative_jnd, scale * self.relative_noise)
+        if condition in RELATIVE_LABELS:
+            return self._absolute(condition, rng, scale)
+        raise ValueError(f"no rater for {condition!r}; expected one of {', '.join(CONDITIONS)}")
+
+    def _absolute(self, labels: str, rng: np.random.Generator, scale: float
+                  ) -> StarRater | SignedRater:
+        if labels == "unsigned":
+            return StarRater(self.target_radius, tuple(scale * b for b in self.star_borders),
+                             scale * self.star_noise, rng)
+        if labels == "signed":
+            return SignedRater(self.target_radius, scale * self.signed_short_border,
+                               scale * self.signed_long_border, scale * self.signed_noise, rng)
+        raise ValueError(f"relative labels must be unsigned or signed, not {labels!r}")
 
 
 def _positive(name: str, value: float) -> float:

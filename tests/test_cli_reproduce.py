@@ -9,7 +9,7 @@ from pathlib import Path
 from typer.testing import CliRunner
 
 from server.cli import app
-from study.experiment import CSV_COLUMNS
+from study.batch.table import CSV_COLUMNS
 
 runner = CliRunner()
 SMALL = ["--targets", "2", "--trials", "3", "--iterations", "30", "--workers", "1"]
@@ -94,7 +94,7 @@ def test_bad_flags_and_config_leave_nothing_behind(tmp_path: Path) -> None:
 
 
 def test_bench_reproduce_runs_on_a_tiny_grid() -> None:
-    from study.bench_reproduce import bench, report
+    from study.batch.bench import bench, report
 
     text = report(bench(("kinematic",), workers=1, repeats=1, trials=1, iterations=5))
     assert "kinematic: full grid" in text and "baseline one-by-one" in text

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import io
 
-from sim.bench import report, run
+from sim.scene_bench import report, run
 
 
 def test_bench_sim_runs_and_reports() -> None:

@@ -1,4 +1,4 @@
-"""study.analysis: first-hit statistics, censoring, Nakagami fit, summary.md and the claims."""
+"""study.batch.analysis: first-hit statistics, censoring, Nakagami fit, summary.md, the claims."""
 
 from __future__ import annotations
 
@@ -6,8 +6,10 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from study import analysis
-from study.experiment import ThrowTable, TrialKey, TrialResult
+from study.batch import analysis
+from study.batch.settings import TrialKey
+from study.batch.store import TrialResult
+from study.batch.table import ThrowTable
 
 
 def _trial(reward: str, target: int, trial: int, distances: np.ndarray, radius: float = 0.05,

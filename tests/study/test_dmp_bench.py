@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from study import bench
+from study import dmp_bench as bench
 
 
 def test_dmp_bench_measures_every_implementation(capsys: pytest.CaptureFixture[str]) -> None:

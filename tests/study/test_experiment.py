@@ -1,4 +1,4 @@
-"""study.experiment: seeds, lockstep vs one by one, executors, chunking, the store and resume."""
+"""study.batch: seeds, lockstep vs one by one, executors, chunking, the store and resume."""
 
 from __future__ import annotations
 
@@ -8,10 +8,31 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from study import executors
-from study import experiment as xp
+from study.atomicfile import atomic_write_text
+from study.batch import executors
+from study.batch.runner import Chunk, RunContext, run_chunk, run_grid, run_trials
+from study.batch.settings import (
+    Params,
+    RunSettings,
+    SettingsError,
+    TrialKey,
+    params_from_config,
+    settings_from_params,
+    trial_seed,
+    trial_streams,
+)
+from study.batch.store import (
+    SETTINGS_FILE,
+    TrialResult,
+    TrialStore,
+    check_output,
+    load_results,
+    prepare_output,
+)
+from study.batch.table import CSV_COLUMNS, ThrowTable
+from study.thrower import MAX_PROPOSALS
 
-PARAMS = xp.Params(
+PARAMS = Params(
     target_radius=0.05, targets=(2.4, 3.2, 4.0), max_iterations=120, sigma_w=30.0,
     sigma_g=0.05, sigma_y0=0.005, n_best=10, tie_break="newest", star_borders=(0.25, 0.5, 1.0),
     star_noise=0.05, signed_short_border=0.4, signed_long_border=0.4, signed_noise=0.05,
@@ -20,28 +41,28 @@ PARAMS = xp.Params(
 )
 
 
-def _settings(**kw: object) -> xp.RunSettings:
+def _settings(**kw: object) -> RunSettings:
     args: dict = {"rewards": ("exact", "unsigned", "signed", "relative"), "n_targets": 2,
                   "trials": 2, "iterations": 12}
     args.update(kw)
-    return xp.settings_from_params(PARAMS, **args)
+    return settings_from_params(PARAMS, **args)
 
 
-def _csv(settings: xp.RunSettings, out: Path, executor: object, chunk_size: int | None) -> bytes:
-    xp.run_grid(settings, out, executor, chunk_size=chunk_size)
-    xp.ThrowTable.from_trials(xp.load_results(settings, xp.TrialStore(out))).write_csv(
+def _csv(settings: RunSettings, out: Path, executor: object, chunk_size: int | None) -> bytes:
+    run_grid(settings, out, executor, chunk_size=chunk_size)
+    ThrowTable.from_trials(load_results(settings, TrialStore(out))).write_csv(
         out / "throws.csv")
     return (out / "throws.csv").read_bytes()
 
 
 def test_trial_seed_depends_only_on_base_seed_and_key() -> None:
-    k = xp.TrialKey("signed", 3, 7)
-    assert xp.trial_seed(0, k) == xp.trial_seed(0, xp.TrialKey("signed", 3, 7))
-    others = {xp.trial_seed(0, xp.TrialKey(r, t, i))
+    k = TrialKey("signed", 3, 7)
+    assert trial_seed(0, k) == trial_seed(0, TrialKey("signed", 3, 7))
+    others = {trial_seed(0, TrialKey(r, t, i))
               for r in ("exact", "signed") for t in range(3) for i in range(3)}
     assert len(others) == 18
-    assert xp.trial_seed(1, k) != xp.trial_seed(0, k)
-    assert 0 <= xp.trial_seed(0, k) < 2**63
+    assert trial_seed(1, k) != trial_seed(0, k)
+    assert 0 <= trial_seed(0, k) < 2**63
 
 
 def test_results_identical_across_workers_chunks_and_lockstep(tmp_path: Path) -> None:
@@ -54,25 +75,25 @@ def test_results_identical_across_workers_chunks_and_lockstep(tmp_path: Path) ->
         c = _csv(settings, tmp_path / "c", pool, chunk_size=5)
     finally:
         pool.close()
-    one_by_one = xp.run_chunk(xp.Chunk(settings, tuple(settings.grid.keys()), lockstep=False))
-    xp.ThrowTable.from_trials(one_by_one).write_csv(tmp_path / "d.csv")
+    one_by_one = run_chunk(Chunk(settings, tuple(settings.grid.keys()), lockstep=False))
+    ThrowTable.from_trials(one_by_one).write_csv(tmp_path / "d.csv")
     assert a == b == c == (tmp_path / "d.csv").read_bytes()
     rows = a.decode().splitlines()
-    assert rows[0].split(",") == list(xp.CSV_COLUMNS)
+    assert rows[0].split(",") == list(CSV_COLUMNS)
     assert len(rows) == 1 + settings.grid.n_throws
 
 
 def test_trial_contents_are_sane() -> None:
     settings = _settings(rewards=("exact", "unsigned", "signed", "relative"), iterations=20)
-    results = xp.run_trials(settings, settings.grid.keys())
+    results = run_trials(settings, settings.grid.keys())
     for r in results:
-        assert r.seed == xp.trial_seed(settings.seed, r.key)
+        assert r.seed == trial_seed(settings.seed, r.key)
         ok = r.feasible
         assert np.all(np.isfinite(r.distance[ok])) and np.all(np.isnan(r.distance[~ok]))
         assert np.allclose(r.distance[ok], np.hypot(r.signed_error[ok], r.lateral_error[ok]))
         assert np.allclose(r.landing_x[ok] - r.target_distance, r.signed_error[ok], atol=1e-9)
         assert np.array_equal(r.hit, ok & (r.distance <= PARAMS.target_radius))
-        assert np.all((r.proposals >= 1) & (r.proposals <= xp.MAX_PROPOSALS + 1))
+        assert np.all((r.proposals >= 1) & (r.proposals <= MAX_PROPOSALS + 1))
         labels = set(r.label[ok].tolist())
         if r.key.reward in ("unsigned", "relative"):
             assert labels <= {"1", "2", "3", "4", "5"}
@@ -90,10 +111,10 @@ def test_trial_contents_are_sane() -> None:
 def test_resume_keeps_finished_trials_and_refuses_other_settings(tmp_path: Path) -> None:
     settings = _settings(rewards=("exact",), iterations=8)
     out = tmp_path / "run"
-    store = xp.prepare_output(out, settings)
+    store = prepare_output(out, settings)
     keys = settings.grid.keys()
     # a run that stopped after two trials
-    for result in xp.run_trials(settings, keys[:2]):
+    for result in run_trials(settings, keys[:2]):
         store.save(result)
     before = {k: store.path(k).stat().st_mtime_ns for k in keys[:2]}
 
@@ -108,34 +129,34 @@ def test_resume_keeps_finished_trials_and_refuses_other_settings(tmp_path: Path)
             pass
 
     progress = Counting()
-    xp.run_grid(settings, out, executors.SerialExecutor(), progress=progress)
+    run_grid(settings, out, executors.SerialExecutor(), progress=progress)
     assert progress.started == (len(keys), 2)
     assert {k: store.path(k).stat().st_mtime_ns for k in keys[:2]} == before
     assert store.done(keys) == set(keys)
     fresh = tmp_path / "fresh"
-    xp.run_grid(settings, fresh, executors.SerialExecutor())
+    run_grid(settings, fresh, executors.SerialExecutor())
     for k in keys:
-        assert store.path(k).read_bytes() == xp.TrialStore(fresh).path(k).read_bytes()
+        assert store.path(k).read_bytes() == TrialStore(fresh).path(k).read_bytes()
     assert not list((out / "trials").glob(".*"))  # no temporary files left
 
     other = _settings(rewards=("exact",), iterations=9)
-    with pytest.raises(xp.SettingsError, match=r"grid\.iterations: 8 on disk vs 9 now"):
-        xp.run_grid(other, out, executors.SerialExecutor())
-    with pytest.raises(xp.SettingsError, match="not a ThrowLab run folder"):
+    with pytest.raises(SettingsError, match=r"grid\.iterations: 8 on disk vs 9 now"):
+        run_grid(other, out, executors.SerialExecutor())
+    with pytest.raises(SettingsError, match="not a ThrowLab run folder"):
         (tmp_path / "junk").mkdir()
         (tmp_path / "junk" / "x.txt").write_text("x")
-        xp.check_output(tmp_path / "junk", settings)
-    assert json.loads((out / xp.SETTINGS_FILE).read_text())["grid"]["iterations"] == 8
+        check_output(tmp_path / "junk", settings)
+    assert json.loads((out / SETTINGS_FILE).read_text())["grid"]["iterations"] == 8
 
 
 def test_bad_settings_are_rejected() -> None:
-    with pytest.raises(xp.SettingsError, match="unknown reward type"):
+    with pytest.raises(SettingsError, match="unknown reward type"):
         _settings(rewards=("exact", "stars"))
-    with pytest.raises(xp.SettingsError, match="unknown physics"):
+    with pytest.raises(SettingsError, match="unknown physics"):
         _settings(physics="magic")
-    with pytest.raises(xp.SettingsError, match="at least 1"):
+    with pytest.raises(SettingsError, match="at least 1"):
         _settings(trials=0)
-    with pytest.raises(xp.SettingsError, match="at least 1"):
+    with pytest.raises(SettingsError, match="at least 1"):
         _settings(n_targets=0)
 
 
@@ -166,35 +187,42 @@ def test_missing_ray_is_a_clear_message(monkeypatch: pytest.MonkeyPatch) -> None
         executors.make_executor("ray", 2)
 
 
-def _one_at_a_time(settings: xp.RunSettings, key: xp.TrialKey) -> xp.TrialResult:
+def _one_at_a_time(settings: RunSettings, key: TrialKey) -> TrialResult:
     """A trial the plain way: propose, throw alone, on an infeasible throw propose again (at most
     MAX_PROPOSALS proposals, then the mean), rate, update."""
-    setup = xp._Setup(settings.config, settings.physics)
-    seed = xp.trial_seed(settings.seed, key)
-    learner_seed, rater_rng = xp.trial_streams(seed)
-    learner = setup.learner(learner_seed)
-    rater = setup.rater(key.reward, rater_rng, settings.relative_labels)
+    ctx = RunContext(settings)
+    thrower = ctx.thrower
+    seed = trial_seed(settings.seed, key)
+    learner_seed, rater_rng = trial_streams(seed)
+    learner = ctx.learner(learner_seed)
+    rater = ctx.params.rater_model().rater(key.reward, rater_rng,
+                                           relative_labels=settings.relative_labels)
+    reward_of = ctx.reward_function(key.reward)
     target = np.array([[settings.grid.targets[key.target_index], 0.0]])
     rows: dict[str, list] = {n: [] for n in ("signed_error", "reward", "label", "proposals")}
     for _ in range(settings.grid.iterations):
-        for proposal in range(1, xp.MAX_PROPOSALS + 2):
-            theta = learner.propose() if proposal <= xp.MAX_PROPOSALS else learner.mean
-            throw = setup.throw(theta[None], target)
-            if throw["landed"][0]:
+        for proposal in range(1, MAX_PROPOSALS + 2):
+            theta = learner.propose() if proposal <= MAX_PROPOSALS else learner.mean
+            traj = thrower.operator(theta[None], accelerations=False)
+            throw = thrower.scene.throw_batch(traj.t, traj.q, qd=traj.qd, targets=target,
+                                              release_time=thrower.release_time,
+                                              mode=settings.physics)
+            landed = bool(throw.feasible[0]) and np.isfinite(throw.signed_error[0])
+            if landed:
                 break
         rows["proposals"].append(proposal)
-        if not throw["landed"][0]:
+        if not landed:
             rows["signed_error"].append(np.nan)
             rows["reward"].append(np.nan)
             rows["label"].append("")
             continue
-        label = rater.rate(float(throw["signed_error"][0]), float(throw["lateral_error"][0]))
-        reward = setup.reward(key.reward if key.reward != "relative" else "unsigned", label)
+        label = rater.rate(float(throw.signed_error[0]), float(throw.lateral_error[0]))
+        reward = reward_of(label)
         learner.update(theta, reward)
-        rows["signed_error"].append(float(throw["signed_error"][0]))
+        rows["signed_error"].append(float(throw.signed_error[0]))
         rows["reward"].append(reward)
         rows["label"].append(label if isinstance(label, str) else f"{label:.6f}")
-    return xp.TrialResult(key, 0.0, seed, np.array(rows["label"]), np.array(rows["reward"]),
+    return TrialResult(key, 0.0, seed, np.array(rows["label"]), np.array(rows["reward"]),
                           *([np.array(rows["signed_error"])] * 3), np.array([]), np.array([]),
                           np.array([]), np.array([]), np.array(rows["proposals"]))
 
@@ -207,12 +235,12 @@ def test_batched_re_proposals_equal_proposing_one_at_a_time(
     one batch (limit-checking them all, throwing only the first within limits); each trial must
     still see exactly the proposals, rewards and labels of the plain one-at-a-time loop (here
     with a σ large enough that most iterations need re-proposals)."""
-    params = xp.Params(**{**PARAMS.__dict__, "sigma_w": (0.0, 60.0, 0.0, 120.0, 0.0, 400.0, 0.0),
+    params = Params(**{**PARAMS.__dict__, "sigma_w": (0.0, 60.0, 0.0, 120.0, 0.0, 400.0, 0.0),
                           "sigma_g": 0.0, "sigma_y0": 0.0, "n_best": 5})
-    settings = xp.settings_from_params(params, rewards=("exact", "signed"), n_targets=2,
+    settings = settings_from_params(params, rewards=("exact", "signed"), n_targets=2,
                                        trials=trials, iterations=iterations, physics=physics)
     keys = settings.grid.keys()
-    batched = xp.run_trials(settings, keys)
+    batched = run_trials(settings, keys)
     assert np.mean([r.proposals.mean() for r in batched]) > 2  # re-proposals do happen
     assert max(r.proposals.max() for r in batched) > 2 + 1  # beyond the first round
     for got, key in zip(batched, keys, strict=True):
@@ -227,22 +255,22 @@ def test_csv_round_trip_and_blank_cells_for_infeasible_throws(tmp_path: Path) ->
     import csv
 
     settings = _settings(rewards=("exact", "signed"), iterations=6)
-    results = xp.run_trials(settings, settings.grid.keys())
+    results = run_trials(settings, settings.grid.keys())
     r = results[1]
     for name in ("reward", "landing_x", "landing_y", "signed_error", "lateral_error", "distance"):
         getattr(r, name)[2] = np.nan  # as an infeasible throw has them
     r.label[2], r.feasible[2], r.hit[2] = "", False, False
-    table = xp.ThrowTable.from_trials(results)
+    table = ThrowTable.from_trials(results)
     table.write_csv(tmp_path / "t.csv")
     with open(tmp_path / "t.csv", newline="", encoding="utf-8") as f:
         rows = list(csv.reader(f))
-    assert tuple(rows[0]) == xp.CSV_COLUMNS and len(rows) == 1 + len(table)
+    assert tuple(rows[0]) == CSV_COLUMNS and len(rows) == 1 + len(table)
     blank = rows[1 + 6 + 2]  # trial 1, iteration 3
-    assert blank[xp.CSV_COLUMNS.index("iteration")] == "3"
+    assert blank[CSV_COLUMNS.index("iteration")] == "3"
     for name in ("label", "reward", "landing_x", "distance"):
-        assert blank[xp.CSV_COLUMNS.index(name)] == "", name
+        assert blank[CSV_COLUMNS.index(name)] == "", name
     # every cell as the csv module would write it from Python's own formatting
-    for i, name in enumerate(xp.CSV_COLUMNS):
+    for i, name in enumerate(CSV_COLUMNS):
         col = table[name]
         for row, value in zip(rows[1:], col.tolist(), strict=True):
             if isinstance(value, bool):
@@ -253,8 +281,8 @@ def test_csv_round_trip_and_blank_cells_for_infeasible_throws(tmp_path: Path) ->
             else:
                 want = str(value)
             assert row[i] == want, name
-    back = xp.ThrowTable.read_csv(tmp_path / "t.csv")
-    for name in xp.CSV_COLUMNS:
+    back = ThrowTable.read_csv(tmp_path / "t.csv")
+    for name in CSV_COLUMNS:
         if table[name].dtype.kind == "f":
             np.testing.assert_allclose(back[name], table[name], rtol=1e-5, atol=5e-7,
                                        equal_nan=True)
@@ -268,34 +296,35 @@ def test_proportional_borders_scale_with_the_target_distance() -> None:
                       border_model="proportional")
     assert "border_model" not in metres.to_json()  # the default: old runs still match
     assert weber.to_json()["border_model"] == "proportional"
-    assert xp.RunSettings.from_json(weber.to_json()) == weber
+    assert RunSettings.from_json(weber.to_json()) == weber
     assert metres.fingerprint() != weber.fingerprint()
-    setup = xp._Setup(weber.config, "kinematic")
-    assert setup.border_scale("metres", 4.0) == 1.0
-    assert setup.border_scale("proportional", 3.2) == pytest.approx(1.0)  # middle of 2.4–4.0
-    scale = setup.border_scale("proportional", 4.0)
+    params = params_from_config(weber.config)
+    assert params.border_scale("metres", 4.0) == 1.0
+    assert params.border_scale("proportional", 3.2) == pytest.approx(1.0)  # middle of 2.4–4.0
+    scale = params.border_scale("proportional", 4.0)
     assert scale == pytest.approx(1.25)
     rng = np.random.default_rng(0)
-    stars = setup.rater("unsigned", rng, "unsigned", scale)
+    model = params.rater_model()
+    stars = model.rater("unsigned", rng, scale=scale)
     assert stars.borders == pytest.approx(tuple(1.25 * b for b in PARAMS.star_borders))
     assert stars.noise == pytest.approx(1.25 * PARAMS.star_noise)
     assert stars.target_radius == PARAMS.target_radius  # the rim does not scale
-    signed = setup.rater("signed", rng, "unsigned", scale)
+    signed = model.rater("signed", rng, scale=scale)
     assert signed.short_border == pytest.approx(1.25 * PARAMS.signed_short_border)
-    relative = setup.rater("relative", rng, "unsigned", scale)
+    relative = model.rater("relative", rng, relative_labels="unsigned", scale=scale)
     assert relative.jnd == pytest.approx(1.25 * PARAMS.relative_jnd)
     assert relative.absolute.borders == stars.borders
-    with pytest.raises(xp.SettingsError, match="border model"):
+    with pytest.raises(SettingsError, match="border model"):
         _settings(border_model="weber")
     # and the runs differ only through the raters
-    a = xp.run_trials(metres, metres.grid.keys()[:2])
-    b = xp.run_trials(weber, weber.grid.keys()[:2])
+    a = run_trials(metres, metres.grid.keys()[:2])
+    b = run_trials(weber, weber.grid.keys()[:2])
     assert a[0].seed == b[0].seed
 
 
 def test_written_files_get_the_usual_permissions(tmp_path: Path) -> None:
     """Atomic writes go through mkstemp (mode 0600); results must be readable like any file."""
-    xp.atomic_write_text(tmp_path / "a.txt", "x")
+    atomic_write_text(tmp_path / "a.txt", "x")
     (tmp_path / "b.txt").write_text("x")
     mode = {p.name: p.stat().st_mode & 0o777 for p in tmp_path.iterdir()}
     assert mode["a.txt"] == mode["b.txt"]

@@ -1,4 +1,4 @@
-"""study.figures: the three figures are written as valid PNG and SVG with labelled axes."""
+"""study.batch.figures: the three figures are written as valid PNG and SVG with labelled axes."""
 
 from __future__ import annotations
 
@@ -8,8 +8,10 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from study import analysis, figures
-from study.experiment import ThrowTable, TrialKey, TrialResult
+from study.batch import analysis, figures
+from study.batch.settings import TrialKey
+from study.batch.store import TrialResult
+from study.batch.table import ThrowTable
 
 
 def _table() -> ThrowTable:

@@ -1,8 +1,8 @@
-"""study.tune: the learner sweep's stages, criterion and report (on a tiny grid)."""
+"""study.batch.tune: the learner sweep's stages, criterion and report (on a tiny grid)."""
 
 from __future__ import annotations
 
-from study import executors, tune
+from study.batch import executors, tune
 
 
 def test_shaped_sigma_explores_only_the_moved_joints_by_speed_limit() -> None:

@@ -3,7 +3,7 @@
 Run with ``throwlab bench reproduce``. For each physics mode it measures, in the same run:
 
 - **grid**: the whole default grid (3 rewards × 10 targets × 30 trials × 120 iterations =
-  108,000 throws) through :func:`study.experiment.run_grid` on a local process pool, median of
+  108,000 throws) through :func:`study.batch.runner.run_grid` on a local process pool, median of
   ``repeats`` runs (kinematic). Dynamic mode runs ``dynamic_trials`` trials per (reward, target)
   and extrapolates to the full grid (clearly labelled), unless ``dynamic_trials`` is the grid's 30.
 - **baseline, one by one**: the same trials without lockstep (every trial rolled out and thrown
@@ -34,8 +34,10 @@ from pathlib import Path
 
 import numpy as np
 
-from study import executors
-from study import experiment as xp
+from study.batch import executors
+from study.batch.runner import RunContext, run_grid
+from study.batch.settings import RunSettings, load_study_config, settings_from_config
+from study.thrower import Thrower
 
 
 @dataclass
@@ -94,57 +96,57 @@ def _median_time(fn: object, repeats: int) -> _Timing:
     return runs[(len(runs) - 1) // 2]
 
 
-def _grid_settings(physics: str, trials: int, iterations: int | None = None) -> xp.RunSettings:
-    cfg = xp.load_study_config(None)
-    return xp.settings_from_config(cfg, trials=trials, iterations=iterations, physics=physics)
+def _grid_settings(physics: str, trials: int, iterations: int | None = None) -> RunSettings:
+    cfg = load_study_config(None)
+    return settings_from_config(cfg, trials=trials, iterations=iterations, physics=physics)
 
 
-def _run_grid(settings: xp.RunSettings, workers: int, lockstep: bool = True) -> None:
+def _run_grid(settings: RunSettings, workers: int, lockstep: bool = True) -> None:
     pool = executors.make_executor("local", workers)
     try:
         with tempfile.TemporaryDirectory(prefix="throwlab-bench-") as tmp:
-            xp.run_grid(settings, Path(tmp) / "run", pool, lockstep=lockstep)
+            run_grid(settings, Path(tmp) / "run", pool, lockstep=lockstep)
     finally:
         pool.close()
 
 
-def _explored(settings: xp.RunSettings, n: int) -> tuple[xp._Setup, np.ndarray, np.ndarray]:
-    """The worker set-up, ``n`` explored θ (up to 300 distinct, repeated) and their targets."""
-    setup = xp._Setup(settings.config, settings.physics)
+def _explored(settings: RunSettings, n: int) -> tuple[Thrower, np.ndarray, np.ndarray]:
+    """The worker's thrower, ``n`` explored θ (up to 300 distinct, repeated) and their targets."""
+    ctx = RunContext(settings)
     rng = np.random.default_rng(0)
     n_unique = min(n, 300)
-    thetas = setup.learner(0).propose(n_unique)
+    thetas = ctx.learner(0).propose(n_unique)
     targets = np.stack([rng.uniform(2.4, 4.0, n_unique), np.zeros(n_unique)], axis=1)
     idx = np.arange(n) % n_unique
-    return setup, thetas[idx], targets[idx]
+    return ctx.thrower, thetas[idx], targets[idx]
 
 
-def _raw_sim(settings: xp.RunSettings, n_throws: int, chunk: int = 75) -> Callable[[], None]:
+def _raw_sim(settings: RunSettings, n_throws: int, chunk: int = 75) -> Callable[[], None]:
     """The physics alone of ``n_throws`` explored throws (one process), ready to time: the
     set-up and the rollouts happen here, outside the timing."""
-    setup, thetas, targets = _explored(settings, n_throws)
-    work = [(setup.operator(thetas[i: i + chunk], accelerations=False), targets[i: i + chunk])
+    thrower, thetas, targets = _explored(settings, n_throws)
+    work = [(thrower.operator(thetas[i: i + chunk], accelerations=False), targets[i: i + chunk])
             for i in range(0, n_throws, chunk)]
 
     def run() -> None:
         for traj, tg in work:
-            setup.scene.throw_batch(traj.t, traj.q, release_time=setup.release_time,
+            thrower.scene.throw_batch(traj.t, traj.q, release_time=thrower.release_time,
                                     targets=tg, mode=settings.physics, qd=traj.qd)
 
     return run
 
 
-def _rollouts(settings: xp.RunSettings, n: int, step_loop: bool, chunk: int = 75
+def _rollouts(settings: RunSettings, n: int, step_loop: bool, chunk: int = 75
               ) -> Callable[[], None]:
     """``n`` DMP rollouts in chunks, by the operator or the step loop, ready to time."""
-    setup, thetas, _ = _explored(settings, n)
+    thrower, thetas, _ = _explored(settings, n)
 
     def run() -> None:
         for i in range(0, n, chunk):
             if step_loop:
-                setup.dmp.rollout(setup.dt, theta=thetas[i: i + chunk])
+                thrower.dmp.rollout(thrower.settings.dt, theta=thetas[i: i + chunk])
             else:
-                setup.operator(thetas[i: i + chunk], accelerations=False)
+                thrower.operator(thetas[i: i + chunk], accelerations=False)
 
     return run
 

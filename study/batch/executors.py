@@ -2,7 +2,7 @@
 
 An executor maps one function over a list of work items (chunks of trials) and yields the
 results as they finish, in any order. Results never depend on the executor: every trial owns
-its seed (see :func:`study.experiment.trial_seed`), so which worker ran which chunk, and in
+its seed (see :func:`study.batch.settings.trial_seed`), so which worker ran which chunk, and in
 which order, changes nothing but the wall time.
 
 - :class:`SerialExecutor` runs everything in the calling process (``workers=1``).

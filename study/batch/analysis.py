@@ -25,7 +25,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import stats
 
-from study.experiment import PAPER_REWARDS, REWARD_TYPES, ThrowTable
+from study.batch.settings import PAPER_REWARDS
+from study.batch.table import ThrowTable
+from study.raters import CONDITIONS
 
 CHECKPOINTS = (10, 30, 60, 120)
 """Iterations at which ``summary.md`` reports the mean distance."""
@@ -140,7 +142,7 @@ def fit_nakagami(first_hits: np.ndarray) -> NakagamiFit | None:
 def summarise(table: ThrowTable, rewards: Sequence[str] | None = None) -> list[RewardSummary]:
     """One :class:`RewardSummary` per reward type present in ``table`` (paper order)."""
     present = set(table["reward_type"].tolist())
-    order = [r for r in (rewards or REWARD_TYPES) if r in present]
+    order = [r for r in (rewards or CONDITIONS) if r in present]
     return [summarise_reward(table, r) for r in order]
 
 

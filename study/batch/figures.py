@@ -23,8 +23,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from study.analysis import RewardSummary  # noqa: E402
-from study.experiment import atomic_write_bytes  # noqa: E402
+from study.atomicfile import atomic_write_bytes  # noqa: E402
+from study.batch.analysis import RewardSummary  # noqa: E402
 
 STYLE = {
     "exact": ("-", "#1f77b4", "exact distance"),

@@ -1,0 +1,327 @@
+"""The thrower: the DMP of the demonstration, its rollout, the scene, and the re-proposal policy.
+
+Both the web engine (one participant's run, :mod:`server.participants.engine`) and the batch
+runner (many simulated trials in lockstep, :mod:`study.batch.runner`) throw through one
+:class:`Thrower`, so a participant's run and the dashboard's simulated-rater baseline of the
+same configuration see exactly the same throws for the same learner.
+
+A throw is θ → DMP rollout q(t), q̇(t) at the configuration's ``dt`` (:meth:`study.dmp.DMP.operator`)
+→ the joint-limit check → the scene (kinematic or dynamic, :class:`sim.ThrowScene`) → the landing.
+
+Re-proposals (:meth:`Thrower.select`). PoWER's exploration can leave the PA-10's joint or speed
+limits; such a throw is never executed, never rated, and never enters the learner's history
+(the paper warns that large exploration makes trajectories that could damage a robot). A throw
+whose ball never comes down through the target plane is treated alike. The learner then
+proposes again, up to :data:`MAX_PROPOSALS` times per iteration; if every proposal is rejected
+the iteration throws the current mean θ_m; only if that too is rejected can nothing be thrown.
+Upcoming proposals are peeked a few at a time (:data:`PROPOSAL_ROUNDS`,
+:meth:`study.power.PoWER.peek`), rolled out and limit-checked together, and only the first
+within limits is executed; the generator then skips past the proposals used, so every learner
+sees exactly the proposals it would have drawn one at a time.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Literal, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+if TYPE_CHECKING:
+    from sim import PhysicsMode, ThrowResult, ThrowScene
+    from study.config import StudyConfig
+    from study.dmp import DMP, RolloutOperator
+
+MAX_PROPOSALS = 20
+"""Proposals per iteration before the thrower falls back to the learner's mean θ_m."""
+
+PROPOSAL_ROUNDS = (1, 1, 2, 4, 12)
+"""Proposals peeked per learner in each round of :meth:`Thrower.select` (they add up to
+:data:`MAX_PROPOSALS`).
+
+Speed only, never results: a learner takes the first proposal of a round that lands, exactly as
+proposing one at a time would. Most iterations need one proposal, some two or three; doubling
+rounds waste few rollouts and need few rounds; the last covers the rare mean that sits at a
+speed limit."""
+
+NO_LANDING = "the ball never comes down through the target plane"
+"""Why a throw within the limits is rejected when its ball does not come down to the target."""
+
+Kind = Literal["explore", "mean"]
+"""What a thrown θ is: a PoWER proposal, or the fallback to the mean θ_m."""
+RejectedKind = Literal["infeasible", "no_landing"]
+"""Why a proposal was not thrown: outside the limits, or no landing on the target plane."""
+
+
+class Learner(Protocol):
+    """What the thrower needs of a learner (:class:`study.power.PoWER`)."""
+
+    @property
+    def mean(self) -> NDArray[np.float64]:
+        """The current mean θ_m."""
+        ...
+
+    def peek(self, n: int) -> NDArray[np.float64]:
+        """The next ``n`` proposals, without drawing them."""
+        ...
+
+    def skip(self, n: int) -> None:
+        """Advance past ``n`` proposals."""
+        ...
+
+
+@dataclass(frozen=True)
+class ThrowerSettings:
+    """What a thrower is built from (the ``[dmp]``, ``[throw]`` and ``[targets]`` sections).
+
+    Lengths in metres, times in seconds.
+    """
+
+    n_kernels: int
+    alpha_z: float
+    alpha_x: float
+    dt: float
+    """Sample interval of the DMP rollout sent to the robot."""
+    scene_preset: str
+    """``"sim"`` or ``"real"`` (:data:`sim.PRESETS`)."""
+    target_radius: float
+    ball_radius: float | None
+    release_time: float | None
+    """When the hand lets go; ``None``: the demonstration's release time."""
+    mode: PhysicsMode
+
+    @classmethod
+    def from_config(cls, config: StudyConfig, mode: PhysicsMode | None = None) -> ThrowerSettings:
+        """The thrower of a study configuration (its ``[throw] mode`` unless ``mode`` is given)."""
+        targets, dmp, throw = config.targets, config.dmp, config.throw
+        return cls(
+            n_kernels=int(dmp.n_kernels),
+            alpha_z=float(dmp.alpha_z),
+            alpha_x=float(dmp.alpha_x),
+            dt=float(throw.dt),
+            scene_preset="real" if targets.preset == "real" else "sim",
+            target_radius=float(targets.radius),
+            ball_radius=float(targets.ball_diameter) / 2,
+            release_time=None if throw.release_time is None else float(throw.release_time),
+            mode=throw.mode if mode is None else mode,
+        )
+
+
+@dataclass(frozen=True)
+class Rejected:
+    """A proposal that was not thrown, and why."""
+
+    kind: RejectedKind
+    theta: NDArray[np.float64]
+    violation: str
+    """The first limit it leaves (:class:`sim.Violation` as text), or :data:`NO_LANDING`."""
+
+
+@dataclass
+class Selection:
+    """What became of B learners' proposals in one iteration (row ``i``: learner ``i``).
+
+    A row with ``kind == ""`` threw nothing: every proposal and the mean were rejected; its
+    ``theta`` is then the mean and its landing fields are NaN.
+    """
+
+    theta: NDArray[np.float64]
+    """(B, n_params) the thrown θ."""
+    kind: NDArray[np.str_]
+    """(B,) ``"explore"``, ``"mean"`` (:data:`Kind`) or ``""``."""
+    proposals: NDArray[np.int64]
+    """(B,) proposals the iteration took (``MAX_PROPOSALS + 1`` when it fell back to the mean)."""
+    landing: NDArray[np.float64]
+    """(B, 2) where the ball came down (m)."""
+    signed_error: NDArray[np.float64]
+    """(B,) along base → target (m, positive = long)."""
+    lateral_error: NDArray[np.float64]
+    """(B,) across it (m)."""
+    rejected: list[list[Rejected]] = field(default_factory=list)
+    """Per learner, the rejected proposals in order (only when asked for)."""
+    results: list[ThrowResult | None] = field(default_factory=list)
+    """Per learner, the scene's full result of the thrown θ with its frames (only when asked)."""
+
+    @property
+    def landed(self) -> NDArray[np.bool_]:
+        """(B,) whether something was thrown and came down."""
+        return np.asarray(self.kind != "")
+
+    @classmethod
+    def empty(cls, b: int, n_params: int) -> Selection:
+        """B rows of nothing thrown yet."""
+        return cls(theta=np.zeros((b, n_params)), kind=np.full(b, "", dtype="<U7"),
+                   proposals=np.zeros(b, dtype=np.int64), landing=np.full((b, 2), np.nan),
+                   signed_error=np.full(b, np.nan), lateral_error=np.full(b, np.nan))
+
+
+def _add_ms(timings: dict[str, float] | None, name: str, t0: float) -> None:
+    if timings is not None:
+        timings[name] = timings.get(name, 0.0) + (time.perf_counter() - t0) * 1000.0
+
+
+class Thrower:
+    """The demonstration's DMP thrown in one scene, with the one re-proposal policy.
+
+    Args:
+        settings: the DMP, rollout, scene and physics mode.
+    """
+
+    def __init__(self, settings: ThrowerSettings) -> None:
+        from sim import ThrowScene, load_demonstration
+        from study.dmp import DMP
+
+        self.settings = settings
+        demo = load_demonstration()
+        self.dmp: DMP = DMP.fit(demo.t, demo.q, n_kernels=settings.n_kernels,
+                                alpha_z=settings.alpha_z, alpha_x=settings.alpha_x)
+        """The DMP fitted to the demonstration; its θ is every learner's start."""
+        self.operator: RolloutOperator = self.dmp.operator(settings.dt)
+        """θ → rollout at ``settings.dt``, one matrix product per rollout."""
+        self.release_time = float(demo.release_time if settings.release_time is None
+                                  else settings.release_time)
+        self.scene: ThrowScene = ThrowScene(settings.scene_preset,
+                                            target_radius=settings.target_radius,
+                                            ball_radius=settings.ball_radius)
+
+    @property
+    def mode(self) -> PhysicsMode:
+        """How throws are executed: ``"kinematic"`` or ``"dynamic"``."""
+        return self.settings.mode
+
+    def select(self, learners: list[Learner], targets: NDArray[np.float64], *,
+               keep_rejected: bool = False, with_frames: bool = False,
+               timings: dict[str, float] | None = None) -> Selection:
+        """Each learner's throw of this iteration, under the re-proposal policy (module doc).
+
+        Args:
+            learners: B learners; each one's generator ends past the proposals it used.
+            targets: (B, 2) target centres (m).
+            keep_rejected: also list each learner's rejected proposals with the reason.
+            with_frames: execute one throw at a time with frames (what a 3D view records);
+                otherwise as one batch (vectorised in kinematic mode).
+            timings: if given, milliseconds spent are added under ``learner``, ``rollout``
+                and ``sim``.
+        """
+        b = len(learners)
+        selection = Selection.empty(b, self.dmp.theta.size)
+        if keep_rejected:
+            selection.rejected = [[] for _ in range(b)]
+        if with_frames:
+            selection.results = [None] * b
+        pending = np.arange(b)
+        for size in PROPOSAL_ROUNDS:
+            if pending.size == 0:
+                break
+            t0 = time.perf_counter()
+            candidates = np.concatenate([learners[j].peek(size) for j in pending.tolist()])
+            _add_ms(timings, "learner", t0)
+            used = self._first_landing(candidates, targets, pending, size, "explore", selection,
+                                       keep_rejected, with_frames, timings)
+            t0 = time.perf_counter()
+            for j, n in zip(pending.tolist(), used.tolist(), strict=True):
+                learners[j].skip(n)
+            _add_ms(timings, "learner", t0)
+            selection.proposals[pending] += used
+            pending = pending[selection.kind[pending] == ""]
+        if pending.size:
+            means = np.stack([learners[j].mean for j in pending.tolist()])
+            selection.theta[pending] = means
+            self._first_landing(means, targets, pending, 1, "mean", selection, keep_rejected,
+                                with_frames, timings)
+            selection.proposals[pending] += 1
+        return selection
+
+    def _first_landing(self, candidates: NDArray[np.float64], targets: NDArray[np.float64],
+                       trials: NDArray[np.intp], size: int, kind: Kind, selection: Selection,
+                       keep_rejected: bool, with_frames: bool,
+                       timings: dict[str, float] | None) -> NDArray[np.int64]:
+        """For ``n`` learners with ``size`` candidate θ each (rows learner-major): throw the
+        first that lands, as throwing them one after the other would find it, executing as few
+        as possible, and write it into ``selection``; the candidates used per learner.
+
+        All candidates are rolled out and limit-checked at once (cheap); then only the first
+        within-limits candidate of each learner is thrown, and the next only where that one did
+        not come down (rare): a dynamic throw costs milliseconds.
+        """
+        n = trials.size
+        t0 = time.perf_counter()
+        traj = self.operator(candidates, accelerations=False)
+        if keep_rejected:
+            violations = self.scene.violations(traj.t, traj.q, traj.qd)
+            ok = np.array([v is None for v in violations]).reshape(n, size)
+        else:
+            ok = self.scene.within_limits(traj.t, traj.q, traj.qd).reshape(n, size)
+        _add_ms(timings, "rollout", t0)
+        picked = np.full(n, -1)
+        nxt = np.zeros(n, dtype=np.int64)  # next candidate to consider per learner
+        while True:
+            rows, cols = [], []
+            for i in np.flatnonzero(picked < 0).tolist():
+                rest = np.flatnonzero(ok[i, nxt[i]:])
+                if rest.size:
+                    rows.append(i)
+                    cols.append(int(nxt[i] + rest[0]))
+            if not rows:
+                break
+            flat = np.array(rows) * size + np.array(cols)
+            t0 = time.perf_counter()
+            landed, landing, signed, lateral, results = self._execute(
+                traj.t, traj.q[flat], traj.qd[flat], targets[trials[rows]], with_frames)
+            _add_ms(timings, "sim", t0)
+            for k, (i, j) in enumerate(zip(rows, cols, strict=True)):
+                nxt[i] = j + 1
+                if not landed[k]:
+                    continue
+                picked[i] = j
+                trial = trials[i]
+                selection.theta[trial] = candidates[flat[k]]
+                selection.kind[trial] = kind
+                selection.landing[trial] = landing[k]
+                selection.signed_error[trial] = signed[k]
+                selection.lateral_error[trial] = lateral[k]
+                if with_frames:
+                    selection.results[trial] = results[k]
+        used = np.where(picked >= 0, picked + 1, size)
+        if keep_rejected:
+            for i, trial in enumerate(trials.tolist()):
+                for j in range(int(used[i])):
+                    theta = candidates[i * size + j]
+                    if not ok[i, j]:
+                        selection.rejected[trial].append(
+                            Rejected("infeasible", theta, str(violations[i * size + j])))
+                    elif j != picked[i]:
+                        selection.rejected[trial].append(Rejected("no_landing", theta, NO_LANDING))
+        return used
+
+    def _execute(self, t: NDArray[np.float64], q: NDArray[np.float64], qd: NDArray[np.float64],
+                 targets: NDArray[np.float64], with_frames: bool
+                 ) -> tuple[NDArray[np.bool_], NDArray[np.float64], NDArray[np.float64],
+                            NDArray[np.float64], list[ThrowResult]]:
+        """Throw B rolled-out trajectories within the limits: whether each came down, the
+        landing (B, 2), signed and lateral errors (B,) and, with frames, the full results."""
+        if with_frames:
+            results = [self.scene.throw(t, q[i], qd=qd[i], release_time=self.release_time,
+                                        target=targets[i], mode=self.mode)
+                       for i in range(q.shape[0])]
+            landed = np.array([r.feasible and r.landing is not None for r in results])
+            nan2 = (np.nan, np.nan)
+            landing = np.array([nan2 if r.landing is None else r.landing for r in results],
+                               dtype=float).reshape(-1, 2)
+            signed = np.array([np.nan if r.signed_error is None else r.signed_error
+                               for r in results], dtype=float)
+            lateral = np.array([np.nan if r.lateral_error is None else r.lateral_error
+                                for r in results], dtype=float)
+            return landed, landing, signed, lateral, results
+        res = self.scene.throw_batch(t, q, release_time=self.release_time, targets=targets,
+                                     mode=self.mode, qd=qd)
+        signed = np.asarray(res.signed_error, dtype=float)
+        landed = np.asarray(res.feasible, dtype=bool) & np.isfinite(signed)
+        return (landed, np.asarray(res.landing, dtype=float).reshape(-1, 2), signed,
+                np.asarray(res.lateral_error, dtype=float), [])
+
+    def close(self) -> None:
+        """Release the scene."""
+        self.scene.close()
