@@ -7,16 +7,16 @@ next θ, rolls the DMP out, simulates the throw in the scene (dynamic mode) and 
 3D view (:class:`server.recording.ThrowRecorder`). The result goes back to the database in one
 transaction by the caller. This module touches no database.
 
-Infeasible proposals. PoWER's exploration can leave the PA-10's joint or velocity limits; the
-scene reports such a throw as infeasible and never executes it beyond the limits (a throw whose
-ball never comes down through the target plane is treated alike, kind ``"no_landing"``). The
-engine then
-re-proposes, up to :data:`MAX_PROPOSALS` times per iteration; every infeasible proposal is kept
-(returned as an :class:`Attempt` of kind ``"infeasible"`` and stored, never shown and never given
-a reward, so it does not enter PoWER's update). If all of them are infeasible the engine throws
-the current mean θ_m (kind ``"mean"``); only if that too is infeasible does the run end
-(``end_reason = "infeasible"``). The PoWER generator advances with every proposal, so the
-sequence stays a pure function of the learner state.
+Rejected proposals. The engine throws through :class:`study.thrower.Thrower`, the one
+re-proposal policy it shares with the batch runner (so the dashboard's simulated-rater baseline
+sees the throws a participant would): a proposal outside the PA-10's joint or velocity limits is
+never executed, nor one whose ball never comes down through the target plane (kind
+``"no_landing"``); the learner proposes again, up to :data:`study.thrower.MAX_PROPOSALS` times
+per iteration, and then throws the current mean θ_m (kind ``"mean"``); only if that too is
+rejected does the run end (``end_reason = "infeasible"``). Every rejected proposal is kept
+(returned as an :class:`Attempt` of kind ``"infeasible"`` or ``"no_landing"`` and stored, never
+shown and never given a reward, so it does not enter PoWER's update). The PoWER generator
+advances with every proposal, so the sequence stays a pure function of the learner state.
 
 The scene and the recorder are built once per process (the URDF is loaded once) and reused; the
 PyBullet scene is not thread-safe, so all simulation and recording happens under one lock.
@@ -27,15 +27,16 @@ from __future__ import annotations
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
-MAX_PROPOSALS = 20
-"""Proposals per iteration before falling back to the mean θ_m."""
-LOOKAHEAD = 5
-"""Upcoming proposals rolled out and limit-checked at once (most iterations need 1–3)."""
+from study.thrower import Thrower, ThrowerSettings
 
+if TYPE_CHECKING:
+    from server.recording import ThrowRecorder
+    from study.config import StudyConfig
+    from study.power import PoWER
 
 @dataclass
 class Attempt:
@@ -82,13 +83,13 @@ class Iteration:
 class Engine(Protocol):
     """What :mod:`server.protocol` and :mod:`server.throws` need from a learning engine."""
 
-    def start(self, config: Any, target: tuple[float, float], seed: int) -> Iteration:
+    def start(self, config: StudyConfig, target: tuple[float, float], seed: int) -> Iteration:
         """A fresh learner for a run, and its first throw."""
         ...
 
     def step(
         self,
-        config: Any,
+        config: StudyConfig,
         target: tuple[float, float],
         learner_state: str,
         theta: list[float],
@@ -106,16 +107,10 @@ def _ms(t0: float) -> float:
 
 @dataclass
 class _Setup:
-    """What one scene configuration needs, built once per process."""
+    """What one thrower configuration needs, built once per process."""
 
-    dmp: Any  # study.dmp.DMP fitted to the demonstration
-    operator: Any  # study.dmp.RolloutOperator of that DMP at dt
-    release_time: float
-    mode: str
-    scene: Any  # sim.ThrowScene
-    recorder: Any  # server.recording.ThrowRecorder
-    target_radius: float
-    ball_radius: float
+    thrower: Thrower
+    recorder: ThrowRecorder
 
 
 class LearningEngine:
@@ -132,125 +127,68 @@ class LearningEngine:
 
     def __init__(self) -> None:
         self.lock = threading.Lock()
-        self._setups: dict[Any, _Setup] = {}
+        self._setups: dict[ThrowerSettings, _Setup] = {}
         self._closed = False
 
-    def _setup(self, config: Any) -> _Setup:
-        from server.studyconfig import engine_settings
-
+    def _setup(self, config: StudyConfig) -> _Setup:
         if self._closed:
             raise RuntimeError("the learning engine is closed")
-        es = engine_settings(config)
-        setup = self._setups.get(es.key)
+        settings = ThrowerSettings.from_config(config)
+        setup = self._setups.get(settings)
         if setup is None:
             from server.recording import ThrowRecorder
-            from sim import ThrowScene, load_demonstration
-            from study.dmp import DMP
 
-            demo = load_demonstration()
-            dmp = DMP.fit(demo.t, demo.q, n_kernels=es.n_kernels, alpha_z=es.alpha_z,
-                          alpha_x=es.alpha_x)
-            scene = ThrowScene(es.scene_preset, ball_radius=es.ball_radius,
-                               target_radius=es.target_radius)
-            recorder = ThrowRecorder(urdf_path=scene.urdf_path,
-                                     target_height=scene.preset.target_height)
-            setup = _Setup(
-                dmp=dmp,
-                operator=dmp.operator(es.dt),
-                release_time=float(es.release_time or demo.release_time),
-                mode=es.mode,
-                scene=scene,
-                recorder=recorder,
-                target_radius=es.target_radius,
-                ball_radius=es.ball_radius,
-            )
-            self._setups[es.key] = setup
+            thrower = Thrower(settings)
+            recorder = ThrowRecorder(urdf_path=thrower.scene.urdf_path,
+                                     target_height=thrower.scene.preset.target_height)
+            setup = self._setups[settings] = _Setup(thrower=thrower, recorder=recorder)
         return setup
 
-    def warm_up(self, config: Any) -> None:
-        """Build the scene, recorder and DMP for ``config`` now (not at the first rating)."""
+    def warm_up(self, config: StudyConfig) -> None:
+        """Build the thrower and recorder for ``config`` now (not at the first rating)."""
         with self.lock:
             if not self._closed:
                 self._setup(config)
 
-    def _throw(self, setup: _Setup, theta: np.ndarray, q: np.ndarray, qd: np.ndarray,
-               target: tuple[float, float], kind: str) -> Attempt:
-        """Simulate and record one rolled-out θ that is within the limits."""
-        timings: dict[str, float] = {}
-        t1 = time.perf_counter()
-        result = setup.scene.throw(setup.operator.t, q, qd=qd, release_time=setup.release_time,
-                                   target=target, mode=setup.mode)
-        timings["sim"] = _ms(t1)
-        values = [float(v) for v in theta]
-        if not result.feasible:  # pragma: no cover - the rollout was checked before
-            return Attempt(kind="infeasible", theta=values, feasible=False,
-                           violation=str(result.violation), timings=timings)
-        if result.landing is None:
-            return Attempt(kind="no_landing", theta=values, feasible=True,
-                           violation="the ball never comes down through the target plane",
-                           timings=timings)
-        t2 = time.perf_counter()
-        recording = setup.recorder.record(result, target, setup.target_radius, setup.ball_radius)
-        timings["record"] = _ms(t2)
-        landing = (float(result.landing[0]), float(result.landing[1]))
-        return Attempt(
-            kind=kind,
-            theta=values,
-            feasible=True,
-            landing=landing,
-            signed_error=float(result.signed_error),
-            lateral_error=float(result.lateral_error),
-            distance=float(result.distance),
-            flight_time=float(result.flight_time),
-            recording=recording,
-            timings=timings,
-        )
-
-    def _try(self, setup: _Setup, thetas: np.ndarray, target: tuple[float, float], kind: str,
-             timings: dict[str, float]) -> list[Attempt]:
-        """Roll out and limit-check ``thetas`` (n, n_params) at once, then throw them in order
-        up to the first showable one; the attempts made, in order."""
+    def _next_throw(self, setup: _Setup, learner: PoWER, target: tuple[float, float],
+                    timings: dict[str, float]) -> list[Attempt]:
+        """The rejected proposals of this iteration and, last, the throw to show (recorded)."""
+        thrower = setup.thrower
+        selection = thrower.select([learner], np.array([target], dtype=float),
+                                   keep_rejected=True, with_frames=True, timings=timings)
+        attempts = [Attempt(kind=r.kind, theta=[float(v) for v in r.theta],
+                            feasible=r.kind == "no_landing", violation=r.violation)
+                    for r in selection.rejected[0]]
+        result = selection.results[0]
+        if result is None:
+            return attempts
         t0 = time.perf_counter()
-        traj = setup.operator(thetas, accelerations=False)
-        violations = setup.scene.violations(traj.t, traj.q, traj.qd)
-        timings["rollout"] = timings.get("rollout", 0.0) + _ms(t0)
-        attempts: list[Attempt] = []
-        for i, violation in enumerate(violations):
-            if violation is not None:
-                attempts.append(Attempt(kind="infeasible", theta=[float(v) for v in thetas[i]],
-                                        feasible=False, violation=str(violation)))
-                continue
-            attempt = self._throw(setup, thetas[i], traj.q[i], traj.qd[i], target, kind)
-            for k, v in attempt.timings.items():
-                timings[k] = timings.get(k, 0.0) + v
-            attempts.append(attempt)
-            if attempt.showable:
-                break
+        settings = thrower.settings
+        recording = setup.recorder.record(result, target, settings.target_radius,
+                                          float(settings.ball_radius or 0.0))
+        timings["record"] = _ms(t0)
+        attempts.append(Attempt(
+            kind=str(selection.kind[0]),
+            theta=[float(v) for v in selection.theta[0]],
+            feasible=True,
+            landing=(float(result.landing[0]), float(result.landing[1])),  # type: ignore[index]
+            signed_error=float(result.signed_error),  # type: ignore[arg-type]
+            lateral_error=float(result.lateral_error),  # type: ignore[arg-type]
+            distance=float(result.distance),  # type: ignore[arg-type]
+            flight_time=float(result.flight_time),  # type: ignore[arg-type]
+            recording=recording,
+            timings={k: timings[k] for k in ("sim", "record") if k in timings},
+        ))
         return attempts
 
-    def _next_throw(self, setup: _Setup, learner: Any, target: tuple[float, float],
-                    timings: dict[str, float]) -> list[Attempt]:
-        # The upcoming proposals are peeked a few at a time and the generator skipped past the
-        # ones used, so the learner sees exactly the proposals it would have drawn one by one.
-        attempts: list[Attempt] = []
-        while len(attempts) < MAX_PROPOSALS:
-            t0 = time.perf_counter()
-            thetas = learner.peek(min(LOOKAHEAD, MAX_PROPOSALS - len(attempts)))
-            timings["learner"] = timings.get("learner", 0.0) + _ms(t0)
-            tried = self._try(setup, thetas, target, "explore", timings)
-            learner.skip(len(tried))
-            attempts.extend(tried)
-            if attempts[-1].showable:
-                return attempts
-        return attempts + self._try(setup, learner.mean[None], target, "mean", timings)
-
-    def start(self, config: Any, target: tuple[float, float], seed: int) -> Iteration:
+    def start(self, config: StudyConfig, target: tuple[float, float], seed: int) -> Iteration:
         """A fresh PoWER learner at the demonstration's DMP, and its first throw."""
         with self.lock:
             setup = self._setup(config)
             timings: dict[str, float] = {}
             t0 = time.perf_counter()
-            learner = config.power.learner(setup.dmp.theta, setup.dmp.slices, seed)
+            dmp = setup.thrower.dmp
+            learner = config.power.learner(dmp.theta, dmp.slices, seed)
             timings["learner"] = _ms(t0)
             attempts = self._next_throw(setup, learner, target, timings)
             t1 = time.perf_counter()
@@ -260,7 +198,7 @@ class LearningEngine:
 
     def step(
         self,
-        config: Any,
+        config: StudyConfig,
         target: tuple[float, float],
         learner_state: str,
         theta: list[float],
@@ -291,6 +229,6 @@ class LearningEngine:
         with self.lock:
             self._closed = True
             for setup in self._setups.values():
-                setup.scene.close()
+                setup.thrower.close()
                 setup.recorder.close()
             self._setups.clear()

@@ -3,15 +3,14 @@
 A study's configuration is stored as TOML text, versioned
 (:class:`server.models.StudyConfigVersion`), and parsed with :func:`study.config.parse_config`.
 :class:`StudyParams` collects what the protocol needs from one version (conditions, targets,
-iterations, labels, rewards, questionnaire) and :class:`EngineSettings` what the learning engine
-needs (DMP, PoWER, scene, throw settings). Both are built once per configuration version and
-process: versions never change.
+iterations, labels, rewards, questionnaire), built once per configuration version and process:
+versions never change. What the learning engine needs is the thrower's
+(:meth:`study.thrower.ThrowerSettings.from_config`).
 """
 
 from __future__ import annotations
 
 import hashlib
-import json
 import secrets
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -188,50 +187,6 @@ def open_study_configs(session: Session) -> list[StudyConfig]:
         except ConfigError:  # pragma: no cover - stored configurations were validated
             continue
     return out
-
-
-@dataclass(frozen=True)
-class EngineSettings:
-    """What the learning engine needs from a configuration; ``key`` names the scene set-up."""
-
-    key: str
-    n_kernels: int
-    alpha_z: float
-    alpha_x: float
-    scene_preset: str
-    dt: float
-    release_time: float | None
-    mode: str
-    ball_radius: float
-    target_radius: float
-
-
-@lru_cache(maxsize=64)
-def _engine_settings(sections: str) -> EngineSettings:
-    data = json.loads(sections)
-    targets, dmp_, throw = data["targets"], data["dmp"], data["throw"]
-    target_radius = targets["diameter"] / 2
-    ball_radius = targets["ball_diameter"] / 2
-    return EngineSettings(
-        key=sections,
-        n_kernels=int(dmp_["n_kernels"]),
-        alpha_z=float(dmp_["alpha_z"]),
-        alpha_x=float(dmp_["alpha_x"]),
-        scene_preset="real" if targets["preset"] == "real" else "sim",
-        dt=float(throw["dt"]),
-        release_time=throw.get("release_time"),
-        mode=str(throw["mode"]),
-        ball_radius=ball_radius,
-        target_radius=target_radius,
-    )
-
-
-def engine_settings(config: StudyConfig) -> EngineSettings:
-    """The engine's view of ``config`` (cached by the sections it depends on)."""
-    sections = json.dumps(
-        config.model_dump(mode="json", include={"targets", "dmp", "throw"}), sort_keys=True
-    )
-    return _engine_settings(sections)
 
 
 def rater_factory(toml_text: str | None) -> Callable[[str, int], Any]:
