@@ -3,16 +3,20 @@
 The paper (Lončarević et al., §4.1) tests ten target positions between 2.4 m and 4.0 m from a
 PA-10 on a 1 m stand, with a target 10 cm in diameter in simulation, and a basket 20 cm in
 diameter with a 13 cm ball on the real robot.
+
+``python -m sim.presets`` (re)writes the shipped URDF of each preset (``sim/assets``).
 """
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Final
 
 import numpy as np
 
-from sim.robot import UrdfGeometry
+from sim.robot import SHIPPED_URDF_DIR, UrdfGeometry, pa10_urdf
 
 
 def _default_distances() -> tuple[float, ...]:
@@ -77,3 +81,18 @@ REAL: Final = ScenePreset(name="real", ball_radius=0.065, ball_mass=0.10, target
 paper, is taken as 100 g, a light foam ball)."""
 
 PRESETS: Final = {"sim": SIM, "real": REAL}
+
+
+def write_shipped_urdfs(directory: Path = SHIPPED_URDF_DIR) -> list[Path]:
+    """(Re)write the URDFs of the presets into ``directory``; returns their paths."""
+    out = []
+    for preset in PRESETS.values():
+        path = directory / preset.urdf_name
+        path.write_text(pa10_urdf(preset.urdf_geometry()))
+        out.append(path)
+    return out
+
+
+if __name__ == "__main__":  # pragma: no cover - thin CLI
+    for p in write_shipped_urdfs():
+        sys.stdout.write(f"wrote {p}\n")

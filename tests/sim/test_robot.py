@@ -107,7 +107,7 @@ def test_shipped_urdfs_are_the_generator_output() -> None:
     for preset in PRESETS.values():
         shipped = (SHIPPED_URDF_DIR / preset.urdf_name).read_text()
         assert shipped == pa10_urdf(preset.urdf_geometry()), (
-            f"{preset.urdf_name} is stale: run python -m sim.robot")
+            f"{preset.urdf_name} is stale: run python -m sim.presets")
 
 
 def test_numpy_forward_kinematics_matches_pybullet() -> None:
