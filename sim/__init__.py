@@ -23,6 +23,7 @@ if TYPE_CHECKING:
     from pathlib import Path
 
     from sim.demonstration import Demonstration, load_demonstration
+    from sim.modes import PHYSICS_MODES, PhysicsMode
     from sim.presets import PRESETS, REAL, SIM, ScenePreset
     from sim.results import BatchResult, Frames, ThrowResult, Violation
     from sim.robot import JOINT_NAMES, POSITION_LIMITS, TORQUE_LIMITS, VELOCITY_LIMITS
@@ -33,6 +34,8 @@ if TYPE_CHECKING:
 _WHERE = {
     "Demonstration": "sim.demonstration",
     "load_demonstration": "sim.demonstration",
+    "PHYSICS_MODES": "sim.modes",
+    "PhysicsMode": "sim.modes",
     "PRESETS": "sim.presets",
     "REAL": "sim.presets",
     "SIM": "sim.presets",
@@ -52,6 +55,7 @@ _WHERE = {
 __all__ = [
     "JOINT_NAMES",
     "PA10_URDF_PATH",
+    "PHYSICS_MODES",
     "POSITION_LIMITS",
     "PRESETS",
     "REAL",
@@ -62,6 +66,7 @@ __all__ = [
     "ControlGains",
     "Demonstration",
     "Frames",
+    "PhysicsMode",
     "ScenePreset",
     "ThrowResult",
     "ThrowScene",

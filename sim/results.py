@@ -6,6 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sim.modes import PhysicsMode
+
 
 @dataclass(frozen=True)
 class Violation:
@@ -89,7 +91,7 @@ class ThrowResult:
         steps: number of ``stepSimulation`` calls the throw took (0 for ``kinematic``).
     """
 
-    mode: str
+    mode: PhysicsMode
     feasible: bool
     violation: Violation | None
     target: np.ndarray
@@ -135,7 +137,7 @@ class BatchResult:
         flight_time: (B,) s.
     """
 
-    mode: str
+    mode: PhysicsMode
     feasible: np.ndarray
     violation_joint: np.ndarray
     violation_kind: np.ndarray

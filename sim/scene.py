@@ -26,7 +26,7 @@ Dynamic mode, step by step (fixed time step ``dt``, 1/240 s by default):
    fall exactly on the continuous parabola at every step. The arm no longer matters to the ball
    (nothing collides), so the flight is stepped in a second world that holds only the ball: the
    same integrator, time step and gravity give the same flight bit for bit as stepping the arm
-   along (checked when this was introduced), at about a seventh of the cost per step. The
+   along (checked when this was introduced), at a fraction of the cost per step. The
    landing is where the ball's centre crosses the target plane going down (linear
    interpolation between the two steps around the crossing).
 
@@ -54,6 +54,7 @@ import numpy as np
 import pybullet as pb
 
 from sim import kinematics as kin
+from sim.modes import PhysicsMode, physics_mode
 from sim.presets import PRESETS, ScenePreset
 from sim.results import BatchResult, Frames, ThrowResult, Violation
 from sim.robot import (
@@ -65,7 +66,6 @@ from sim.robot import (
     pa10_urdf,
 )
 
-MODES: Final = ("dynamic", "kinematic")
 _POS_LIM: Final = np.asarray(POSITION_LIMITS)
 _VEL_LIM: Final = np.asarray(VELOCITY_LIMITS)
 _TAU_LIM: Final = np.asarray(TORQUE_LIMITS)
@@ -371,8 +371,7 @@ class ThrowScene:
                    qd: np.ndarray | None, *, with_frames: bool) -> ThrowResult:
         """:meth:`throw`; without frames (dynamic mode) ``frames`` is empty, which saves the
         frame kinematics that a batch (:meth:`throw_batch`) would throw away."""
-        if mode not in MODES:
-            raise ValueError(f"mode must be one of {MODES}, not {mode!r}")
+        mode = physics_mode(mode)
         t, q, qd = self._validate(t, q, qd)
         self._check_release(t, release_time)
         tgt = self._target(target)
@@ -433,8 +432,7 @@ class ThrowScene:
         Returns:
             A :class:`BatchResult` of arrays.
         """
-        if mode not in MODES:
-            raise ValueError(f"mode must be one of {MODES}, not {mode!r}")
+        mode = physics_mode(mode)
         t = np.asarray(t, dtype=float)
         q = np.asarray(q, dtype=float)
         if q.ndim != 3 or q.shape[1:] != (t.shape[0], 7):
@@ -544,7 +542,7 @@ class ThrowScene:
         return out
 
     def _infeasible(self, t: np.ndarray, q: np.ndarray, release_time: float, tgt: np.ndarray,
-                    mode: str, violation: Violation) -> ThrowResult:
+                    mode: PhysicsMode, violation: Violation) -> ThrowResult:
         # Frames of the commanded motion up to the offending sample: the robot stops there.
         times = self._frame_times(float(t[0]), max(float(t[0]), violation.time))
         joints = _interp_rows(t, q, times)
@@ -556,7 +554,7 @@ class ThrowScene:
                            release_velocity=None, landing=None, signed_error=None,
                            lateral_error=None, flight_time=None, frames=frames)
 
-    def _result(self, mode: str, tgt: np.ndarray, release_time: float, pos: np.ndarray,
+    def _result(self, mode: PhysicsMode, tgt: np.ndarray, release_time: float, pos: np.ndarray,
                 vel: np.ndarray, landing: np.ndarray, ft: float, frames: Frames,
                 tracking_error: float = 0.0, max_torque_ratio: float | None = None,
                 steps: int = 0) -> ThrowResult:
