@@ -7,7 +7,7 @@ from collections.abc import Iterator
 import pytest
 
 from sim import Demonstration, ThrowScene, load_demonstration
-from sim.demonstration import explore
+from sim.demonstration import CENTRE_PATH, explore
 
 
 @pytest.fixture(scope="session")
@@ -18,7 +18,14 @@ def scene() -> Iterator[ThrowScene]:
 
 @pytest.fixture(scope="session")
 def demo() -> Demonstration:
+    """The short throw (1.99 m), what ``load_demonstration()`` gives."""
     return load_demonstration()
+
+
+@pytest.fixture(scope="session")
+def centre() -> Demonstration:
+    """The centre throw (3.2 m), the shipped ``demonstration_centre.csv``."""
+    return load_demonstration(CENTRE_PATH)
 
 
 @pytest.fixture(scope="session")
