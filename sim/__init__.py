@@ -2,12 +2,16 @@
 
 Public API::
 
-    from sim import ThrowScene, ThrowResult, PA10_URDF_PATH, load_demonstration
+    from sim import ThrowScene, ThrowResult, PA10_URDF_PATH, choose_demonstration
     scene = ThrowScene()                       # or ThrowScene("real"), ThrowScene(ball_radius=...)
-    demo = load_demonstration()                # .t (T,), .q (T, 7), .release_time
+    demo = choose_demonstration("centre")      # or ("centre", 3.4), "short", a CSV/NPZ path
+    demo.t, demo.q, demo.release_time          # (T,), (T, 7), s
     r = scene.throw(demo.t, demo.q, release_time=demo.release_time, target=(2.4, 0.0))
     r.feasible, r.violation, r.landing, r.signed_error, r.frames
     batch = scene.throw_batch(demo.t, Q, release_time=demo.release_time, targets=(2.4, 0.0))
+
+``load_demonstration()`` reads one demonstration file (default: the short throw); ``PhysicsMode``
+and ``PHYSICS_MODES`` name the two ways a throw is executed (``"kinematic"``, ``"dynamic"``).
 
 ``PA10_URDF_PATH`` is the URDF of the default ("sim") scene: the PA-10-7C, its stand, a floor
 slab and the throwing tool, primitive shapes only. Names are imported lazily, so that
@@ -22,7 +26,12 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     from pathlib import Path
 
-    from sim.demonstration import Demonstration, load_demonstration
+    from sim.demonstration import (
+        Demonstration,
+        DemonstrationError,
+        choose_demonstration,
+        load_demonstration,
+    )
     from sim.modes import PHYSICS_MODES, PhysicsMode
     from sim.presets import PRESETS, REAL, SIM, ScenePreset
     from sim.results import BatchResult, Frames, ThrowResult, Violation
@@ -33,6 +42,8 @@ if TYPE_CHECKING:
 
 _WHERE = {
     "Demonstration": "sim.demonstration",
+    "DemonstrationError": "sim.demonstration",
+    "choose_demonstration": "sim.demonstration",
     "load_demonstration": "sim.demonstration",
     "PHYSICS_MODES": "sim.modes",
     "PhysicsMode": "sim.modes",
@@ -65,12 +76,14 @@ __all__ = [
     "BatchResult",
     "ControlGains",
     "Demonstration",
+    "DemonstrationError",
     "Frames",
     "PhysicsMode",
     "ScenePreset",
     "ThrowResult",
     "ThrowScene",
     "Violation",
+    "choose_demonstration",
     "load_demonstration",
 ]
 
