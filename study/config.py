@@ -26,6 +26,7 @@ from numpy.typing import ArrayLike
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
 from pydantic_core import ErrorDetails
 
+from sim.modes import PhysicsMode
 from study.dmp import ALPHA_X, ALPHA_Z, N_KERNELS, ParameterLayout
 from study.power import PoWER, TieBreak
 from study.raters import (
@@ -176,7 +177,7 @@ class PowerSettings(_Section):
 class ThrowSettings(_Section):
     """``[throw]``: how a rollout is executed."""
 
-    mode: Literal["dynamic", "kinematic"] = "dynamic"
+    mode: PhysicsMode = "dynamic"
     """``"dynamic"``: PyBullet motors track the trajectory; ``"kinematic"``: forward kinematics
     at the release and closed-form ballistics (fast, for batch work)."""
     dt: float = Field(default=1 / 240, gt=0, allow_inf_nan=False)
@@ -310,7 +311,7 @@ class StudyConfig(_Section):
         model = self.rater_model()
         if relative:
             return model.rater("relative", seed, relative_labels=reward_type)  # type: ignore[arg-type]
-        return model.rater(reward_type, seed)  # type: ignore[arg-type]
+        return model.rater(reward_type, seed)
 
     def to_toml(self) -> str:
         """This configuration as TOML text that :func:`parse_config` reads back equal."""

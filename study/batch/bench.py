@@ -34,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sim.modes import PHYSICS_MODES, PhysicsMode
 from study.batch import executors
 from study.batch.runner import RunContext, run_grid
 from study.batch.settings import RunSettings, load_study_config, settings_from_config
@@ -96,7 +97,7 @@ def _median_time(fn: object, repeats: int) -> _Timing:
     return runs[(len(runs) - 1) // 2]
 
 
-def _grid_settings(physics: str, trials: int, iterations: int | None = None) -> RunSettings:
+def _grid_settings(physics: PhysicsMode, trials: int, iterations: int | None = None) -> RunSettings:
     cfg = load_study_config(None)
     return settings_from_config(cfg, trials=trials, iterations=iterations, physics=physics)
 
@@ -152,7 +153,7 @@ def _rollouts(settings: RunSettings, n: int, step_loop: bool, chunk: int = 75
 
 
 def bench(
-    physics: tuple[str, ...] = ("kinematic", "dynamic"),
+    physics: tuple[PhysicsMode, ...] = PHYSICS_MODES,
     workers: int | None = None,
     repeats: int = 3,
     dynamic_trials: int = 3,

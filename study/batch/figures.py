@@ -13,7 +13,9 @@ Line styles follow the paper: exact solid, unsigned dotted, signed dashed (relat
 from __future__ import annotations
 
 from collections.abc import Sequence
+from functools import partial
 from pathlib import Path
+from typing import BinaryIO
 
 import matplotlib
 
@@ -175,15 +177,15 @@ def write_figures(
         try:
             for fmt in FORMATS:
                 path = Path(out_dir) / f"{name}.{fmt}"
-                atomic_write_bytes(
-                    path,
-                    lambda f, fmt=fmt, fig=fig: fig.savefig(f, format=fmt, dpi=150,
-                                                            metadata=_metadata(fmt)),
-                )
+                atomic_write_bytes(path, partial(_save, fig, fmt))
                 paths.append(path)
         finally:
             plt.close(fig)
     return paths
+
+
+def _save(fig: Figure, fmt: str, f: BinaryIO) -> None:
+    fig.savefig(f, format=fmt, dpi=150, metadata=_metadata(fmt))
 
 
 def _metadata(fmt: str) -> dict[str, str | None]:

@@ -29,10 +29,11 @@ import json
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
+from sim.modes import PHYSICS_MODES, PhysicsMode
 from study.config import StudyConfig, default_config, load_config
 from study.raters import (
     BORDER_MODELS,
@@ -45,11 +46,6 @@ from study.raters import (
 )
 from study.rewards import REWARD_TYPES
 from study.thrower import ThrowerSettings
-
-if TYPE_CHECKING:
-    from sim import PhysicsMode
-
-PHYSICS_CHOICES: tuple[PhysicsMode, ...] = ("kinematic", "dynamic")
 
 PAPER_REWARDS: tuple[Condition, ...] = REWARD_TYPES
 """The default grid: the paper's three reward types."""
@@ -176,9 +172,9 @@ class RunSettings:
 
     def validate(self) -> None:
         self.grid.validate()
-        if self.physics not in PHYSICS_CHOICES:
+        if self.physics not in PHYSICS_MODES:
             raise SettingsError(
-                f"unknown physics mode {self.physics!r}; choose {' or '.join(PHYSICS_CHOICES)}"
+                f"unknown physics mode {self.physics!r}; choose {' or '.join(PHYSICS_MODES)}"
             )
         if not 0 <= self.seed < 2**63:
             raise SettingsError(f"seed must be a non-negative integer below 2**63, got {self.seed}")

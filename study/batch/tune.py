@@ -49,9 +49,15 @@ import numpy as np
 
 from study.batch import analysis, executors
 from study.batch.runner import chunks, default_chunk_size, run_chunk
-from study.batch.settings import load_study_config, params_of, settings_from_params
+from study.batch.settings import (
+    PAPER_REWARDS,
+    load_study_config,
+    params_of,
+    settings_from_params,
+)
 from study.batch.store import TrialResult
 from study.batch.table import ThrowTable
+from study.raters import BorderModel
 
 MOVED = np.array([0.0, 1.0, 0.0, 1.0, 0.0, 1.0, 0.0])
 """The joints the demonstration moves (S2, E1, W1); the others stay at 0 in it."""
@@ -68,7 +74,7 @@ N_CONFIRM = 4
 """Stage 1b: how many of the best stage-1 settings are confirmed on more trials."""
 SEED = 1
 """Base seed of the sweep (the reproduce run uses 0)."""
-REWARDS = ("exact", "unsigned", "signed")
+REWARDS = PAPER_REWARDS
 
 TUNING_FILE = Path(__file__).with_name("tuning.md")
 """Where ``--write`` puts the sweep's report (shipped with the package)."""
@@ -138,14 +144,14 @@ class Row:
 
 
 def evaluate(candidate: Candidate, executor: executors.Executor, *, trials: int = 10,
-             seed: int = SEED, iterations: int = 120, border_model: str = "metres") -> Row:
+             seed: int = SEED, iterations: int = 120, border_model: BorderModel = "metres") -> Row:
     """Run the reduced grid with this learner setting (the shipped configuration otherwise)."""
     base = params_of(load_study_config(None))
     params = replace(base, sigma_w=candidate.sigma_w, sigma_g=candidate.sigma_g,
                      sigma_y0=candidate.sigma_y0, n_best=candidate.n_best)
     settings = settings_from_params(params, rewards=REWARDS, trials=trials,
-                                       iterations=iterations, seed=seed,
-                                       border_model=border_model)
+                                    iterations=iterations, seed=seed,
+                                    border_model=border_model)
     t0 = time.perf_counter()
     size = default_chunk_size(settings.grid.n_trials, executor.workers, "kinematic")
     results = [r for _, rs in executor.map_unordered(

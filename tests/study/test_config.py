@@ -72,7 +72,7 @@ def test_to_toml_reads_back_equal() -> None:
     ('[targets]\npreset = "moon"\n', "targets.preset: must be 'simulation' or 'real'"),
     ("[power]\nsigma_w = [1, -2]\n", "power.sigma_w: must be a number ≥ 0, or a list of them"),
     ('[power]\ntie_break = "random"\n', "power.tie_break: must be 'newest' or 'oldest'"),
-    ('[throw]\nmode = "teleport"\n', "throw.mode: must be 'dynamic' or 'kinematic'"),
+    ('[throw]\nmode = "teleport"\n', "throw.mode: must be 'kinematic' or 'dynamic'"),
     ("[raters.unsigned]\nborders = [0.5, 0.3, 1.0]\n", "raters.unsigned.borders: must increase"),
     ("[raters.unsigned]\nborders = [0.5, 0.3]\n", "raters.unsigned.borders[2]: required"),
     ("[raters.signed]\nshort_border = 0.01\n", "raters.signed: borders must lie beyond"),
