@@ -11,9 +11,9 @@ import logging.config
 from sqlalchemy.engine import Connection
 
 from alembic import context
-from server.db import make_engine
-from server.models import Base
-from server.settings import Settings
+from server.core.db import make_engine
+from server.core.models import Base
+from server.core.settings import Settings
 
 config = context.config
 if config.config_file_name is not None and config.attributes.get("configure_logging", True):

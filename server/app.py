@@ -25,10 +25,10 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from server.api import admin, health, pages, participants, studies
-from server.db import make_engine, make_sessionmaker
-from server.engine import Engine
-from server.protocol import ProtocolError
-from server.settings import Settings, get_settings
+from server.core.db import make_engine, make_sessionmaker
+from server.core.settings import Settings, get_settings
+from server.participants.engine import Engine
+from server.participants.protocol import ProtocolError
 
 log = logging.getLogger(__name__)
 
@@ -146,7 +146,7 @@ def document_errors(schema: dict[str, Any]) -> dict[str, Any]:
     - Every operation with a request body may answer 400 (the body cannot be parsed: not JSON,
       not UTF-8) and 413 (the body is larger than the limit).
     """
-    from server.schemas import ErrorOut
+    from server.core.schemas import ErrorOut
 
     components = schema.setdefault("components", {}).setdefault("schemas", {})
     if "ErrorOut" not in components:
@@ -183,8 +183,8 @@ def create_app(
     """The ThrowLab app for ``settings`` (from the environment if omitted).
 
     The database must already be at the newest migration (``throwlab serve`` and the tests run
-    :func:`server.migrations.upgrade_to_head` first). ``engine_factory`` builds the learning
-    engine on first use; the real :class:`server.engine.LearningEngine` by default.
+    :func:`server.core.migrations.upgrade_to_head` first). ``engine_factory`` builds the learning
+    engine on first use; the real :class:`server.participants.engine.LearningEngine` by default.
     """
     settings = settings or get_settings()
     settings.ensure_dirs()
@@ -200,7 +200,7 @@ def create_app(
                     if engine_factory is not None:
                         built.append(engine_factory())
                     else:
-                        from server.engine import LearningEngine
+                        from server.participants.engine import LearningEngine
 
                         built.append(LearningEngine())
         return built[0]
@@ -212,7 +212,7 @@ def create_app(
             warm = getattr(engine, "warm_up", None)
             if warm is None:
                 return
-            from server.studyconfig import open_study_configs
+            from server.core.studyconfig import open_study_configs
 
             with app.state.sessionmaker() as session:
                 configs = open_study_configs(session)

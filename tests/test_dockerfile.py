@@ -32,7 +32,7 @@ import httpx
 import pytest
 from packaging.requirements import Requirement
 
-from server.bench import free_port
+from server.loadtest.latency import free_port
 
 ROOT = Path(__file__).resolve().parent.parent
 DOCKERFILE = ROOT / "Dockerfile"
@@ -136,7 +136,7 @@ def test_data_on_a_volume_and_the_servers_port() -> None:
     e = env()
     assert e["THROWLAB_DATA_DIR"] == "/data"
     assert json.loads(one("VOLUME")) == ["/data"]
-    from server.settings import Settings
+    from server.core.settings import Settings
 
     s = Settings(data_dir=Path(e["THROWLAB_DATA_DIR"]), database_url="")
     assert s.data_dir == Path("/data")
@@ -170,7 +170,7 @@ def test_healthcheck_path_is_the_apps_health_endpoint() -> None:
     path = re.search(r"127\.0\.0\.1:%s(/[\w/]+)", code)
     assert path and path.group(1) == "/api/health"
     from server.app import create_app
-    from server.settings import Settings
+    from server.core.settings import Settings
 
     app = create_app(Settings(data_dir=Path("/tmp/throwlab-docker-test"), database_url="sqlite://",
                               admin_token="docker-test-experimenter-token"))  # type: ignore[arg-type]
@@ -214,7 +214,7 @@ def test_health_is_503_when_the_database_does_not_answer(tmp_path: Path) -> None
     from fastapi.testclient import TestClient
 
     from server.app import create_app
-    from server.settings import Settings
+    from server.core.settings import Settings
 
     missing = tmp_path / "no" / "such" / "dir" / "db.sqlite3"
     app = create_app(Settings(data_dir=tmp_path, database_url=f"sqlite:///{missing}",

@@ -1,1 +1,3 @@
-"""HTTP routes: thin wrappers over :mod:`server.protocol` and :mod:`server.throws`."""
+"""HTTP routes: thin wrappers over :mod:`server.participants.protocol`,
+:mod:`server.participants.throws` and the experimenter's modules; :mod:`server.api.deps` holds the
+FastAPI dependencies."""

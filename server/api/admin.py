@@ -1,6 +1,7 @@
 """The experimenter's routes: the API under ``/api/admin/...`` and the dashboard pages under
-``/admin/...``. Thin wrappers over :mod:`server.dashboard`, :mod:`server.results`,
-:mod:`server.export` and :mod:`server.auth`.
+``/admin/...``. Thin wrappers over :mod:`server.experimenter.dashboard`,
+:mod:`server.experimenter.results`, :mod:`server.experimenter.export` and
+:mod:`server.experimenter.auth`.
 
 Every route here except the login page requires the experimenter token (``Authorization:
 Bearer``) or a dashboard session cookie; a test enumerates the app's routes and checks each one
@@ -27,8 +28,11 @@ from fastapi.responses import (
 )
 from pydantic import BaseModel
 
-from server import auth, dashboard, export, results
-from server.dashboard import (
+from server.api.deps import SessionDep, SettingsDep
+from server.core.schemas import ErrorOut
+from server.core.settings import Settings
+from server.experimenter import auth, dashboard, export, results
+from server.experimenter.dashboard import (
     ConfigCreate,
     DashboardError,
     DefaultConfigOut,
@@ -39,9 +43,6 @@ from server.dashboard import (
     StudyPatch,
     StudySummary,
 )
-from server.deps import SessionDep, SettingsDep
-from server.schemas import ErrorOut
-from server.settings import Settings
 
 WEB_ADMIN = FilePath(__file__).resolve().parent.parent.parent / "web" / "admin"
 
@@ -183,7 +184,8 @@ def get_results(
     config_version: Annotated[int | None, Query(ge=1, le=2**31 - 1)] = None,
 ) -> results.StudyResults:
     """Mean distance against iteration per condition with the simulated-rater baseline,
-    first-success statistics and the effect of condition order (see :mod:`server.results`)."""
+    first-success statistics and the effect of condition order (see
+    :mod:`server.experimenter.results`)."""
     try:
         study = dashboard.study_by_slug(session, slug)
         res = results.study_results(session, study, request.app.state.baseline_cache,

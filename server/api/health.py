@@ -16,7 +16,7 @@ from fastapi.responses import JSONResponse
 from pydantic import BaseModel, Field
 from sqlalchemy import text
 
-from server.schemas import ErrorOut
+from server.core.schemas import ErrorOut
 
 log = logging.getLogger(__name__)
 
@@ -37,7 +37,7 @@ class HealthOut(BaseModel):
 def _head_revision() -> str:
     from alembic.script import ScriptDirectory
 
-    from server.migrations import alembic_config
+    from server.core.migrations import alembic_config
 
     head = ScriptDirectory.from_config(alembic_config()).get_current_head()
     return str(head)

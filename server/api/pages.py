@@ -8,8 +8,8 @@ from pathlib import Path
 from fastapi import APIRouter, Request
 from fastapi.responses import FileResponse, HTMLResponse, RedirectResponse, Response
 
-from server import protocol
-from server.deps import SessionDep, Token
+from server.api.deps import SessionDep, Token
+from server.participants import protocol
 
 WEB_DIR = Path(__file__).resolve().parent.parent.parent / "web"
 PARTICIPANT_PAGE = WEB_DIR / "participant" / "index.html"
@@ -35,7 +35,7 @@ def root() -> Response:
 
 
 def _external_id(session: SessionDep, slug: str, request: Request) -> str | None:
-    from server.studyconfig import external_id_param_names
+    from server.core.studyconfig import external_id_param_names
 
     names = external_id_param_names(session, slug) or EXTERNAL_ID_PARAMS
     external_id = next((request.query_params[n] for n in names if request.query_params.get(n)),

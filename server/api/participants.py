@@ -8,9 +8,8 @@ from typing import Annotated
 from fastapi import APIRouter, Body, Request, Response, status
 from fastapi.responses import FileResponse
 
-from server import protocol, throws
-from server.deps import ContextDep, DbId, SessionDep, SettingsDep, Token
-from server.schemas import (
+from server.api.deps import ContextDep, DbId, SessionDep, SettingsDep, Token
+from server.core.schemas import (
     ErrorOut,
     JoinOut,
     JoinRequest,
@@ -18,6 +17,7 @@ from server.schemas import (
     ParticipantState,
     RatingRequest,
 )
+from server.participants import protocol, throws
 
 ERRORS: dict[int | str, dict[str, object]] = {
     404: {"model": ErrorOut, "description": "Unknown participant token, study or throw"},

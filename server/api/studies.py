@@ -5,11 +5,11 @@ from __future__ import annotations
 from fastapi import APIRouter
 from sqlalchemy import select
 
-from server import protocol
-from server.deps import SessionDep
-from server.models import Study, StudyConfigVersion
-from server.schemas import ErrorOut, StudyInfo
-from server.studyconfig import study_params
+from server.api.deps import SessionDep
+from server.core.models import Study, StudyConfigVersion
+from server.core.schemas import ErrorOut, StudyInfo
+from server.core.studyconfig import study_params
+from server.participants import protocol
 
 router = APIRouter(prefix="/api", tags=["studies"], responses={404: {"model": ErrorOut}})
 

@@ -3,7 +3,7 @@
 ``throwlab serve`` runs in a subprocess on a free loopback port (real engine: PoWER, PyBullet,
 viser recordings) with a known experimenter token. The test logs in through the log-in form,
 creates a study with few iterations through the Studies page form, lets simulated participants
-(:mod:`server.bots`) finish it over HTTP while two slower ones are still rating, and then:
+(:mod:`server.loadtest.bots`) finish it over HTTP while two slower ones are still rating, and then:
 sees the finished participants and the live progress of the others update without a reload,
 opens a participant's runs, replays a throw in the viser view, downloads ``throws.csv`` and
 checks it against the database, and opens the results page once the simulated-rater baseline is
@@ -28,12 +28,12 @@ import httpx
 import pytest
 from sqlalchemy import select
 
-from server import export
-from server.bench import live_server
-from server.bots import BotsReport, run_bots
-from server.db import make_engine, make_sessionmaker
-from server.models import Participant, Run, Study, Throw
-from server.studyconfig import default_config_toml, rater_factory
+from server.core.db import make_engine, make_sessionmaker
+from server.core.models import Participant, Run, Study, Throw
+from server.core.studyconfig import default_config_toml, rater_factory
+from server.experimenter import export
+from server.loadtest.bots import BotsReport, run_bots
+from server.loadtest.latency import live_server
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 

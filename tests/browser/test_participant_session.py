@@ -30,12 +30,12 @@ import numpy as np
 import pytest
 from sqlalchemy import select
 
-from server.cli_serve import prepare_database
-from server.db import make_engine, make_sessionmaker
-from server.models import Event, Participant, Run, Throw
-from server.settings import Settings
-from server.studies import create_study
-from server.studyconfig import default_config_toml
+from server.cli.serve import prepare_database
+from server.core.db import make_engine, make_sessionmaker
+from server.core.models import Event, Participant, Run, Throw
+from server.core.settings import Settings
+from server.core.studyconfig import default_config_toml
+from server.experimenter.studies import create_study
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 

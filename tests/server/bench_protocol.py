@@ -1,16 +1,18 @@
 """Micro-benchmark (not a test) of the server's rating cycle outside the learning engine.
 
 One cycle is what a bot does per throw: look up the recording
-(:func:`server.throws.recording_path`; ``throw_for_recording`` before it), report the throw
-shown (:func:`~server.throws.shown`) and rate it (:func:`~server.throws.rate`), in-process,
-single-threaded, with the instant :class:`server_helpers.ScriptedEngine`, on an SQLite file
-(synchronous FULL, as served) and on a throwaway PostgreSQL database
-(``THROWLAB_TEST_POSTGRES_URL``, as ``tests/run.sh`` sets it).
+(:func:`server.participants.throws.recording_path`; ``throw_for_recording`` before it), report
+the throw shown (:func:`~server.participants.throws.shown`) and rate it
+(:func:`~server.participants.throws.rate`), in-process, single-threaded, with the instant
+:class:`server_helpers.ScriptedEngine`, on an SQLite file (synchronous FULL, as served) and on a
+throwaway PostgreSQL database (``THROWLAB_TEST_POSTGRES_URL``, as ``tests/run.sh`` sets it).
 
-It compares the working tree's ``server/protocol.py`` + ``server/throws.py`` + ``server/db.py``
-("new") with the same files at a git revision ("old", ``--old-ref``, default ``HEAD``;
-``70bc1ad`` is the code before the throw requests were rewritten with Core statements and answers
-made without a re-read; before ``server/throws.py`` existed they were in ``server/protocol.py``),
+It compares the working tree's ``server/participants/protocol.py`` +
+``server/participants/throws.py`` + ``server/core/db.py`` ("new") with the same modules at a git
+revision ("old", ``--old-ref``, default ``HEAD``; ``70bc1ad`` is the code before the throw
+requests were rewritten with Core statements and answers made without a re-read; before
+``throws.py`` existed they were in ``protocol.py``; before the server had sub-packages they were
+``server/db.py``, ``server/protocol.py`` and ``server/throws.py``, see :data:`LAYOUTS`),
 loaded as separate modules and alternated in every repeat (ABBA), so both run at the same
 machine load. Reported per backend and implementation: the median over repeats of the
 per-repeat medians (ms) of the whole cycle, of each request, the process CPU per cycle, and
@@ -42,21 +44,45 @@ sys.path[:0] = [str(ROOT), str(HERE)]
 
 from server_helpers import ScriptedEngine, prepare  # noqa: E402
 
-from server.pgtemp import temporary_database  # noqa: E402
-from server.schemas import NextRequest, Phase, RatingRequest  # noqa: E402
+from server.core.schemas import NextRequest, Phase, RatingRequest  # noqa: E402
+from server.loadtest.pgtemp import temporary_database  # noqa: E402
+
+LAYOUTS = (
+    {"db": "server.core.db", "protocol": "server.participants.protocol",
+     "throws": "server.participants.throws"},
+    {"db": "server.db", "protocol": "server.protocol", "throws": "server.throws"},
+)
+"""Where the benchmarked modules are, today and at revisions before the server's sub-packages."""
+MOVED = {
+    "server.engine": "server.participants.engine",
+    "server.models": "server.core.models",
+    "server.schemas": "server.core.schemas",
+    "server.studyconfig": "server.core.studyconfig",
+}
+"""The other server modules the flat layout's modules import, and where they are now."""
+
+
+def _git_path(module: str) -> str:
+    return module.replace(".", "/") + ".py"
 
 
 def load_old(ref: str, tmp: Path) -> tuple[types.ModuleType, types.ModuleType, types.ModuleType]:
-    """``server/db.py``, ``server/protocol.py`` and ``server/throws.py`` at ``ref`` as modules of
-    their own (at a revision without ``server/throws.py`` the protocol module stands for it)."""
-    split = subprocess.run(["git", "cat-file", "-e", f"{ref}:server/throws.py"], cwd=ROOT,
-                           capture_output=True).returncode == 0
+    """The db, protocol and throws modules at ``ref`` as modules of their own (at a revision
+    without ``throws.py`` the protocol module stands for it)."""
+    def exists(module: str) -> bool:
+        return subprocess.run(["git", "cat-file", "-e", f"{ref}:{_git_path(module)}"], cwd=ROOT,
+                              capture_output=True).returncode == 0
+
+    layout = next(lay for lay in LAYOUTS if exists(lay["protocol"]))
+    split = exists(layout["throws"])
     mods = []
     for name in ("db", "protocol", "throws") if split else ("db", "protocol"):
-        src = subprocess.run(["git", "show", f"{ref}:server/{name}.py"], cwd=ROOT, check=True,
-                             capture_output=True, text=True).stdout
-        src = src.replace("from server.db import", "from throwlab_old_db import")
-        src = src.replace("from server.protocol import", "from throwlab_old_protocol import")
+        src = subprocess.run(["git", "show", f"{ref}:{_git_path(layout[name])}"], cwd=ROOT,
+                             check=True, capture_output=True, text=True).stdout
+        for own in ("db", "protocol"):
+            src = src.replace(f"from {layout[own]} import", f"from throwlab_old_{own} import")
+        for before, now in MOVED.items():
+            src = src.replace(f"from {before} import", f"from {now} import")
         path = tmp / f"throwlab_old_{name}.py"
         path.write_text(src)
         spec = importlib.util.spec_from_file_location(f"throwlab_old_{name}", path)
@@ -174,9 +200,9 @@ def main() -> None:
     ap.add_argument("--only", choices=["old", "new"], help="run one implementation only")
     args = ap.parse_args()
 
-    from server import db as new_db
-    from server import protocol as new_protocol
-    from server import throws as new_throws
+    from server.core import db as new_db
+    from server.participants import protocol as new_protocol
+    from server.participants import throws as new_throws
 
     with tempfile.TemporaryDirectory() as tmpdir, ExitStack() as stack:
         tmp = Path(tmpdir)

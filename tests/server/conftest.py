@@ -21,8 +21,8 @@ from server_helpers import ScriptedEngine, prepare
 from sqlalchemy.exc import OperationalError
 
 from server.app import create_app
-from server.pgtemp import check_server, temporary_database
-from server.settings import Settings
+from server.core.settings import Settings
+from server.loadtest.pgtemp import check_server, temporary_database
 
 POSTGRES_URL = os.environ.get("THROWLAB_TEST_POSTGRES_URL")
 BACKENDS = ["sqlite", pytest.param("postgres", marks=pytest.mark.postgres)]

@@ -10,15 +10,15 @@ import numpy as np
 from fastapi.testclient import TestClient
 from sqlalchemy import func, select
 
-from server.db import make_engine, make_sessionmaker
-from server.engine import Attempt, Iteration
-from server.migrations import upgrade_to_head
-from server.settings import Settings
-from server.studies import ensure_demo_study
+from server.core.db import make_engine, make_sessionmaker
+from server.core.migrations import upgrade_to_head
+from server.core.settings import Settings
+from server.experimenter.studies import ensure_demo_study
+from server.participants.engine import Attempt, Iteration
 
 
 class ScriptedEngine:
-    """Test double of :class:`server.engine.LearningEngine` for API unit tests.
+    """Test double of :class:`server.participants.engine.LearningEngine` for API unit tests.
 
     Deterministic and instant: the "learner state" counts the ratings and sums the rewards; the
     n-th throw of a run lands ``OFFSETS[n % len]`` m from the target along the throw direction.

@@ -3,11 +3,11 @@
 Both against a real ``throwlab serve`` (uvicorn, the real learning engine: PyBullet + viser
 recording) on a loopback port, on SQLite and on PostgreSQL (the ``database_url`` fixture).
 
-- **SIGKILL.** Simulated participants (:mod:`server.bots`, no think time, so requests are always
-  in flight) rate throws; after a number of acknowledged ratings the whole server process group
-  gets SIGKILL (no shutdown code runs). The server is started again on the same database. Then:
-  every rating the server acknowledged (answered 200) is in the database with its label and one
-  ``rated`` event; every participant is where it was: the throw it was shown before the kill is
+- **SIGKILL.** Simulated participants (:mod:`server.loadtest.bots`, no think time, so requests are
+  always in flight) rate throws; after a number of acknowledged ratings the whole server process
+  group gets SIGKILL (no shutdown code runs). The server is started again on the same database.
+  Then: every rating the server acknowledged (answered 200) is in the database with its label and
+  one ``rated`` event; every participant is where it was: the throw it was shown before the kill is
   still its current throw, or, if its rating of that throw was cut off by the kill and had
   already committed, the next one; the bots then finish the whole protocol from there.
 - **Concurrent ratings.** Several clients (threads, each its own connection) rate one throw at
@@ -31,11 +31,11 @@ from live_helpers import LiveServer
 from server_helpers import prepare
 from sqlalchemy import func, select
 
-from server.bots import Bot
-from server.db import make_engine, make_sessionmaker
-from server.models import Event, Participant, Run, Throw
-from server.studies import create_study
-from server.studyconfig import default_config_toml, rater_factory
+from server.core.db import make_engine, make_sessionmaker
+from server.core.models import Event, Participant, Run, Throw
+from server.core.studyconfig import default_config_toml, rater_factory
+from server.experimenter.studies import create_study
+from server.loadtest.bots import Bot
 
 pytestmark = pytest.mark.slow
 

@@ -49,11 +49,11 @@ from server_helpers import prepare
 from sqlalchemy import select
 
 from server.app import create_app
-from server.db import make_engine, make_sessionmaker
-from server.models import Participant, Throw
-from server.pgtemp import temporary_database
-from server.studies import create_study
-from server.studyconfig import default_config_toml
+from server.core.db import make_engine, make_sessionmaker
+from server.core.models import Participant, Throw
+from server.core.studyconfig import default_config_toml
+from server.experimenter.studies import create_study
+from server.loadtest.pgtemp import temporary_database
 
 pytestmark = pytest.mark.slow
 
@@ -153,7 +153,7 @@ def _openapi_document() -> dict[str, Any]:
     """The app's OpenAPI document (from an app made only for it: no database is touched)."""
     import tempfile
 
-    from server.settings import Settings
+    from server.core.settings import Settings
 
     with tempfile.TemporaryDirectory(prefix="throwlab-openapi-") as tmp:
         doc: dict[str, Any] = create_app(Settings(

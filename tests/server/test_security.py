@@ -33,13 +33,14 @@ from server_helpers import ScriptedEngine, join, non_ending, rate, show, to_rati
 from sqlalchemy import select
 from sqlalchemy.engine import make_url
 
-from server import auth, protocol
 from server.app import create_app, redact
-from server.bots import run_bots
-from server.db import make_engine, make_sessionmaker
-from server.models import Event, Participant, Run, Throw
-from server.settings import Settings
-from server.studyconfig import default_config_toml, rater_factory
+from server.core.db import make_engine, make_sessionmaker
+from server.core.models import Event, Participant, Run, Throw
+from server.core.settings import Settings
+from server.core.studyconfig import default_config_toml, rater_factory
+from server.experimenter import auth
+from server.loadtest.bots import run_bots
+from server.participants import protocol
 
 URLSAFE = re.compile(r"^[A-Za-z0-9_-]+$")
 

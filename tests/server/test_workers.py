@@ -21,10 +21,10 @@ import pytest
 from live_helpers import BEARER, LiveServer
 from sqlalchemy import func, select, text
 
-from server.bots import Bot
-from server.db import make_engine, make_sessionmaker
-from server.models import Event, Participant, Run, Study, Throw
-from server.studyconfig import rater_factory
+from server.core.db import make_engine, make_sessionmaker
+from server.core.models import Event, Participant, Run, Study, Throw
+from server.core.studyconfig import rater_factory
+from server.loadtest.bots import Bot
 
 pytestmark = pytest.mark.slow
 

@@ -14,7 +14,7 @@
 "use strict";
 
 (() => {
-  const VIEW_HOLD_SECONDS = 60.0; // = HOLD_SECONDS in server/recording.py (a test checks)
+  const VIEW_HOLD_SECONDS = 60.0; // = HOLD_SECONDS in server/participants/recording.py (a test checks)
   const SHOWN_AFTER_LANDING_S = 0.6; // the landing stays in view this long before rating opens
   const POLL_MS = 100;
   const VIEW_TIMEOUT_MS = 20000; // no playback by then: reload the view (longer each time)

@@ -1,0 +1,54 @@
+"""FastAPI dependencies: settings, database sessions, the engine, the participant."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import Annotated
+
+from fastapi import Depends, Path, Request
+from sqlalchemy.orm import Session, sessionmaker
+
+from server.core.settings import Settings
+from server.participants.engine import Engine
+from server.participants.protocol import Context
+
+
+def get_settings(request: Request) -> Settings:
+    """The app's settings (set by :func:`server.app.create_app`)."""
+    settings: Settings = request.app.state.settings
+    return settings
+
+
+def get_session(request: Request) -> Iterator[Session]:
+    """A database session for one request; the protocol functions end its transactions."""
+    factory: sessionmaker[Session] = request.app.state.sessionmaker
+    with factory() as session:
+        yield session
+
+
+def get_engine(request: Request) -> Engine:
+    """The process's learning engine (built on first use, then reused)."""
+    engine: Engine = request.app.state.get_engine()
+    return engine
+
+
+SettingsDep = Annotated[Settings, Depends(get_settings)]
+SessionDep = Annotated[Session, Depends(get_session)]
+EngineDep = Annotated[Engine, Depends(get_engine)]
+
+
+def get_context(settings: SettingsDep, engine: EngineDep) -> Context:
+    """What the protocol functions need besides the session."""
+    return Context(engine=engine, recordings_dir=settings.recordings_dir)
+
+
+ContextDep = Annotated[Context, Depends(get_context)]
+
+Token = Annotated[
+    str,
+    Path(description="The participant's token (from the join call); unknown ones are a 404."),
+]
+
+DbId = Annotated[int, Path(ge=1, le=2**31 - 1, description="A database id.")]
+"""A row id in a path (ids are 32-bit integers on PostgreSQL): out-of-range values are a 422, not
+an overflow in the database driver."""

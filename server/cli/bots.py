@@ -1,0 +1,35 @@
+"""``throwlab bots``: registered on the main CLI in :mod:`server.cli` (the bots themselves are
+:mod:`server.loadtest.bots`)."""
+
+from __future__ import annotations
+
+import asyncio
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+
+def bots(
+    url: Annotated[str, typer.Option(help="Server root URL.")] = "http://127.0.0.1:8000",
+    study: Annotated[str, typer.Option(help="Study slug.")] = "demo",
+    participants: Annotated[int, typer.Option(min=1, help="Simulated participants.")] = 1,
+    think_time: Annotated[float, typer.Option(min=0.0, help="Seconds before each rating.")] = 2.0,
+    config: Annotated[
+        Path | None,
+        typer.Option(help="Study configuration (TOML) whose raters to use; the default one if "
+                     "omitted."),
+    ] = None,
+    seed: Annotated[int, typer.Option(help="Seed of the bots' raters and timing.")] = 0,
+) -> None:
+    """Simulated participants: go through the whole protocol, rating with simulated raters."""
+    from server.core.studyconfig import rater_factory
+    from server.loadtest.bots import run_bots
+
+    make_rater = rater_factory(config.read_text() if config is not None else None)
+    report = asyncio.run(run_bots(url, study, participants, think_time, make_rater, seed=seed))
+    typer.echo(report.summary())
+    for err in report.errors[:20]:
+        typer.echo(f"  error: {err}", err=True)
+    if report.errors or not all(r.completed for r in report.results):
+        raise typer.Exit(1)

@@ -1,0 +1,75 @@
+"""``throwlab serve``: registered on the main CLI in :mod:`server.cli`."""
+
+from __future__ import annotations
+
+import os
+from typing import Annotated
+
+import typer
+
+from server.core.settings import Settings
+
+
+def prepare_database(settings: Settings) -> None:
+    """Upgrade the database to the newest migration and make sure the demo study exists."""
+    from server.core.db import make_engine, make_sessionmaker
+    from server.core.migrations import upgrade_to_head
+    from server.experimenter.studies import ensure_demo_study
+
+    settings.ensure_dirs()
+    engine = make_engine(settings.database_url)
+    try:
+        upgrade_to_head(engine)
+        with make_sessionmaker(engine)() as session:
+            ensure_demo_study(session)
+    finally:
+        engine.dispose()
+
+
+def serve(
+    host: Annotated[str | None, typer.Option(help="Interface to listen on [THROWLAB_HOST].")] = (
+        None
+    ),
+    port: Annotated[int | None, typer.Option(help="Port to listen on [THROWLAB_PORT].")] = None,
+    workers: Annotated[int, typer.Option(min=1, help="Worker processes (state is in the DB).")] = (
+        1
+    ),
+) -> None:
+    """Run the study server: upgrade the database, ready the demo study, print the links."""
+    import uvicorn
+
+    overrides: dict[str, object] = {}
+    if host is not None:
+        overrides["host"] = host
+        os.environ["THROWLAB_HOST"] = host
+    if port is not None:
+        overrides["port"] = port
+        os.environ["THROWLAB_PORT"] = str(port)
+    settings = Settings(**overrides)  # type: ignore[arg-type]
+    # Workers read the same settings from the environment: pin the resolved data directory.
+    os.environ["THROWLAB_DATA_DIR"] = str(settings.data_dir)
+    prepare_database(settings)
+    shown_host = settings.host if settings.host not in ("0.0.0.0", "::") else "127.0.0.1"
+    base = f"http://{shown_host}:{settings.port}"
+    typer.echo(f"ThrowLab: database {_safe_url(settings.database_url)}")
+    typer.echo(f"  data directory: {settings.data_dir}")
+    typer.echo(f"  participant link (demo study): {base}/join/demo")
+    typer.echo(f"  experimenter dashboard:        {base}/admin/")
+    uvicorn.run(
+        "server.app:create_app",
+        factory=True,
+        host=settings.host,
+        port=settings.port,
+        workers=workers,
+        proxy_headers=True,
+        # A participant thinks between requests: keep their connection open that long, so a
+        # rating rarely races the server closing an idle keep-alive connection.
+        timeout_keep_alive=75,
+        log_level="info",
+    )
+
+
+def _safe_url(url: str) -> str:
+    from sqlalchemy.engine import make_url
+
+    return make_url(url).render_as_string(hide_password=True)

@@ -1,0 +1,244 @@
+"""The study configuration as the server sees it.
+
+A study's configuration is stored as TOML text, versioned
+(:class:`server.core.models.StudyConfigVersion`), and parsed with :func:`study.config.parse_config`.
+:class:`StudyParams` collects what the protocol needs from one version (conditions, targets,
+iterations, labels, rewards, questionnaire) and :class:`EngineSettings` what the learning engine
+needs (DMP, PoWER, scene, throw settings). Both are built once per configuration version and
+process: versions never change.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import secrets
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import lru_cache
+from importlib import resources
+from typing import Any
+
+from sqlalchemy import func, select
+from sqlalchemy.orm import Session
+
+from server.core.schemas import LabelOut, QuestionOut
+from study.config import DEFAULT_STUDY_FILE, ConfigError, StudyConfig, default_config, parse_config
+
+PARTICIPANT_CONDITIONS = ("unsigned", "signed")
+"""Conditions a person can rate in (``exact`` is a sensor, for batch runs only)."""
+
+_TEXTS = {
+    "1": "★", "2": "★★", "3": "★★★", "4": "★★★★", "5": "★★★★★",
+    "too_short": "Too short", "short": "Short", "hit": "Hit", "long": "Long",
+    "too_long": "Too long",
+}
+_KEYS = {
+    "1": "1", "2": "2", "3": "3", "4": "4", "5": "5",
+    "too_short": "a", "short": "s", "hit": "d", "long": "f", "too_long": "g",
+}
+"""Keyboard shortcuts: 1–5 for the stars; a s d f g (left to right) for the signed buttons."""
+
+DEFAULT_QUESTIONS = (
+    QuestionOut(
+        id="easier",
+        text="Which way of rating was easier for you?",
+        kind="choice",
+        choices=["stars", "buttons", "no difference"],
+    ),
+    QuestionOut(
+        id="confidence",
+        text="How sure were you of your ratings? (1 = not at all, 5 = very)",
+        kind="scale",
+    ),
+    QuestionOut(id="comments", text="Anything else you noticed?", kind="text"),
+)
+"""The closing questionnaire: every question optional."""
+
+
+@lru_cache(maxsize=8)
+def condition_labels(condition: str) -> tuple[LabelOut, ...]:
+    """The labels of a rating condition in display order (:func:`study.rewards.labels`)."""
+    from study.rewards import labels
+
+    return tuple(
+        LabelOut(value=v, text=_TEXTS.get(v, v), key=_KEYS.get(v, "")) for v in labels(condition)
+    )
+
+
+@dataclass(frozen=True)
+class StudyParams:
+    """What the participant protocol needs from one configuration version."""
+
+    config: StudyConfig
+    conditions: tuple[str, ...]
+    targets: tuple[tuple[float, float], ...]
+    target_radius: float
+    max_iterations: int
+    questions: list[QuestionOut]
+    completion_code: str | None
+    external_id_params: tuple[str, ...]
+
+    def labels(self, condition: str) -> list[LabelOut]:
+        """The allowed labels of ``condition`` in display order."""
+        return list(condition_labels(condition))
+
+    def ends_run(self, condition: str, label: str) -> bool:
+        """Whether ``label`` ends a run (five stars / hit)."""
+        from study.rewards import ends_run
+
+        return ends_run(condition, label)
+
+    def reward(self, condition: str, label: str) -> float:
+        """The PoWER reward of ``label`` in ``condition``."""
+        return float(self.config.reward(condition, label))
+
+    def run_seed(self, run_number: int) -> int:
+        """The PoWER seed of the study's ``run_number``-th run (participant seq × conditions +
+        condition index): from the configured base seed, or fresh OS entropy without one (the
+        seed is stored with the run either way)."""
+        if self.config.power.seed is None:
+            return secrets.randbits(62)
+        return self.config.power.seed_for_run(run_number)
+
+
+def _params_from(config: StudyConfig) -> StudyParams:
+    bad = [c for c in config.conditions if c not in PARTICIPANT_CONDITIONS]
+    if bad:
+        raise ConfigError(
+            [f"conditions: participants rate in {' or '.join(PARTICIPANT_CONDITIONS)} "
+             f"conditions, not {', '.join(bad)}"]
+        )
+    return StudyParams(
+        config=config,
+        conditions=tuple(config.conditions),
+        targets=tuple(config.targets.positions),
+        target_radius=float(config.targets.radius),
+        max_iterations=int(config.max_iterations),
+        questions=list(DEFAULT_QUESTIONS),
+        completion_code=config.completion_code,
+        external_id_params=tuple(config.external_id_params),
+    )
+
+
+def check_config(toml_text: str) -> StudyConfig:
+    """Validate a configuration for a participant study (raises :class:`ConfigError`)."""
+    config = parse_config(toml_text)
+    _params_from(config)
+    return config
+
+
+@lru_cache(maxsize=256)
+def study_params(config_id: int, toml_text: str) -> StudyParams:
+    """Parsed parameters of configuration version ``config_id`` (cached per process)."""
+    return _params_from(parse_config(toml_text))
+
+
+def config_sha256(toml_text: str) -> str:
+    """Fingerprint of a configuration text."""
+    return hashlib.sha256(toml_text.encode()).hexdigest()
+
+
+def default_config_toml() -> str:
+    """The default configuration's text: the commented file shipped in the ``study`` package."""
+    try:
+        text = resources.files("study").joinpath(DEFAULT_STUDY_FILE).read_text(encoding="utf-8")
+    except FileNotFoundError:  # pragma: no cover - the package ships the file
+        return default_config().to_toml()
+    return text
+
+
+def external_id_param_names(session: Session, slug: str) -> tuple[str, ...] | None:
+    """Query parameter names that carry an external participant id for study ``slug``."""
+    from server.core.models import Study, StudyConfigVersion
+
+    row = session.execute(
+        select(StudyConfigVersion.id, StudyConfigVersion.toml)
+        .join(Study, Study.id == StudyConfigVersion.study_id)
+        .where(Study.slug == slug)
+        .order_by(StudyConfigVersion.version.desc())
+    ).first()
+    session.rollback()
+    if row is None:
+        return None
+    return study_params(row[0], row[1]).external_id_params
+
+
+def open_study_configs(session: Session) -> list[StudyConfig]:
+    """The newest configuration of every open study (to warm the engine up for)."""
+    from server.core.models import Study, StudyConfigVersion
+
+    newest = (
+        select(StudyConfigVersion.study_id, func.max(StudyConfigVersion.version).label("v"))
+        .group_by(StudyConfigVersion.study_id)
+        .subquery()
+    )
+    rows = session.execute(
+        select(StudyConfigVersion.id, StudyConfigVersion.toml)
+        .join(newest, (newest.c.study_id == StudyConfigVersion.study_id)
+              & (newest.c.v == StudyConfigVersion.version))
+        .join(Study, Study.id == StudyConfigVersion.study_id)
+        .where(Study.is_open.is_(True))
+    ).all()
+    session.rollback()
+    out = []
+    for config_id, toml_text in rows:
+        try:
+            out.append(study_params(config_id, toml_text).config)
+        except ConfigError:  # pragma: no cover - stored configurations were validated
+            continue
+    return out
+
+
+@dataclass(frozen=True)
+class EngineSettings:
+    """What the learning engine needs from a configuration; ``key`` names the scene set-up."""
+
+    key: str
+    n_kernels: int
+    alpha_z: float
+    alpha_x: float
+    scene_preset: str
+    dt: float
+    release_time: float | None
+    mode: str
+    ball_radius: float
+    target_radius: float
+
+
+@lru_cache(maxsize=64)
+def _engine_settings(sections: str) -> EngineSettings:
+    data = json.loads(sections)
+    targets, dmp_, throw = data["targets"], data["dmp"], data["throw"]
+    target_radius = targets["diameter"] / 2
+    ball_radius = targets["ball_diameter"] / 2
+    return EngineSettings(
+        key=sections,
+        n_kernels=int(dmp_["n_kernels"]),
+        alpha_z=float(dmp_["alpha_z"]),
+        alpha_x=float(dmp_["alpha_x"]),
+        scene_preset="real" if targets["preset"] == "real" else "sim",
+        dt=float(throw["dt"]),
+        release_time=throw.get("release_time"),
+        mode=str(throw["mode"]),
+        ball_radius=ball_radius,
+        target_radius=target_radius,
+    )
+
+
+def engine_settings(config: StudyConfig) -> EngineSettings:
+    """The engine's view of ``config`` (cached by the sections it depends on)."""
+    sections = json.dumps(
+        config.model_dump(mode="json", include={"targets", "dmp", "throw"}), sort_keys=True
+    )
+    return _engine_settings(sections)
+
+
+def rater_factory(toml_text: str | None) -> Callable[[str, int], Any]:
+    """Simulated raters of a configuration (the default one if ``None``): (condition, seed)."""
+    config = default_config() if toml_text is None else parse_config(toml_text)
+
+    def make(condition: str, seed: int) -> Any:
+        return config.rater(condition, seed)
+
+    return make

@@ -1,0 +1,63 @@
+"""Alembic owns the schema: the migrations build exactly the models' tables."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from alembic.autogenerate import compare_metadata
+from alembic.runtime.migration import MigrationContext
+from alembic.script import ScriptDirectory
+from sqlalchemy import inspect, text
+
+from server.core.db import make_engine
+from server.core.migrations import alembic_config, upgrade_to_head
+from server.core.models import Base
+
+
+def test_migrations_match_models(database_url: str) -> None:
+    engine = make_engine(database_url)
+    try:
+        upgrade_to_head(engine)
+        with engine.connect() as conn:
+            ctx = MigrationContext.configure(conn, opts={"compare_type": True})
+            assert compare_metadata(ctx, Base.metadata) == []
+            head = ScriptDirectory.from_config(alembic_config()).get_current_head()
+            assert conn.execute(text("SELECT version_num FROM alembic_version")).scalar() == head
+    finally:
+        engine.dispose()
+
+
+def test_upgrade_is_idempotent_and_makes_every_table(database_url: str) -> None:
+    engine = make_engine(database_url)
+    try:
+        upgrade_to_head(engine)
+        upgrade_to_head(engine)
+        tables = set(inspect(engine).get_table_names())
+        assert set(Base.metadata.tables) <= tables
+    finally:
+        engine.dispose()
+
+
+def test_single_head() -> None:
+    assert len(ScriptDirectory.from_config(alembic_config()).get_heads()) == 1
+
+
+def test_sqlite_pragmas(data_dir: Path) -> None:
+    engine = make_engine(f"sqlite:///{data_dir / 'x.sqlite3'}")
+    try:
+        with engine.connect() as conn:
+            assert conn.execute(text("PRAGMA journal_mode")).scalar() == "wal"
+            assert conn.execute(text("PRAGMA foreign_keys")).scalar() == 1
+            assert (conn.execute(text("PRAGMA busy_timeout")).scalar() or 0) >= 1000
+    finally:
+        engine.dispose()
+
+
+def test_sqlite_synchronous_mode(data_dir: Path) -> None:
+    for mode, value in (("FULL", 2), ("NORMAL", 1)):
+        engine = make_engine(f"sqlite:///{data_dir / 'y.sqlite3'}", sqlite_synchronous=mode)
+        try:
+            with engine.connect() as conn:
+                assert conn.execute(text("PRAGMA synchronous")).scalar() == value
+        finally:
+            engine.dispose()

@@ -1,0 +1,115 @@
+"""The real learning engine end to end through the API: PyBullet, recording, resume."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from fastapi.testclient import TestClient
+from server_helpers import join, non_ending, prepare, rate, to_rating
+from sqlalchemy import select
+
+from server.app import create_app
+from server.core.db import make_engine, make_sessionmaker
+from server.core.models import Run, Throw
+from server.participants.engine import LearningEngine
+from server.participants.recording import read_recording
+from study.config import default_config
+
+
+def _rate_n(client: TestClient, token: str, state: dict[str, Any], n: int) -> dict[str, Any]:
+    for _ in range(n):
+        state = rate(client, token, state, non_ending(state))
+    return state
+
+
+def test_real_engine_throws_records_and_resumes_bit_for_bit(
+    database_url: str, data_dir: Path
+) -> None:
+    settings = prepare(database_url, data_dir)
+    with TestClient(create_app(settings)) as client:
+        token = join(client)
+        state = to_rating(client, token)
+        throw = state["throw"]
+        assert throw["landing"] is not None and throw["target"][0] >= 2.4
+        rec = client.get(throw["recording_url"])
+        assert rec.status_code == 200
+        assert read_recording(rec.content)  # a real .viser recording
+        state = _rate_n(client, token, state, 3)
+        before = state
+    # a restarted server (new app, new engine: nothing in memory) resumes at the same throw
+    with TestClient(create_app(settings)) as client:
+        state = client.get(f"/api/participants/{token}").json()
+        assert state["throw"] == before["throw"]
+        _rate_n(client, token, state, 3)
+
+    db = make_engine(settings.database_url)
+    with make_sessionmaker(db)() as s:
+        run = s.scalars(select(Run)).one()
+        throws = s.scalars(select(Throw).where(Throw.run_id == run.id).order_by(Throw.id)).all()
+        stored = [(t.iteration, t.attempt, t.kind, list(t.theta), t.landing_x, t.reward)
+                  for t in throws]
+        seed, target, final_state = run.seed, (run.target_x, run.target_y), run.learner_state
+    db.dispose()
+    assert [t[0] for t in stored if t[2] != "infeasible"] == list(range(1, 8))
+
+    # replaying the stored seed and rewards in one uninterrupted engine gives the same throws,
+    # bit for bit, and the same learner state
+    engine = LearningEngine()
+    config = default_config()
+    try:
+        it = engine.start(config, target, seed)
+        replay = []
+        for iteration in range(1, 8):
+            replay += [(iteration, n, a.kind, a.theta, a.landing[0] if a.landing else None)
+                       for n, a in enumerate(it.attempts)]
+            if iteration == 7:
+                break
+            shown = it.shown
+            assert shown is not None
+            reward = next(t[5] for t in stored if t[0] == iteration and t[5] is not None)
+            it = engine.step(config, target, it.learner_state, shown.theta, reward)
+    finally:
+        engine.close()
+    assert [t[:5] for t in stored] == replay
+    assert it.learner_state == final_state  # the state after proposing the 7th throw
+
+
+def test_engine_tries_exactly_the_proposals_a_learner_draws_one_by_one() -> None:
+    """Proposals are rolled out and limit-checked a few at a time; the attempts must be the
+    learner's proposals in order, each infeasible one named with the violation the scene
+    reports for that θ alone, and the learner must end where proposing one by one leaves it."""
+    from sim import ThrowScene, load_demonstration
+    from study.dmp import DMP
+
+    config = default_config()
+    target = (config.targets.distances[-1], 0.0)
+    demo = load_demonstration()
+    dmp = DMP.fit(demo.t, demo.q, n_kernels=config.dmp.n_kernels)
+    reference = config.power.learner(dmp.theta, dmp.slices, 3)
+    engine = LearningEngine()
+    scene = ThrowScene()
+    infeasible = 0
+    try:
+        it = engine.start(config, target, 3)
+        for iteration in range(8):
+            for attempt in it.attempts:
+                theta = reference.propose()
+                assert attempt.theta == theta.tolist()
+                traj = dmp.rollout(config.throw.dt, theta=theta)
+                alone = scene.throw(traj.t, traj.q, qd=traj.qd, release_time=demo.release_time,
+                                    target=target)
+                assert attempt.feasible == alone.feasible
+                if not alone.feasible:
+                    infeasible += 1
+                    assert attempt.kind == "infeasible"
+                    assert attempt.violation == str(alone.violation)
+            shown = it.shown
+            assert shown is not None and shown.kind == "explore"
+            reference.update(shown.theta, 0.4 + 0.05 * iteration)
+            it = engine.step(config, target, it.learner_state, shown.theta,
+                             0.4 + 0.05 * iteration)
+    finally:
+        engine.close()
+        scene.close()
+    assert infeasible >= 3  # the check above saw re-proposals, not only first tries
