@@ -21,12 +21,14 @@ import multiprocessing
 import os
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from typing import Any, Protocol, TypeVar
+from typing import Any, Literal, Protocol, TypeVar, get_args
 
 T = TypeVar("T")
 R = TypeVar("R")
 
-EXECUTORS = ("local", "ray")
+ExecutorKind = Literal["local", "ray"]
+"""Where a batch run's chunks run: a local process pool or a Ray cluster."""
+EXECUTORS: tuple[ExecutorKind, ...] = get_args(ExecutorKind)
 RAY_MISSING = (
     "Ray is not installed in this environment. Install the optional extra with "
     "`pip install -e '.[ray]'` (from the repository root), or use `--executor local`."
@@ -168,7 +170,7 @@ class RayExecutor:
             self._ray.shutdown()
 
 
-def make_executor(kind: str, workers: int, ray_address: str | None = None) -> Executor:
+def make_executor(kind: ExecutorKind, workers: int, ray_address: str | None = None) -> Executor:
     """Build the executor named ``kind`` (``local`` or ``ray``).
 
     ``local`` with one worker runs in this process (no pool), which is what profiling wants.

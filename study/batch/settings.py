@@ -102,14 +102,7 @@ class Grid:
     iterations: int
 
     def validate(self) -> None:
-        if not self.rewards:
-            raise SettingsError("no reward types given")
-        unknown = [r for r in self.rewards if r not in CONDITIONS]
-        if unknown:
-            raise SettingsError(
-                f"unknown reward type(s) {', '.join(map(repr, unknown))}; "
-                f"choose from {', '.join(CONDITIONS)}"
-            )
+        check_conditions(self.rewards)
         if len(set(self.rewards)) != len(self.rewards):
             raise SettingsError(f"reward types repeated: {', '.join(self.rewards)}")
         if not self.targets:
@@ -137,6 +130,23 @@ class Grid:
     @property
     def n_throws(self) -> int:
         return self.n_trials * self.iterations
+
+
+def check_conditions(names: Sequence[str]) -> tuple[Condition, ...]:
+    """``names`` as conditions of a grid (:data:`study.raters.CONDITIONS`).
+
+    Raises:
+        SettingsError: none given, or one unknown.
+    """
+    if not names:
+        raise SettingsError("no reward types given")
+    unknown = [r for r in names if r not in CONDITIONS]
+    if unknown:
+        raise SettingsError(
+            f"unknown reward type(s) {', '.join(map(repr, unknown))}; "
+            f"choose from {', '.join(CONDITIONS)}"
+        )
+    return tuple(names)  # type: ignore[arg-type]
 
 
 def target_distances(lo: float, hi: float, n: int) -> tuple[float, ...]:

@@ -1,0 +1,277 @@
+"""``throwlab reproduce``: the paper's computer-simulated study from one command.
+
+Registered on the main CLI in :mod:`server.cli`; the work itself is :mod:`study.batch`: the
+settings and grid, the runner and its store, the executors (where it runs), the analysis
+(numbers, ``summary.md``) and the figures.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import threading
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated
+
+import typer
+from rich.console import Console
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TaskID,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
+
+from sim.modes import PHYSICS_MODES, PhysicsMode
+from study.batch.executors import ExecutorKind
+from study.raters import BorderModel, RelativeLabels
+
+if TYPE_CHECKING:
+    from study.batch.settings import RunSettings
+
+DEFAULT_OUT = "results/reproduce-<physics>-<date>"
+
+
+class _Bar:
+    """The rich progress bar behind :class:`study.batch.runner.RunProgress`."""
+
+    def __init__(self, progress: Progress) -> None:
+        self.progress = progress
+        self.task: TaskID | None = None
+        self.t0 = time.perf_counter()
+        self.throws = 0
+
+    def start(self, total_trials: int, done_trials: int, iterations: int) -> None:
+        self.t0 = time.perf_counter()
+        self.task = self.progress.add_task(
+            "trials", total=total_trials, completed=done_trials, rate="–"
+        )
+
+    def advance(self, trials: int, throws: int) -> None:
+        assert self.task is not None
+        self.throws += throws
+        rate = self.throws / max(time.perf_counter() - self.t0, 1e-9)
+        self.progress.update(self.task, advance=trials, rate=f"{rate:,.0f}")
+
+
+def _fail(message: str, code: int = 2) -> typer.Exit:
+    typer.secho(f"Error: {message}", err=True, fg=typer.colors.RED)
+    return typer.Exit(code)
+
+
+def reproduce(
+    rewards: Annotated[
+        str,
+        typer.Option(help="Comma-separated reward types: exact, unsigned, signed, relative."),
+    ] = "exact,unsigned,signed",
+    targets: Annotated[
+        int | None,
+        typer.Option(
+            min=1,
+            help="Number of targets, evenly spaced over the configuration's target range "
+            "(default: the configuration's targets, 10 from 2.4 to 4.0 m).",
+        ),
+    ] = None,
+    trials: Annotated[int, typer.Option(min=1, help="Trials per reward and target.")] = 30,
+    iterations: Annotated[
+        int | None,
+        typer.Option(min=1, help="Throws per trial (default: the configuration's maximum, 120)."),
+    ] = None,
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            help=f"Output folder (default: {DEFAULT_OUT}). Re-running into the same folder with "
+            "the same settings continues an interrupted run."
+        ),
+    ] = None,
+    config: Annotated[
+        Path | None,
+        typer.Option(help="Study configuration file (TOML) (default: the shipped default)."),
+    ] = None,
+    physics: Annotated[
+        PhysicsMode,
+        typer.Option(help="kinematic (closed-form, fast) or dynamic (PyBullet motors)."),
+    ] = "kinematic",
+    workers: Annotated[
+        int | None, typer.Option(min=1, help="Worker processes (default: all cores).")
+    ] = None,
+    executor: Annotated[
+        ExecutorKind, typer.Option(help="local (process pool) or ray.")
+    ] = "local",
+    ray_address: Annotated[
+        str | None,
+        typer.Option(help="Address of an existing Ray cluster (ray.init(address=...)); "
+                     "without it --executor ray starts a local Ray instance."),
+    ] = None,
+    seed: Annotated[
+        int | None,
+        typer.Option(min=0, help="Base seed; each trial derives its own "
+                     "(default: the configuration's power.seed, or 0)."),
+    ] = None,
+    chunk_size: Annotated[
+        int | None,
+        typer.Option(min=1, help="Trials per work item (changes speed only, never results)."),
+    ] = None,
+    relative_labels: Annotated[
+        RelativeLabels,
+        typer.Option(help="Labels of the relative rater: unsigned (stars) or signed."),
+    ] = "unsigned",
+    lockstep: Annotated[
+        bool,
+        typer.Option(help="Run a chunk's trials side by side (batched rollouts and throws)."),
+    ] = True,
+    borders: Annotated[
+        BorderModel,
+        typer.Option(help="Simulated raters' borders: metres (the same for every target) or "
+                     "proportional (to the target distance, Weber's law; sensitivity analysis)."),
+    ] = "metres",
+) -> None:
+    """Run the paper's computer-simulated study: rewards × targets × trials × iterations.
+
+    Writes throws.csv (every throw), summary.md (the statistics and the paper's claims checked)
+    and the figures (Fig. 2, 3, 5 as PNG and SVG) into one output folder.
+    """
+    from study.batch import executors as ex
+    from study.batch.outputs import write_outputs
+    from study.batch.runner import run_grid
+    from study.batch.settings import SettingsError
+    from study.batch.store import check_output
+
+    # ---- everything is checked before anything is written
+    try:
+        settings = _settings(rewards, targets, trials, iterations, config, physics, seed,
+                             relative_labels, borders)
+        settings.validate()
+    except (SettingsError, ValueError, OSError) as exc:
+        raise _fail(str(exc)) from exc
+    if ray_address is not None and executor != "ray":
+        raise _fail("--ray-address needs --executor ray")
+    out_dir = out or Path(f"results/reproduce-{physics}-{_dt.date.today().isoformat()}")
+    try:
+        check_output(out_dir, settings)
+    except SettingsError as exc:
+        raise _fail(str(exc)) from exc
+
+    n_workers = workers or ex.default_workers()
+    try:
+        pool = ex.make_executor(executor, n_workers, ray_address)
+    except ex.ExecutorError as exc:
+        raise _fail(str(exc)) from exc
+
+    grid = settings.grid
+    console = Console(stderr=True)
+    console.print(
+        f"reproduce: {', '.join(grid.rewards)} × {len(grid.targets)} targets × {grid.trials} "
+        f"trials × {grid.iterations} iterations = {grid.n_throws:,} throws, {physics} physics, "
+        f"rater borders {settings.border_model}, {executor} executor with {pool.workers} worker(s)"
+        f" → {out_dir}"
+    )
+    t0 = time.perf_counter()
+    progress = Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[rate]} throws/s"),
+        TimeElapsedColumn(),
+        TextColumn("left"),
+        TimeRemainingColumn(),
+        console=console,
+    )
+    bar = _Bar(progress)
+    # The analysis and figure modules (scipy.stats, matplotlib) take seconds to import: do it
+    # while the workers throw, in this otherwise idle process.
+    warm = threading.Thread(target=_import_outputs, name="import-outputs", daemon=True)
+    warm.start()
+    try:
+        with progress:
+            store = run_grid(settings, out_dir, pool, chunk_size=chunk_size,
+                                lockstep=lockstep, progress=bar)
+    except KeyboardInterrupt:
+        pool.close()
+        console.print(
+            f"interrupted: finished trials are kept in {out_dir}; run the same command to continue"
+        )
+        raise typer.Exit(130) from None
+    except SettingsError as exc:
+        pool.close()
+        raise _fail(str(exc)) from exc
+    pool.close()
+    wall = time.perf_counter() - t0
+    rate = bar.throws / wall if bar.throws else 0.0
+    console.print(
+        f"done in {wall:.1f} s ({bar.throws:,} throws run now, {rate:,.0f} throws/s, "
+        f"{rate / pool.workers:,.0f} throws/s per worker)"
+    )
+    t1 = time.perf_counter()
+    warm.join()
+    outputs = write_outputs(settings, out_dir, store)
+    parts = ", ".join(f"{name} {secs:.1f} s" for name, secs in outputs.seconds.items())
+    console.print(f"outputs written in {time.perf_counter() - t1:.1f} s ({parts})")
+    from study.batch.analysis import results_table
+
+    typer.echo(results_table(outputs.summaries))
+    typer.echo(f"wrote {', '.join(sorted(outputs.paths))} in {out_dir}")
+
+
+def _import_outputs() -> None:
+    import study.batch.analysis
+    import study.batch.figures  # noqa: F401
+
+
+def _settings(
+    rewards: str,
+    targets: int | None,
+    trials: int,
+    iterations: int | None,
+    config_path: Path | None,
+    physics: PhysicsMode,
+    seed: int | None,
+    relative_labels: RelativeLabels,
+    borders: BorderModel = "metres",
+) -> RunSettings:
+    from study.batch.settings import check_conditions, load_study_config, settings_from_config
+
+    cfg = load_study_config(config_path)
+    conditions = check_conditions([r.strip() for r in rewards.split(",") if r.strip()])
+    return settings_from_config(
+        cfg,
+        rewards=conditions,
+        n_targets=targets,
+        trials=trials,
+        iterations=iterations,
+        physics=physics,
+        seed=seed,
+        relative_labels=relative_labels,
+        border_model=borders,
+    )
+
+
+def bench_reproduce(
+    physics: Annotated[
+        str, typer.Option(help="Comma-separated physics modes to measure.")
+    ] = "kinematic,dynamic",
+    workers: Annotated[
+        int | None, typer.Option(min=1, help="Worker processes (default: all cores).")
+    ] = None,
+    repeats: Annotated[
+        int, typer.Option(min=1, help="Repeats of each kinematic measurement (median).")
+    ] = 3,
+    dynamic_trials: Annotated[
+        int,
+        typer.Option(min=1, help="Dynamic mode: trials per (reward, target) actually run; the "
+                     "full grid's wall time is extrapolated from them (30 = the full grid)."),
+    ] = 3,
+    trials: Annotated[int, typer.Option(min=1, help="Trials per target of the full grid.")] = 30,
+) -> None:
+    """Wall time of the default reproduce grid per physics mode, throws/s per core, baselines."""
+    from study.batch.bench import bench, report
+
+    names = [m.strip() for m in physics.split(",") if m.strip()]
+    modes = tuple(m for m in PHYSICS_MODES if m in names)
+    bad = [m for m in names if m not in PHYSICS_MODES]
+    if bad or not modes:
+        raise _fail(f"unknown physics mode(s) {bad or physics!r}; use kinematic and/or dynamic")
+    typer.echo(report(bench(modes, workers, repeats, dynamic_trials, trials)))
