@@ -26,6 +26,7 @@ from numpy.typing import ArrayLike
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
 from pydantic_core import ErrorDetails
 
+from sim.demonstration import Demonstration, choose_demonstration
 from sim.modes import PhysicsMode
 from study.dmp import ALPHA_X, ALPHA_Z, N_KERNELS, ParameterLayout
 from study.power import PoWER, TieBreak
@@ -184,6 +185,11 @@ class ThrowSettings(_Section):
     """Sample interval (s) of the DMP rollout sent to the robot."""
     release_time: float | None = Field(default=None, gt=0, allow_inf_nan=False)
     """When the hand lets go (s from the start). Omitted: the demonstration's release time."""
+    demonstration: str = Field(default="centre", min_length=1)
+    """The throw the DMP is fitted to: ``"centre"`` (lands at the centre of the target range,
+    at most 75 % of any joint's speed limit), ``"short"`` (the former 1.99 m throw, short of
+    every target, kept for comparison) or the path of a lab's own recording (CSV or NPZ: time,
+    the seven joint angles and the release time; see :mod:`sim.demonstration`)."""
 
 
 class RewardSettings(_Section):
@@ -274,7 +280,19 @@ class StudyConfig(_Section):
         signed = self.raters.signed
         if min(signed.short_border, signed.long_border) <= radius:
             raise ValueError(f"raters.signed: borders must lie beyond the target radius {radius} m")
+        try:
+            self.demonstration()
+        except ValueError as exc:  # DemonstrationError is one
+            raise ValueError(f"throw.demonstration: {exc}") from exc
         return self
+
+    def demonstration(self) -> Demonstration:
+        """The demonstration this configuration chooses (``[throw] demonstration``), for its
+        target range and scene."""
+        distances = self.targets.distances
+        return choose_demonstration(self.throw.demonstration,
+                                    centre=(min(distances) + max(distances)) / 2,
+                                    preset="real" if self.targets.preset == "real" else "sim")
 
     def reward(self, reward_type: str, rating: str | float) -> float:
         """The reward of a rating (:func:`study.reward_for` with this exact scale)."""

@@ -91,6 +91,11 @@ class ThrowerSettings:
     release_time: float | None
     """When the hand lets go; ``None``: the demonstration's release time."""
     mode: PhysicsMode
+    demonstration: str = "centre"
+    """``"centre"``, ``"short"`` or a recorded demonstration's path
+    (:func:`sim.demonstration.choose_demonstration`)."""
+    demonstration_landing: float | None = None
+    """Where a ``"centre"`` demonstration lands (m): the centre of the target range."""
 
     @classmethod
     def from_config(cls, config: StudyConfig, mode: PhysicsMode | None = None) -> ThrowerSettings:
@@ -106,6 +111,8 @@ class ThrowerSettings:
             ball_radius=float(targets.ball_diameter) / 2,
             release_time=None if throw.release_time is None else float(throw.release_time),
             mode=throw.mode if mode is None else mode,
+            demonstration=throw.demonstration,
+            demonstration_landing=(min(targets.distances) + max(targets.distances)) / 2,
         )
 
 
@@ -170,11 +177,13 @@ class Thrower:
     """
 
     def __init__(self, settings: ThrowerSettings) -> None:
-        from sim import ThrowScene, load_demonstration
+        from sim import ThrowScene, choose_demonstration
         from study.dmp import DMP
 
         self.settings = settings
-        demo = load_demonstration()
+        demo = choose_demonstration(settings.demonstration,
+                                    centre=settings.demonstration_landing,
+                                    preset=settings.scene_preset)
         self.dmp: DMP = DMP.fit(demo.t, demo.q, n_kernels=settings.n_kernels,
                                 alpha_z=settings.alpha_z, alpha_x=settings.alpha_x)
         """The DMP fitted to the demonstration; its θ is every learner's start."""

@@ -281,6 +281,8 @@ class Params:
     scene_preset: str
     ball_radius: float | None = None
     release_time: float | None = None
+    demonstration: str = "centre"
+    demonstration_landing: float | None = None
 
     def rater_model(self) -> RaterModel:
         """The simulated people and sensor of these settings."""
@@ -296,7 +298,8 @@ class Params:
         return ThrowerSettings(
             n_kernels=self.n_kernels, alpha_z=self.alpha_z, alpha_x=self.alpha_x, dt=self.dt,
             scene_preset=self.scene_preset, target_radius=self.target_radius,
-            ball_radius=self.ball_radius, release_time=self.release_time, mode=physics)
+            ball_radius=self.ball_radius, release_time=self.release_time, mode=physics,
+            demonstration=self.demonstration, demonstration_landing=self.demonstration_landing)
 
     def border_scale(self, border_model: BorderModel, target_distance: float) -> float:
         """Factor on the raters' borders and noise for a target (:data:`study.raters.BorderModel`):
@@ -348,6 +351,8 @@ def params_of(cfg: StudyConfig) -> Params:
         scene_preset="sim" if t.preset == "simulation" else "real",
         ball_radius=float(t.ball_diameter) / 2,
         release_time=None if cfg.throw.release_time is None else float(cfg.throw.release_time),
+        demonstration=cfg.throw.demonstration,
+        demonstration_landing=(min(t.distances) + max(t.distances)) / 2,
     )
 
 
