@@ -243,6 +243,19 @@ class Thrower:
             selection.proposals[pending] += 1
         return selection
 
+    def mean_landings(self, means: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Where the noise-free rollouts of B means θ_m land (B, 2), NaN where outside the limits
+        or not coming down: the policy a learner has learnt, without its exploration.
+
+        Always kinematic (forward kinematics at the release and closed-form ballistics, which
+        agree with the dynamic scene to well under a millimetre): cheap enough for every
+        iteration of every trial.
+        """
+        traj = self.operator(means, accelerations=False)
+        res = self.scene.throw_batch(traj.t, traj.q, release_time=self.release_time,
+                                     mode="kinematic", qd=traj.qd)
+        return np.asarray(res.landing, dtype=float).reshape(-1, 2)
+
     def _first_landing(self, candidates: NDArray[np.float64], targets: NDArray[np.float64],
                        trials: NDArray[np.intp], size: int, kind: Kind, selection: Selection,
                        keep_rejected: bool, with_frames: bool,

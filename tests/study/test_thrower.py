@@ -50,3 +50,20 @@ def test_select_rejects_and_reports_in_order_then_falls_back_to_the_mean() -> No
     # the generator moved past exactly the proposals used
     assert np.array_equal(wild.propose(), twin.propose())
     thrower.close()
+
+
+def test_mean_landings_are_the_noise_free_rollouts_of_the_means() -> None:
+    thrower = _thrower()
+    dmp = thrower.dmp
+    learner = PoWER(dmp.theta, dmp.slices, sigma_w=30.0, sigma_g=0.0, sigma_y0=0.0, seed=1)
+    wild = PoWER(dmp.theta, dmp.slices, sigma_w=5000.0, sigma_g=0.0, sigma_y0=0.0, seed=3)
+    means = np.stack([dmp.theta, learner.propose(), wild.propose()])
+    landing = thrower.mean_landings(means)
+    for i in range(2):
+        traj = thrower.operator(means[i][None], accelerations=False)
+        one = thrower.scene.throw(traj.t, traj.q[0], qd=traj.qd[0], mode="kinematic",
+                                  release_time=thrower.release_time)
+        assert np.array_equal(landing[i], one.landing)
+    assert abs(landing[0, 0] - 3.2) < 0.003
+    assert np.isnan(landing[2]).all()  # outside the speed limits: no landing
+    thrower.close()
