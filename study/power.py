@@ -259,10 +259,6 @@ class PoWER:
         if not isinstance(state, dict) or state.get("format") not in (_FORMAT,
                                                                       _FORMAT_FULL_HISTORY):
             raise ValueError(f"not a PoWER state (expected format {_FORMAT!r})")
-        sigma = state["sigma"]
-        learner = cls(state["mean"], ParameterLayout(**state["layout"]), sigma_w=sigma["w"],
-                      sigma_g=sigma["g"], sigma_y0=sigma["y0"], n_best=state["n_best"],
-                      tie_break=state["tie_break"])
         if state["format"] == _FORMAT:
             kept = state["kept"]
             rollouts = dict(zip(kept["index"], zip(kept["theta"], kept["reward"], strict=True),
@@ -271,6 +267,22 @@ class PoWER:
         else:
             rollouts = dict(enumerate(zip(state["thetas"], state["rewards"], strict=True)))
             n_rollouts = len(rollouts)
+        sigma = state["sigma"]
+        return cls._restore(state["mean"], ParameterLayout(**state["layout"]), sigma,
+                            state["n_best"], state["tie_break"], rollouts, n_rollouts,
+                            state["generator"])
+
+    @classmethod
+    def _restore(cls, mean: ArrayLike, layout: ParameterLayout, sigma: dict[str, Any],
+                 n_best: int, tie_break: TieBreak,
+                 rollouts: dict[int, tuple[ArrayLike, float]], n_rollouts: int,
+                 generator: dict[str, Any]) -> PoWER:
+        """A learner in a given state: its settings (``sigma`` per part ``w``, ``g``, ``y0``),
+        mean, the kept rollouts by history position, how many rollouts it has seen and its
+        generator state (what :meth:`from_json` reads, and what
+        :meth:`study.power_batch.BatchPoWER.learner` hands over)."""
+        learner = cls(mean, layout, sigma_w=sigma["w"], sigma_g=sigma["g"],
+                      sigma_y0=sigma["y0"], n_best=n_best, tie_break=tie_break)
         size = learner.layout.size
         # Replaying the kept rollouts in history order rebuilds exactly the same ranking: the
         # forgotten ones could never have displaced them.
@@ -283,7 +295,7 @@ class PoWER:
             learner._n = index
             learner._append(theta_, float(reward))
         learner._n = n_rollouts
-        learner._rng.bit_generator.state = state["generator"]
+        learner._rng.bit_generator.state = generator
         return learner
 
 
