@@ -33,6 +33,7 @@ if TYPE_CHECKING:
     from sim import PhysicsMode, ThrowResult, ThrowScene
     from study.config import StudyConfig
     from study.dmp import DMP, RolloutOperator
+    from study.power import PoWER
 
 MAX_PROPOSALS = 20
 """Proposals per iteration before the thrower falls back to the learner's mean θ_m."""
@@ -55,21 +56,43 @@ RejectedKind = Literal["infeasible", "no_landing"]
 """Why a proposal was not thrown: outside the limits, or no landing on the target plane."""
 
 
-class Learner(Protocol):
-    """What the thrower needs of a learner (:class:`study.power.PoWER`)."""
+class Learners(Protocol):
+    """What the thrower needs of B learners (:class:`study.power_batch.BatchPoWER`, or
+    :class:`LearnerList` of per-trial :class:`study.power.PoWER`)."""
 
     @property
-    def mean(self) -> NDArray[np.float64]:
-        """The current mean θ_m."""
+    def means(self) -> NDArray[np.float64]:
+        """(B, n_params) the current means θ_m."""
         ...
 
-    def peek(self, n: int) -> NDArray[np.float64]:
-        """The next ``n`` proposals, without drawing them."""
+    def peek(self, n: int, trials: NDArray[np.intp]) -> NDArray[np.float64]:
+        """(R, n, n_params) the next ``n`` proposals of each listed learner, not drawn."""
         ...
 
-    def skip(self, n: int) -> None:
-        """Advance past ``n`` proposals."""
+    def skip(self, counts: NDArray[np.int64], trials: NDArray[np.intp]) -> None:
+        """Advance each listed learner past its count of proposals."""
         ...
+
+
+class LearnerList:
+    """Per-trial PoWER learners seen as :class:`Learners` (the web engine has one)."""
+
+    def __init__(self, learners: list[PoWER]) -> None:
+        self.learners = learners
+
+    @property
+    def means(self) -> NDArray[np.float64]:
+        """(B, n_params) the current means θ_m."""
+        return np.stack([learner.mean for learner in self.learners])
+
+    def peek(self, n: int, trials: NDArray[np.intp]) -> NDArray[np.float64]:
+        """(R, n, n_params) the next ``n`` proposals of each listed learner, not drawn."""
+        return np.stack([self.learners[j].peek(n) for j in trials.tolist()])
+
+    def skip(self, counts: NDArray[np.int64], trials: NDArray[np.intp]) -> None:
+        """Advance each listed learner past its count of proposals."""
+        for j, n in zip(trials.tolist(), counts.tolist(), strict=True):
+            self.learners[j].skip(n)
 
 
 @dataclass(frozen=True)
@@ -200,7 +223,7 @@ class Thrower:
         """How throws are executed: ``"kinematic"`` or ``"dynamic"``."""
         return self.settings.mode
 
-    def select(self, learners: list[Learner], targets: NDArray[np.float64], *,
+    def select(self, learners: Learners, targets: NDArray[np.float64], *,
                keep_rejected: bool = False, with_frames: bool = False,
                timings: dict[str, float] | None = None) -> Selection:
         """Each learner's throw of this iteration, under the re-proposal policy (module doc).
@@ -214,7 +237,7 @@ class Thrower:
             timings: if given, milliseconds spent are added under ``learner``, ``rollout``
                 and ``sim``.
         """
-        b = len(learners)
+        b = targets.shape[0]
         selection = Selection.empty(b, self.dmp.theta.size)
         if keep_rejected:
             selection.rejected = [[] for _ in range(b)]
@@ -225,18 +248,17 @@ class Thrower:
             if pending.size == 0:
                 break
             t0 = time.perf_counter()
-            candidates = np.concatenate([learners[j].peek(size) for j in pending.tolist()])
+            candidates = learners.peek(size, pending).reshape(pending.size * size, -1)
             _add_ms(timings, "learner", t0)
             used = self._first_landing(candidates, targets, pending, size, "explore", selection,
                                        keep_rejected, with_frames, timings)
             t0 = time.perf_counter()
-            for j, n in zip(pending.tolist(), used.tolist(), strict=True):
-                learners[j].skip(n)
+            learners.skip(used, pending)
             _add_ms(timings, "learner", t0)
             selection.proposals[pending] += used
             pending = pending[selection.kind[pending] == ""]
         if pending.size:
-            means = np.stack([learners[j].mean for j in pending.tolist()])
+            means = learners.means[pending]
             selection.theta[pending] = means
             self._first_landing(means, targets, pending, 1, "mean", selection, keep_rejected,
                                 with_frames, timings)

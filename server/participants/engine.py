@@ -31,7 +31,7 @@ from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
-from study.thrower import Thrower, ThrowerSettings
+from study.thrower import LearnerList, Thrower, ThrowerSettings
 
 if TYPE_CHECKING:
     from server.participants.recording import ThrowRecorder
@@ -155,7 +155,7 @@ class LearningEngine:
                     timings: dict[str, float]) -> list[Attempt]:
         """The rejected proposals of this iteration and, last, the throw to show (recorded)."""
         thrower = setup.thrower
-        selection = thrower.select([learner], np.array([target], dtype=float),
+        selection = thrower.select(LearnerList([learner]), np.array([target], dtype=float),
                                    keep_rejected=True, with_frames=True, timings=timings)
         attempts = [Attempt(kind=r.kind, theta=[float(v) for v in r.theta],
                             feasible=r.kind == "no_landing", violation=r.violation)

@@ -97,21 +97,30 @@ class RunContext:
         return table.__getitem__  # type: ignore[return-value]
 
     def run_lockstep(self, keys: Sequence[TrialKey]) -> list[TrialResult]:
-        """Run trials side by side: one batched rollout and one batched throw per iteration."""
+        """Run trials side by side: one batched rollout and one batched throw per iteration, one
+        vectorised update of all the trials' learners (:class:`study.power_batch.BatchPoWER`,
+        bit for bit the per-trial learners)."""
+        from study.power_batch import BatchPoWER
+
         settings, params, thrower = self.settings, self.params, self.thrower
         grid = settings.grid
         n_iter = grid.iterations
         b = len(keys)
         seeds = [trial_seed(settings.seed, k) for k in keys]
-        learners = []
+        learner_seeds = []
         raters = []
         model = params.rater_model()
         for key, seed in zip(keys, seeds, strict=True):
             learner_seed, rater_rng = trial_streams(seed)
-            learners.append(self.learner(learner_seed))
+            learner_seeds.append(learner_seed)
             scale = params.border_scale(settings.border_model, grid.targets[key.target_index])
             raters.append(model.rater(key.reward, rater_rng,
                                       relative_labels=settings.relative_labels, scale=scale))
+        dmp = thrower.dmp
+        learners = BatchPoWER(dmp.theta, dmp.slices, sigma_w=params.sigma_w,
+                              sigma_g=params.sigma_g, sigma_y0=params.sigma_y0,
+                              seeds=learner_seeds, n_best=params.n_best,
+                              tie_break=params.tie_break)  # type: ignore[arg-type]
         distances = np.array([grid.targets[k.target_index] for k in keys])
         targets = np.stack([distances, np.zeros(b)], axis=1)
         rate = [r.rate for r in raters]
@@ -125,9 +134,11 @@ class RunContext:
         reward = np.full((b, n_iter), np.nan)
         feasible = np.zeros((b, n_iter), dtype=bool)
         proposals = np.zeros((b, n_iter), dtype=np.int64)
+        mean_landing = np.full((b, n_iter, 2), np.nan)
 
         for it in range(n_iter):
-            selection = thrower.select(learners, targets)  # type: ignore[arg-type]
+            mean_landing[:, it] = thrower.mean_landings(learners.means)
+            selection = thrower.select(learners, targets)
             landed = selection.landed
             proposals[:, it] = selection.proposals
             feasible[:, it] = landed
@@ -140,12 +151,13 @@ class RunContext:
                     label[i, it] = ""  # nothing could be thrown: nothing to rate
                     continue
                 lab = rate[i](*errors[i])
-                r = reward_of[i](lab)
                 label[i, it] = f"{float(lab):.6f}" if exact[i] else lab
-                reward[i, it] = r
-                learners[i].update(selection.theta[i], r)
+                reward[i, it] = reward_of[i](lab)
+            learners.update(selection.theta, reward[:, it], mask=landed)
 
         distance = np.hypot(signed_error, lateral_error)
+        mean_distance = np.hypot(mean_landing[..., 0] - targets[:, None, 0],
+                                 mean_landing[..., 1] - targets[:, None, 1])
         hit = feasible & (distance <= params.target_radius)
         return [
             TrialResult(
@@ -162,6 +174,9 @@ class RunContext:
                 hit=hit[i],
                 feasible=feasible[i],
                 proposals=proposals[i],
+                mean_landing_x=mean_landing[i, :, 0],
+                mean_landing_y=mean_landing[i, :, 1],
+                mean_distance=mean_distance[i],
             )
             for i, key in enumerate(keys)
         ]

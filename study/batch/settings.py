@@ -63,7 +63,7 @@ the target), so the fourth condition is the relative rater on the five-star labe
 with the absolute ``unsigned`` rater.
 """
 
-STORE_FORMAT = 1
+STORE_FORMAT = 2
 """Version of the on-disk trial store; part of the settings a resume must match."""
 
 

@@ -42,6 +42,12 @@ class TrialResult:
     hit: np.ndarray
     feasible: np.ndarray
     proposals: np.ndarray
+    mean_landing_x: np.ndarray
+    """Where the noise-free rollout of the mean θ_m the iteration's throw was drawn around
+    lands (kinematic; NaN outside the limits): the policy learnt so far, without exploration."""
+    mean_landing_y: np.ndarray
+    mean_distance: np.ndarray
+    """Distance of that landing from the target centre."""
 
     ARRAYS = (
         "label",
@@ -54,6 +60,9 @@ class TrialResult:
         "hit",
         "feasible",
         "proposals",
+        "mean_landing_x",
+        "mean_landing_y",
+        "mean_distance",
     )
 
     def first_hit(self) -> int | None:

@@ -32,6 +32,9 @@ CSV_COLUMNS = (
     "hit",
     "feasible",
     "proposals",
+    "mean_landing_x",
+    "mean_landing_y",
+    "mean_distance",
 )
 """Columns of ``throws.csv``: one row per iteration of every trial (units: metres)."""
 
@@ -101,7 +104,8 @@ class ThrowTable:
             raise ValueError(f"{path}: unexpected columns {header}")
         raw = {name: [row[i] for row in body] for i, name in enumerate(header)}
         floats = {"target_distance", "reward", "landing_x", "landing_y", "signed_error",
-                  "lateral_error", "distance"}
+                  "lateral_error", "distance", "mean_landing_x", "mean_landing_y",
+                  "mean_distance"}
         cols: dict[str, np.ndarray] = {}
         for name, values in raw.items():
             if name in floats:

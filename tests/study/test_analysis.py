@@ -32,6 +32,9 @@ def _trial(reward: str, target: int, trial: int, distances: np.ndarray, radius: 
         hit=distances <= radius,
         feasible=np.ones(n, dtype=bool),
         proposals=np.ones(n, dtype=np.int64),
+        mean_landing_x=2.4 + 0.4 * target + distances / 2,
+        mean_landing_y=np.zeros(n),
+        mean_distance=distances / 2,
     )
 
 

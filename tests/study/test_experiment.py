@@ -224,7 +224,8 @@ def _one_at_a_time(settings: RunSettings, key: TrialKey) -> TrialResult:
         rows["label"].append(label if isinstance(label, str) else f"{label:.6f}")
     return TrialResult(key, 0.0, seed, np.array(rows["label"]), np.array(rows["reward"]),
                           *([np.array(rows["signed_error"])] * 3), np.array([]), np.array([]),
-                          np.array([]), np.array([]), np.array(rows["proposals"]))
+                          np.array([]), np.array([]), np.array(rows["proposals"]),
+                          np.array([]), np.array([]), np.array([]))
 
 
 @pytest.mark.parametrize(("physics", "trials", "iterations"),

@@ -27,7 +27,8 @@ def _table() -> ThrowTable:
                 label=np.array(["x"] * n), reward=-r if reward == "signed" and k % 2 else r,
                 landing_x=2.4 + d, landing_y=np.zeros(n), signed_error=d,
                 lateral_error=np.zeros(n), distance=d, hit=d <= 0.05,
-                feasible=np.ones(n, dtype=bool), proposals=np.ones(n, dtype=np.int64)))
+                feasible=np.ones(n, dtype=bool), proposals=np.ones(n, dtype=np.int64),
+                mean_landing_x=2.4 + d / 2, mean_landing_y=np.zeros(n), mean_distance=d / 2))
     return ThrowTable.from_trials(results)
 
 

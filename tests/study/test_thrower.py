@@ -7,7 +7,13 @@ import pytest
 
 from study.config import parse_config
 from study.power import PoWER
-from study.thrower import MAX_PROPOSALS, PROPOSAL_ROUNDS, Thrower, ThrowerSettings
+from study.thrower import (
+    MAX_PROPOSALS,
+    PROPOSAL_ROUNDS,
+    LearnerList,
+    Thrower,
+    ThrowerSettings,
+)
 
 
 def _thrower(toml: str = "") -> Thrower:
@@ -40,7 +46,7 @@ def test_select_rejects_and_reports_in_order_then_falls_back_to_the_mean() -> No
     dmp = thrower.dmp
     wild = PoWER(dmp.theta, dmp.slices, sigma_w=5000.0, sigma_g=0.0, sigma_y0=0.0, seed=3)
     twin = PoWER.from_json(wild.to_json())
-    sel = thrower.select([wild], np.array([[3.2, 0.0]]), keep_rejected=True)
+    sel = thrower.select(LearnerList([wild]), np.array([[3.2, 0.0]]), keep_rejected=True)
     assert sel.kind.tolist() == ["mean"] and sel.proposals.tolist() == [MAX_PROPOSALS + 1]
     assert len(sel.rejected[0]) == MAX_PROPOSALS
     assert all(r.kind == "infeasible" and " beyond ±" in r.violation for r in sel.rejected[0])
