@@ -63,6 +63,10 @@ class RewardSummary:
     q75_distance: np.ndarray
     mean_reward: np.ndarray  # per iteration; |r| for signed labels
     infeasible_share: float
+    policy_distance: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """Per iteration, the mean distance of the mean policy: where the noise-free rollout of the
+    mean θ_m each throw was drawn around lands (m). The executed throws add PoWER's exploration
+    to it."""
     nakagami: NakagamiFit | None = None
     per_target_mean_first_hit: dict[float, float] = field(default_factory=dict)
     per_target_hit_share: dict[float, float] = field(default_factory=dict)
@@ -115,12 +119,24 @@ class RewardSummary:
             return math.nan
         return float(self.mean_distance[iteration - 1])
 
-    def converged(self) -> bool:
+    def policy_distance_at(self, iteration: int) -> float:
+        """Mean distance (m) of the mean policy at a 1-based iteration (NaN beyond the run)."""
+        if iteration > self.iterations or iteration > len(self.policy_distance):
+            return math.nan
+        return float(self.policy_distance[iteration - 1])
+
+    def converged(self, policy: bool = False) -> bool:
+        """Whether the mean distance over the last 10 % of iterations is at most
+        :data:`CONVERGED` × the first throw's and below the first 10 %'s: of the executed throws,
+        or (``policy``) of the mean policy."""
+        curve = self.policy_distance if policy else self.mean_distance
+        if curve.size == 0:
+            return False
         n = self.iterations
         tail = max(1, n // 10)
-        first = self.mean_distance[0]
-        late = float(np.nanmean(self.mean_distance[-tail:]))
-        early = float(np.nanmean(self.mean_distance[:tail]))
+        first = curve[0]
+        late = float(np.nanmean(curve[-tail:]))
+        early = float(np.nanmean(curve[:tail]))
         return bool(late <= CONVERGED * first and late < early)
 
 
@@ -162,6 +178,7 @@ def summarise_reward(table: ThrowTable, reward: str) -> RewardSummary:
         return g
 
     distance = grid("distance")
+    policy = grid("mean_distance")
     reward_value = grid("reward")
     hit = grid("hit", False)
     feasible = grid("feasible", False)
@@ -175,6 +192,7 @@ def summarise_reward(table: ThrowTable, reward: str) -> RewardSummary:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
             mean_d = np.nanmean(distance, axis=0)
+            policy_d = np.nanmean(policy, axis=0)
             q25 = np.nanpercentile(distance, 25, axis=0)
             q75 = np.nanpercentile(distance, 75, axis=0)
             mean_r = np.nanmean(np.abs(reward_value) if _signed_labels(table, reward) else
@@ -210,6 +228,7 @@ def summarise_reward(table: ThrowTable, reward: str) -> RewardSummary:
         q75_distance=q75,
         mean_reward=mean_r,
         infeasible_share=float(1.0 - feasible.mean()),
+        policy_distance=policy_d,
         nakagami=fit_nakagami(first),
         per_target_mean_first_hit=per_target,
         per_target_hit_share=per_target_hit,
@@ -243,9 +262,11 @@ def results_table(summaries: Sequence[RewardSummary]) -> str:
         "| reward | trials | first hit mean ± sd | median | worst | hit within max | "
         "Nakagami mean ± sd | "
         + " | ".join(f"distance @{c} (cm)" for c in checkpoints)
+        + " | "
+        + " | ".join(f"mean policy @{c} (cm)" for c in checkpoints)
         + " | infeasible |"
     )
-    sep = "|" + "---|" * (7 + len(checkpoints) + 1)
+    sep = "|" + "---|" * (7 + 2 * len(checkpoints) + 1)
     rows = [head, sep]
     for s in summaries:
         nk = f"{_f(s.nakagami.mean)} ± {_f(s.nakagami.sd)}" if s.nakagami else "–"
@@ -255,6 +276,8 @@ def results_table(summaries: Sequence[RewardSummary]) -> str:
             f"{censored} | {_f(s.median_first_hit)} | {s.worst_text()} | "
             f"{100 * s.hit_share:.1f} % | {nk} | "
             + " | ".join(_f(100 * s.distance_at(c)) for c in checkpoints)
+            + " | "
+            + " | ".join(_f(100 * s.policy_distance_at(c)) for c in checkpoints)
             + f" | {100 * s.infeasible_share:.2f} % |"
         )
     return "\n".join(rows)
@@ -267,20 +290,25 @@ def claims(summaries: Sequence[RewardSummary]) -> list[str]:
 
     paper = [by[r] for r in PAPER_REWARDS if r in by]
     if paper:
-        ok = [s.reward for s in paper if s.converged()]
-        bad = [s.reward for s in paper if not s.converged()]
-        detail = "; ".join(
-            f"{s.reward}: {_f(100 * s.mean_distance[0])} cm at iteration 1 → "
-            f"{_f(100 * s.distance_at(s.iterations))} cm at {s.iterations}, "
-            f"{100 * s.hit_share:.1f} % of trials hit"
-            for s in paper
-        )
-        verdict = "**holds**" if not bad else f"**does not hold** for {', '.join(bad)}"
-        out.append(
-            f"- *All rewards converge (mean distance tends towards zero)*: {verdict} "
-            f"(rule: mean distance over the last 10 % of iterations ≤ {CONVERGED:g} × the first "
-            f"throw's; converged: {', '.join(ok) or 'none'}). {detail}."
-        )
+        for policy in (False, True):
+            ok = [s.reward for s in paper if s.converged(policy)]
+            bad = [s.reward for s in paper if not s.converged(policy)]
+            curve = "distance_at" if not policy else "policy_distance_at"
+            detail = "; ".join(
+                f"{s.reward}: {_f(100 * getattr(s, curve)(1))} cm at iteration 1 → "
+                f"{_f(100 * getattr(s, curve)(s.iterations))} cm at {s.iterations}"
+                + ("" if policy else f", {100 * s.hit_share:.1f} % of trials hit")
+                for s in paper
+            )
+            verdict = "**holds**" if not bad else f"**does not hold** for {', '.join(bad)}"
+            what = ("the mean policy (where the noise-free rollout of the learner's mean θ_m "
+                    "lands)" if policy else "the executed throws (mean θ_m plus exploration)")
+            out.append(
+                f"- *All rewards converge (mean distance tends towards zero)*, judged on {what}: "
+                f"{verdict} (rule: mean distance over the last 10 % of iterations ≤ "
+                f"{CONVERGED:g} × the first iteration's; converged: {', '.join(ok) or 'none'}). "
+                f"{detail}."
+            )
 
     if "exact" in by:
         ex = by["exact"]

@@ -23,6 +23,7 @@ matplotlib.use("Agg")
 
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from study.atomicfile import atomic_write_bytes  # noqa: E402
@@ -55,40 +56,55 @@ def distance_figure(
     relative_labels: str = "unsigned",
     target_radius: float | None = None,
 ) -> Figure:
-    """Top: the mean distance of every reward (the paper's Fig. 2, top); below, one small panel
-    per reward with its 25–75th percentile band (overlaid in one panel the bands hide each
-    other)."""
+    """Top: the mean distance of every reward (the paper's Fig. 2, top), of the executed throws
+    (left) and of the mean policy (right: where the noise-free rollout of the learner's mean θ_m
+    lands, the throws without PoWER's exploration); below, one small panel per reward with the
+    executed throws' 25–75th percentile band and both means (overlaid in one panel the bands
+    hide each other)."""
     n = len(summaries)
-    fig = plt.figure(figsize=(7.5, 6.8), layout="constrained")
-    grid = fig.add_gridspec(2, max(n, 1), height_ratios=(2.2, 1.0))
-    ax = fig.add_subplot(grid[0, :])
+    fig = plt.figure(figsize=(9.5, 7.0), layout="constrained")
+    grid = fig.add_gridspec(2, 2 * max(n, 1), height_ratios=(2.2, 1.0))
     n_iter = max(s.iterations for s in summaries)
-    for s in summaries:
-        ls, color, _ = _style(s.reward)
-        it = np.arange(1, s.iterations + 1)
-        ax.plot(it, 100 * s.mean_distance, ls, color=color, linewidth=2,
-                label=f"{_label(s, relative_labels)}, n = {s.n_trials}")
-    if target_radius is not None:
-        ax.axhline(100 * target_radius, color="grey", linewidth=0.8)
-        ax.text(1, 100 * target_radius, " target radius", va="bottom", fontsize=8, color="grey")
-    ax.set_xlabel("iteration")
-    ax.set_ylabel("mean distance from target (cm)")
-    ax.set_title("Mean throwing error over all trials")
-    ax.set_xlim(1, n_iter)
     peak = max(float(np.nanmax(100 * s.mean_distance)) for s in summaries)
-    ax.set_ylim(0, 1.4 * peak)  # room for the legend above the curves
-    ax.grid(alpha=0.3)
-    ax.legend(loc="upper center", ncol=2, fontsize=9)
+    tops: list[Axes] = []
+    for col, (curve, title) in enumerate((
+            ("mean_distance", "Executed throws"),
+            ("policy_distance", "Mean policy θ_m (no exploration)"))):
+        ax = fig.add_subplot(grid[0, col * n:(col + 1) * n], sharey=tops[0] if tops else None)
+        tops.append(ax)
+        for s in summaries:
+            ls, color, _ = _style(s.reward)
+            values = getattr(s, curve)
+            it = np.arange(1, values.size + 1)
+            ax.plot(it, 100 * values, ls, color=color, linewidth=2,
+                    label=f"{_label(s, relative_labels)}, n = {s.n_trials}")
+        if target_radius is not None:
+            ax.axhline(100 * target_radius, color="grey", linewidth=0.8)
+            ax.text(1, 100 * target_radius, " target radius", va="bottom", fontsize=8,
+                    color="grey")
+        ax.set_xlabel("iteration")
+        ax.set_title(title, fontsize=10)
+        ax.set_xlim(1, n_iter)
+        ax.grid(alpha=0.3)
+        if col == 0:
+            ax.set_ylabel("mean distance from target (cm)")
+            ax.set_ylim(0, 1.5 * peak)  # room for the legend above the curves
+            ax.legend(loc="upper center", ncol=2, fontsize=8)
+        else:
+            ax.tick_params(labelleft=False)
+    fig.suptitle("Mean throwing error over all trials")
     top = max(float(np.nanmax(100 * s.q75_distance)) for s in summaries) * 1.05
     first = None
     for k, s in enumerate(summaries):
         ls, color, name = _style(s.reward)
-        sub = fig.add_subplot(grid[1, k], sharey=first)
+        sub = fig.add_subplot(grid[1, 2 * k:2 * k + 2], sharey=first)
         first = first or sub
         it = np.arange(1, s.iterations + 1)
         sub.fill_between(it, 100 * s.q25_distance, 100 * s.q75_distance, color=color,
                          alpha=0.25, linewidth=0)
         sub.plot(it, 100 * s.mean_distance, ls, color=color, linewidth=1.5)
+        sub.plot(np.arange(1, s.policy_distance.size + 1), 100 * s.policy_distance, ":",
+                 color="black", linewidth=1.2)
         sub.set_title(name.split(" (")[0], fontsize=9)
         sub.set_xlim(1, s.iterations)
         sub.set_ylim(0, top)
@@ -96,7 +112,7 @@ def distance_figure(
         sub.grid(alpha=0.3)
         sub.set_xlabel("iteration", fontsize=8)
         if k == 0:
-            sub.set_ylabel("distance (cm)\nmean, 25–75 %", fontsize=8)
+            sub.set_ylabel("distance (cm)\nexecuted 25–75 %,\nmean policy dotted", fontsize=8)
         else:
             sub.tick_params(labelleft=False)
     return fig
