@@ -27,7 +27,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from server.api import admin, health, pages, participants, studies
 from server.core.db import make_engine, make_sessionmaker
 from server.core.settings import Settings, get_settings
-from server.participants.engine import Engine
+from server.participants.engine import LearningEngineProtocol
 from server.participants.protocol import ProtocolError
 
 log = logging.getLogger(__name__)
@@ -178,7 +178,8 @@ def _validation_message(exc: RequestValidationError) -> str:
 
 
 def create_app(
-    settings: Settings | None = None, *, engine_factory: Callable[[], Engine] | None = None
+    settings: Settings | None = None, *,
+    engine_factory: Callable[[], LearningEngineProtocol] | None = None,
 ) -> FastAPI:
     """The ThrowLab app for ``settings`` (from the environment if omitted).
 
@@ -191,9 +192,9 @@ def create_app(
     db_engine = make_engine(settings.database_url,
                             sqlite_synchronous=settings.sqlite_synchronous)
     lock = threading.Lock()
-    built: list[Engine] = []
+    built: list[LearningEngineProtocol] = []
 
-    def get_engine() -> Engine:
+    def get_learning_engine() -> LearningEngineProtocol:
         if not built:
             with lock:
                 if not built:
@@ -208,7 +209,7 @@ def create_app(
     def warm_up() -> None:
         """Build the engine and its scene for every open study now, not at the first throw."""
         try:
-            engine = get_engine()
+            engine = get_learning_engine()
             warm = getattr(engine, "warm_up", None)
             if warm is None:
                 return
@@ -255,7 +256,7 @@ def create_app(
     app.state.settings = settings
     app.state.db_engine = db_engine
     app.state.sessionmaker = make_sessionmaker(db_engine)
-    app.state.get_engine = get_engine
+    app.state.get_learning_engine = get_learning_engine
     app.state.engine_built = lambda: bool(built)
 
     @app.exception_handler(ProtocolError)

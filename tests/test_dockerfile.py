@@ -32,7 +32,7 @@ import httpx
 import pytest
 from packaging.requirements import Requirement
 
-from server.loadtest.latency import free_port
+from server.loadtest.live import free_port
 
 ROOT = Path(__file__).resolve().parent.parent
 DOCKERFILE = ROOT / "Dockerfile"

@@ -9,7 +9,7 @@ from fastapi import Depends, Path, Request
 from sqlalchemy.orm import Session, sessionmaker
 
 from server.core.settings import Settings
-from server.participants.engine import Engine
+from server.participants.engine import LearningEngineProtocol
 from server.participants.protocol import Context
 
 
@@ -26,18 +26,18 @@ def get_session(request: Request) -> Iterator[Session]:
         yield session
 
 
-def get_engine(request: Request) -> Engine:
+def get_learning_engine(request: Request) -> LearningEngineProtocol:
     """The process's learning engine (built on first use, then reused)."""
-    engine: Engine = request.app.state.get_engine()
+    engine: LearningEngineProtocol = request.app.state.get_learning_engine()
     return engine
 
 
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 SessionDep = Annotated[Session, Depends(get_session)]
-EngineDep = Annotated[Engine, Depends(get_engine)]
+LearningEngineDep = Annotated[LearningEngineProtocol, Depends(get_learning_engine)]
 
 
-def get_context(settings: SettingsDep, engine: EngineDep) -> Context:
+def get_context(settings: SettingsDep, engine: LearningEngineDep) -> Context:
     """What the protocol functions need besides the session."""
     return Context(engine=engine, recordings_dir=settings.recordings_dir)
 

@@ -262,7 +262,7 @@ class StudyResults:
     notes: list[str] = field(default_factory=list)
 
 
-def summarise(
+def summarise_study(
     slug: str,
     title: str,
     config_version: int,
@@ -625,7 +625,7 @@ def study_results(session: Session, study: Study, cache: BaselineCache | None,
                                  .where(Participant.config_id == config.id)):
         n_part += 1
         n_done += phase == "done"
-    res = summarise(study.slug, study.title, config.version, [v.version for v in versions],
+    res = summarise_study(study.slug, study.title, config.version, [v.version for v in versions],
                     params, runs, n_part, n_done)
     res.notes = [
         "Curves: mean over finished runs; after a run's success rating its last distance is "
@@ -659,7 +659,7 @@ __all__ = [
     "compute_baseline",
     "load_runs",
     "study_results",
-    "summarise",
+    "summarise_study",
     "target_weights",
 ]
 

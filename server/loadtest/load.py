@@ -53,7 +53,8 @@ import httpx
 import numpy as np
 
 from server.loadtest.bots import Bot, RaterFactory
-from server.loadtest.latency import PARTS, free_port
+from server.loadtest.latency import PARTS
+from server.loadtest.live import free_port
 from server.loadtest.pgtemp import temporary_database
 
 CLK_TCK = os.sysconf("SC_CLK_TCK")

@@ -79,7 +79,7 @@ class Iteration:
         return None
 
 
-class Engine(Protocol):
+class LearningEngineProtocol(Protocol):
     """What :mod:`server.participants.protocol` and :mod:`server.participants.throws` need from
     a learning engine."""
 
@@ -106,7 +106,7 @@ def _ms(t0: float) -> float:
 
 
 @dataclass
-class _Setup:
+class _SceneSetup:
     """What one scene configuration needs, built once per process."""
 
     dmp: Any  # study.dmp.DMP fitted to the demonstration
@@ -133,10 +133,10 @@ class LearningEngine:
 
     def __init__(self) -> None:
         self.lock = threading.Lock()
-        self._setups: dict[Any, _Setup] = {}
+        self._setups: dict[Any, _SceneSetup] = {}
         self._closed = False
 
-    def _setup(self, config: Any) -> _Setup:
+    def _setup(self, config: Any) -> _SceneSetup:
         from server.core.studyconfig import engine_settings
 
         if self._closed:
@@ -155,7 +155,7 @@ class LearningEngine:
                                target_radius=es.target_radius)
             recorder = ThrowRecorder(urdf_path=scene.urdf_path,
                                      target_height=scene.preset.target_height)
-            setup = _Setup(
+            setup = _SceneSetup(
                 dmp=dmp,
                 operator=dmp.operator(es.dt),
                 release_time=float(es.release_time or demo.release_time),
@@ -174,7 +174,7 @@ class LearningEngine:
             if not self._closed:
                 self._setup(config)
 
-    def _throw(self, setup: _Setup, theta: np.ndarray, q: np.ndarray, qd: np.ndarray,
+    def _throw(self, setup: _SceneSetup, theta: np.ndarray, q: np.ndarray, qd: np.ndarray,
                target: tuple[float, float], kind: str) -> Attempt:
         """Simulate and record one rolled-out θ that is within the limits."""
         timings: dict[str, float] = {}
@@ -207,7 +207,7 @@ class LearningEngine:
             timings=timings,
         )
 
-    def _try(self, setup: _Setup, thetas: np.ndarray, target: tuple[float, float], kind: str,
+    def _try(self, setup: _SceneSetup, thetas: np.ndarray, target: tuple[float, float], kind: str,
              timings: dict[str, float]) -> list[Attempt]:
         """Roll out and limit-check ``thetas`` (n, n_params) at once, then throw them in order
         up to the first showable one; the attempts made, in order."""
@@ -229,7 +229,7 @@ class LearningEngine:
                 break
         return attempts
 
-    def _next_throw(self, setup: _Setup, learner: Any, target: tuple[float, float],
+    def _next_throw(self, setup: _SceneSetup, learner: Any, target: tuple[float, float],
                     timings: dict[str, float]) -> list[Attempt]:
         # The upcoming proposals are peeked a few at a time and the generator skipped past the
         # ones used, so the learner sees exactly the proposals it would have drawn one by one.

@@ -73,7 +73,7 @@ from server.core.schemas import (
     ThrowOut,
 )
 from server.core.studyconfig import StudyParams, study_params
-from server.participants.engine import Attempt, Engine, Iteration
+from server.participants.engine import Attempt, Iteration, LearningEngineProtocol
 
 log = logging.getLogger(__name__)
 
@@ -104,7 +104,7 @@ def not_found(what: str) -> ProtocolError:
 class Context:
     """What the protocol functions share: the engine and where recordings go."""
 
-    engine: Engine
+    engine: LearningEngineProtocol
     recordings_dir: Path
 
 
@@ -152,7 +152,7 @@ def event_row(
     }
 
 
-def load_config(session: Session, config_id: int) -> StudyParams:
+def load_study_params(session: Session, config_id: int) -> StudyParams:
     """The parsed configuration version ``config_id`` (cached: versions never change)."""
     row = session.get(StudyConfigVersion, config_id)
     if row is None:  # pragma: no cover - foreign key
@@ -244,7 +244,7 @@ def compose_state(
 
 def build_state(session: Session, participant: Participant) -> ParticipantState:
     """The participant's state as the API returns it (reads only)."""
-    params = load_config(session, participant.config_id)
+    params = load_study_params(session, participant.config_id)
     study = session.get(Study, participant.study_id)
     assert study is not None
     runs = _runs(session, participant)
@@ -525,7 +525,7 @@ def _start_run(
     session: Session, ctx: Context, participant: Participant, index: int, expect: str
 ) -> None:
     """Compute a run's first throw, then (guarded) store the run and enter ``rating``."""
-    params = load_config(session, participant.config_id)
+    params = load_study_params(session, participant.config_id)
     target = params.targets[participant.target_index]
     seed = params.run_seed(participant.seq * len(params.conditions) + index)
     condition = participant.condition_order[index]
@@ -588,7 +588,7 @@ def advance(session: Session, ctx: Context, token: str, body: NextRequest) -> Pa
     elif phase == Phase.break_.value:
         _start_run(session, ctx, participant, 1, phase)
     elif phase == Phase.questionnaire.value:
-        params = load_config(session, participant.config_id)
+        params = load_study_params(session, participant.config_id)
         answers = _check_answers(params, body.answers or {})
         session.rollback()
         begin_write(session)
@@ -687,7 +687,7 @@ __all__ = [
     "has_control_chars",
     "insert_throws",
     "join",
-    "load_config",
+    "load_study_params",
     "not_found",
     "participant_by_token",
     "check_join",

@@ -70,7 +70,7 @@ from server.participants.protocol import (
     event_row,
     has_control_chars,
     insert_throws,
-    load_config,
+    load_study_params,
     not_found,
     participant_by_token,
     phase_after_run,
@@ -203,7 +203,7 @@ def _params(session: Session, config_id: int, sha256: str) -> StudyParams:
     key = (config_id, sha256)
     params = _PARAMS.get(key)
     if params is None:
-        params = load_config(session, config_id)
+        params = load_study_params(session, config_id)
         if len(_PARAMS) >= 256:
             _PARAMS.clear()
         _PARAMS[key] = params

@@ -33,7 +33,7 @@ from server.core.models import Participant, Run, Study, Throw
 from server.core.studyconfig import default_config_toml, rater_factory
 from server.experimenter import export
 from server.loadtest.bots import BotsReport, run_bots
-from server.loadtest.latency import live_server
+from server.loadtest.live import live_server
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 

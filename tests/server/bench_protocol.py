@@ -60,6 +60,9 @@ MOVED = {
     "server.studyconfig": "server.core.studyconfig",
 }
 """The other server modules the flat layout's modules import, and where they are now."""
+RENAMED = {"import Attempt, Engine, Iteration":
+           "import Attempt, Iteration, LearningEngineProtocol as Engine"}
+"""Names the old modules import that have been renamed since."""
 
 
 def _git_path(module: str) -> str:
@@ -83,6 +86,8 @@ def load_old(ref: str, tmp: Path) -> tuple[types.ModuleType, types.ModuleType, t
             src = src.replace(f"from {layout[own]} import", f"from throwlab_old_{own} import")
         for before, now in MOVED.items():
             src = src.replace(f"from {before} import", f"from {now} import")
+        for before, now in RENAMED.items():
+            src = src.replace(before, now)
         path = tmp / f"throwlab_old_{name}.py"
         path.write_text(src)
         spec = importlib.util.spec_from_file_location(f"throwlab_old_{name}", path)

@@ -20,7 +20,7 @@ from typing import Any
 
 import httpx
 
-from server.loadtest.latency import free_port
+from server.loadtest.live import free_port
 
 THROWLAB = Path(sys.executable).parent / "throwlab"
 ADMIN_TOKEN = "reliability-test-experimenter-token-7f3a9c"

@@ -50,7 +50,7 @@ def test_curves_first_success_and_order() -> None:
         run("unsigned", 1, [1.0, 0.8, 0.6, 0.4, 0.2, 0.02], 6, pid=2),
         run("unsigned", 0, [2.0], None, pid=3, status="active"),  # in progress: left out
     ]
-    res = results.summarise("s", "S", 1, [1], Params(), runs, participants=3,
+    res = results.summarise_study("s", "S", 1, [1], Params(), runs, participants=3,
                             participants_done=2)
     assert res.runs_finished == 4 and res.runs_active == 1 and res.longest_run == 6
     uns = next(c for c in res.curves if c.condition == "unsigned")
@@ -82,7 +82,7 @@ def test_order_tests_when_there_are_enough_runs() -> None:
         second = "signed" if first == "unsigned" else "unsigned"
         runs.append(run(first, 0, list(rng.uniform(0.1, 1, 6)), int(rng.integers(2, 7)), pid))
         runs.append(run(second, 1, list(rng.uniform(0.1, 1, 6)), int(rng.integers(2, 7)), pid))
-    res = results.summarise("s", "S", 1, [1], Params(), runs, 12, 12)
+    res = results.summarise_study("s", "S", 1, [1], Params(), runs, 12, 12)
     assert all(t["p"] is not None and 0 <= t["p"] <= 1 for t in res.order_tests)
     assert res.paired["n"] == 12 and 0 <= res.paired["p"] <= 1
 

@@ -14,7 +14,7 @@ from server.core.db import make_engine, make_sessionmaker
 from server.core.models import Event, Participant, Run, Throw
 from server.core.studyconfig import rater_factory
 from server.loadtest.bots import Bot, BotResult, run_bots, throw_errors
-from server.loadtest.latency import live_server
+from server.loadtest.live import live_server
 
 pytestmark = pytest.mark.slow
 
