@@ -33,8 +33,9 @@ from server_helpers import ScriptedEngine, join, non_ending, rate, show, to_rati
 from sqlalchemy import select
 from sqlalchemy.engine import make_url
 
-from server.app import create_app, redact
+from server.app import create_app
 from server.core.db import make_engine, make_sessionmaker
+from server.core.http import redact
 from server.core.models import Event, Participant, Run, Throw
 from server.core.settings import Settings
 from server.core.studyconfig import default_config_toml, rater_factory
