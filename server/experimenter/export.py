@@ -29,22 +29,21 @@ Not exported: participant tokens. A token is a credential that opens a participa
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import datetime as dt
 import io
 import json
 import os
-import tempfile
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 from sqlalchemy import Text, cast, select
 from sqlalchemy.orm import Session
 
 from server.core.models import Event, Participant, Run, Study, StudyConfigVersion, Throw
+from study.atomicfile import atomic_write_bytes
 
 FORMULA_PREFIXES = ("=", "+", "-", "@", "\t", "\r", "'")
 """A text cell starting with one of these gets a leading apostrophe (the last one keeps the rule
@@ -299,17 +298,15 @@ def csv_text(session: Session, table: str, study_id: int | None = None) -> str:
 
 
 def _write_atomic(path: Path, chunks: Iterable[str]) -> None:
-    """Write text chunks (UTF-8) to ``path`` via a temporary file and a rename."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-            for chunk in chunks:
-                fh.write(chunk)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
+    """Write text chunks (UTF-8) to ``path`` atomically; readable by its owner only (the files
+    hold the participants' data)."""
+
+    def write(fh: BinaryIO) -> None:
+        os.fchmod(fh.fileno(), 0o600)
+        for chunk in chunks:
+            fh.write(chunk.encode("utf-8"))
+
+    atomic_write_bytes(path, write)
 
 
 @dataclass(frozen=True)

@@ -59,6 +59,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from server.core.models import Participant, Run, Study, StudyConfigVersion, Throw
+from study.atomicfile import atomic_write_text
 
 log = logging.getLogger(__name__)
 
@@ -507,9 +508,7 @@ def write_baseline(settings: Any, directory: Path, success_labels: dict[str, str
     trials = compute_baseline(settings, directory, success_labels)
     trials.seconds = time.perf_counter() - t0
     path = directory / "curves.json"
-    tmp = directory / "curves.json.tmp"
-    tmp.write_text(json.dumps(asdict(trials)))
-    os.replace(tmp, path)
+    atomic_write_text(path, json.dumps(asdict(trials)))
     return path
 
 

@@ -39,7 +39,6 @@ from __future__ import annotations
 import contextlib
 import datetime as dt
 import logging
-import os
 import secrets
 import time
 import uuid
@@ -74,6 +73,7 @@ from server.core.schemas import (
 )
 from server.core.studyconfig import StudyParams, study_params
 from server.participants.engine import Attempt, Iteration, LearningEngineProtocol
+from study.atomicfile import atomic_write_bytes
 
 log = logging.getLogger(__name__)
 
@@ -302,13 +302,10 @@ def _write_recording(ctx: Context, participant_id: int, run_index: int, a: Attem
     assert a.recording is not None
     name = f"r{run_index}-i{iteration:03d}-{uuid.uuid4().hex[:12]}.viser"
     rel = Path(f"p{participant_id}") / name
-    path = ctx.recordings_dir / rel
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    with open(tmp, "wb") as fh:
-        fh.write(a.recording)
-    os.replace(tmp, path)
-    return rel.as_posix(), len(a.recording)
+    recording = a.recording
+    # No fsync: this is on every rating's path; the file survives a killed server, as the rating.
+    atomic_write_bytes(ctx.recordings_dir / rel, lambda fh: fh.write(recording), fsync=False)
+    return rel.as_posix(), len(recording)
 
 
 def throw_rows(
