@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import datetime as dt
 import re
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from pydantic import BaseModel, ConfigDict, Field
 from sqlalchemy import func, select
@@ -18,6 +18,10 @@ from sqlalchemy.orm import Session
 
 from server.core.db import begin_write
 from server.core.models import Participant, Run, Study, StudyConfigVersion, Throw
+
+if TYPE_CHECKING:
+    from server.core.studyconfig import StudyParams
+    from study.config import StudyConfig
 
 _CONTROL = re.compile(r"[\x00-\x1f\x7f]")
 TITLE_PATTERN = r"^[^\x00-\x1f\x7f]+$"
@@ -201,7 +205,7 @@ class ParticipantDetail(BaseModel):
 # ------------------------------------------------------------------------------- studies
 
 
-def _params(config: StudyConfigVersion) -> Any:
+def _params(config: StudyConfigVersion) -> StudyParams:
     from server.core.studyconfig import study_params
 
     return study_params(config.id, config.toml)
@@ -292,7 +296,7 @@ def study_detail(session: Session, slug: str) -> StudyDetail:
     return StudyDetail(**summary.model_dump(), configs=configs)
 
 
-def validate_config(text: str, source: str | None = None) -> Any:
+def validate_config(text: str, source: str | None = None) -> StudyConfig:
     """Parse a configuration like the CLI does; 422 with ``study.config``'s message if invalid."""
     from server.core.studyconfig import check_config
     from study.config import ConfigError, parse_config

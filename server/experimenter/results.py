@@ -52,7 +52,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from sqlalchemy import select
@@ -60,6 +60,11 @@ from sqlalchemy.orm import Session
 
 from server.core.models import Participant, Run, Study, StudyConfigVersion, Throw
 from study.atomicfile import atomic_write_text
+
+if TYPE_CHECKING:
+    from server.core.studyconfig import StudyParams
+    from study.config import StudyConfig
+    from study.experiment import RunSettings
 
 log = logging.getLogger(__name__)
 
@@ -268,7 +273,7 @@ def summarise_study(
     title: str,
     config_version: int,
     versions: list[int],
-    params: Any,
+    params: StudyParams,
     runs: list[RunData],
     participants: int,
     participants_done: int,
@@ -407,7 +412,7 @@ class BaselineCache:
         self._running: dict[str, threading.Thread] = {}
         self.errors: dict[str, tuple[float, str]] = {}  # fingerprint -> (when, message)
 
-    def settings_for(self, config: Any, trials: int = BASELINE_TRIALS) -> Any:
+    def settings_for(self, config: StudyConfig, trials: int = BASELINE_TRIALS) -> RunSettings:
         """Batch-run settings of the baseline for a ``study.config.StudyConfig``."""
         from study.experiment import params_of, settings_from_config
 
@@ -421,7 +426,8 @@ class BaselineCache:
     def _dir(self, fingerprint: str) -> Path:
         return self.root / fingerprint
 
-    def get(self, config: Any, success_labels: dict[str, str]) -> tuple[str, BaselineTrials | None]:
+    def get(self, config: StudyConfig, success_labels: dict[str, str]
+            ) -> tuple[str, BaselineTrials | None]:
         """(status, baseline): status ``ready``, ``computing`` or ``error: ...``."""
         settings = self.settings_for(config)
         fp = settings.fingerprint()
@@ -441,7 +447,7 @@ class BaselineCache:
                 thread.start()
         return "computing", None
 
-    def wait(self, config: Any, success_labels: dict[str, str], timeout: float = 600.0
+    def wait(self, config: StudyConfig, success_labels: dict[str, str], timeout: float = 600.0
              ) -> BaselineTrials:
         """Compute (or read) the baseline and wait for it (for the CLI and tests)."""
         deadline = time.monotonic() + timeout
@@ -475,7 +481,7 @@ class BaselineCache:
         os.close(fd)
         return True
 
-    def _compute(self, settings: Any, success_labels: dict[str, str]) -> None:
+    def _compute(self, settings: RunSettings, success_labels: dict[str, str]) -> None:
         """Run :func:`compute_baseline` in a child process (low priority) and wait for it."""
         fp = settings.fingerprint()
         directory = self._dir(fp)
@@ -502,7 +508,7 @@ class BaselineCache:
             self._lock_path(fp).unlink(missing_ok=True)
 
 
-def write_baseline(settings: Any, directory: Path, success_labels: dict[str, str]) -> Path:
+def write_baseline(settings: RunSettings, directory: Path, success_labels: dict[str, str]) -> Path:
     """Compute the baseline and write ``directory/curves.json`` atomically; returns its path."""
     t0 = time.perf_counter()
     trials = compute_baseline(settings, directory, success_labels)
@@ -524,14 +530,14 @@ def _main(argv: list[str]) -> int:
     return 0
 
 
-def _baseline_conditions(config: Any) -> tuple[str, ...]:
+def _baseline_conditions(config: StudyConfig) -> tuple[str, ...]:
     from study.experiment import REWARD_TYPES
 
     conds = tuple(getattr(config, "conditions", ()) or ("unsigned", "signed"))
     return tuple(c for c in conds if c in REWARD_TYPES)
 
 
-def compute_baseline(settings: Any, directory: Path, success_labels: dict[str, str]
+def compute_baseline(settings: RunSettings, directory: Path, success_labels: dict[str, str]
                      ) -> BaselineTrials:
     """Run the batch grid (serially, in this process) and cut each trial at its first success."""
     from study.executors import SerialExecutor

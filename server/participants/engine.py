@@ -27,9 +27,15 @@ from __future__ import annotations
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from server.participants.recording import ThrowRecorder
+    from study.config import StudyConfig
+    from study.dmp import DMP, RolloutOperator
+    from study.power import PoWER
 
 MAX_PROPOSALS = 20
 """Proposals per iteration before falling back to the mean θ_m."""
@@ -83,13 +89,13 @@ class LearningEngineProtocol(Protocol):
     """What :mod:`server.participants.protocol` and :mod:`server.participants.throws` need from
     a learning engine."""
 
-    def start(self, config: Any, target: tuple[float, float], seed: int) -> Iteration:
+    def start(self, config: StudyConfig, target: tuple[float, float], seed: int) -> Iteration:
         """A fresh learner for a run, and its first throw."""
         ...
 
     def step(
         self,
-        config: Any,
+        config: StudyConfig,
         target: tuple[float, float],
         learner_state: str,
         theta: list[float],
@@ -109,12 +115,14 @@ def _ms(t0: float) -> float:
 class _SceneSetup:
     """What one scene configuration needs, built once per process."""
 
-    dmp: Any  # study.dmp.DMP fitted to the demonstration
-    operator: Any  # study.dmp.RolloutOperator of that DMP at dt
+    dmp: DMP  # fitted to the demonstration
+    operator: RolloutOperator  # of that DMP at dt
     release_time: float
     mode: str
-    scene: Any  # sim.ThrowScene
-    recorder: Any  # server.participants.recording.ThrowRecorder
+    # sim.ThrowScene; Any, since its results' optional fields are set whenever the ball lands,
+    # which the engine checks and the type checker cannot see
+    scene: Any
+    recorder: ThrowRecorder
     target_radius: float
     ball_radius: float
 
@@ -133,10 +141,10 @@ class LearningEngine:
 
     def __init__(self) -> None:
         self.lock = threading.Lock()
-        self._setups: dict[Any, _SceneSetup] = {}
+        self._setups: dict[str, _SceneSetup] = {}
         self._closed = False
 
-    def _setup(self, config: Any) -> _SceneSetup:
+    def _setup(self, config: StudyConfig) -> _SceneSetup:
         from server.core.studyconfig import engine_settings
 
         if self._closed:
@@ -168,7 +176,7 @@ class LearningEngine:
             self._setups[es.key] = setup
         return setup
 
-    def warm_up(self, config: Any) -> None:
+    def warm_up(self, config: StudyConfig) -> None:
         """Build the scene, recorder and DMP for ``config`` now (not at the first rating)."""
         with self.lock:
             if not self._closed:
@@ -229,7 +237,7 @@ class LearningEngine:
                 break
         return attempts
 
-    def _next_throw(self, setup: _SceneSetup, learner: Any, target: tuple[float, float],
+    def _next_throw(self, setup: _SceneSetup, learner: PoWER, target: tuple[float, float],
                     timings: dict[str, float]) -> list[Attempt]:
         # The upcoming proposals are peeked a few at a time and the generator skipped past the
         # ones used, so the learner sees exactly the proposals it would have drawn one by one.
@@ -245,7 +253,7 @@ class LearningEngine:
                 return attempts
         return attempts + self._try(setup, learner.mean[None], target, "mean", timings)
 
-    def start(self, config: Any, target: tuple[float, float], seed: int) -> Iteration:
+    def start(self, config: StudyConfig, target: tuple[float, float], seed: int) -> Iteration:
         """A fresh PoWER learner at the demonstration's DMP, and its first throw."""
         with self.lock:
             setup = self._setup(config)
@@ -261,7 +269,7 @@ class LearningEngine:
 
     def step(
         self,
-        config: Any,
+        config: StudyConfig,
         target: tuple[float, float],
         learner_state: str,
         theta: list[float],
