@@ -124,8 +124,8 @@ class _WriteLock:
     """Serialises the writers of one SQLite database: this process's threads (a lock) and every
     process using the file (``flock`` on ``<database>-writelock``, e.g. the workers of
     ``throwlab serve --workers 2``). Both hand over the moment a writer ends; SQLite's own busy
-    handler, which they spare, polls with sleeps of up to 100 ms (at 50 bots on two workers:
-    p95 460 ms with it, 254 ms with this, same run)."""
+    handler, which they spare, polls with sleeps of up to 100 ms (what that cost is in
+    ``docs/server-measurements.md``)."""
 
     def __init__(self, path: str | None) -> None:
         self._thread = threading.Lock()

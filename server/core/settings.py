@@ -6,7 +6,7 @@
 | ``THROWLAB_DATABASE_URL`` | ``sqlite:///<DATA_DIR>/throwlab.sqlite3`` | any SQLAlchemy URL |
 | ``THROWLAB_HOST`` | ``127.0.0.1`` | interface ``throwlab serve`` listens on |
 | ``THROWLAB_PORT`` | ``8000`` | port ``throwlab serve`` listens on |
-| ``THROWLAB_ADMIN_TOKEN`` | unset | the experimenter token (dashboard, issue 6) |
+| ``THROWLAB_ADMIN_TOKEN`` | unset | the experimenter token (dashboard) |
 | ``THROWLAB_MAX_BODY_BYTES`` | ``65536`` | largest accepted request body |
 | ``THROWLAB_SQLITE_SYNCHRONOUS`` | ``FULL`` | ``NORMAL``: faster commits, still safe |
 |  |  | against a killed server, not a power cut |

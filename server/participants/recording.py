@@ -24,16 +24,15 @@ Hot path
 ``record()`` runs after every rating, so it sends per frame only what moves: the orientation of
 each revolute joint frame whose angle changed, the ball and its shadow, never meshes. Joint-frame
 orientations for all frames and joints are computed at once in numpy (closed form for revolute
-joints, the same transform ``ViserUrdf.update_cfg`` computes through yourdfpy, which costs about
-1.5 ms per frame), and the pose messages go straight into the recording (not through the idle
-live server, ~45 µs a message) as the dicts viser's encoder would make (:class:`_PoseWriter`).
+joints, the same transform ``ViserUrdf.update_cfg`` computes through yourdfpy, far slower per
+frame), and the pose messages go straight into the recording (not through the idle live server)
+as the dicts viser's encoder would make (:class:`_PoseWriter`).
 The scene snapshot reuses the message dicts of the static scene from one recording to the next
 (:meth:`ThrowRecorder._snapshot`), and the file is written by :class:`_Recording`: viser's
 ``.viser`` format, compressed at zstd level :data:`ZSTD_LEVEL` in one thread instead of viser's
-level 12 on a thread per core. About 0.7 ms and 15.5 kB for the demonstration throw (1.8 s at
-60 frames/s, ~430 messages), up to ~1.5 ms and 24 kB when every joint moves in every frame;
-through viser's own ``get_scene_serializer()`` and ``serialize()`` about 6 ms (3-4 ms of it
-zstd) for a file 5-8 % smaller.
+level 12 on a thread per core: several times faster than viser's own
+``get_scene_serializer()`` and ``serialize()``, for a slightly larger file (the figures are in
+``docs/server-measurements.md``).
 This relies on viser 1.1 internals (``viser._messages``, the broadcast buffer's
 ``message_from_id`` and ``buffer_lock``, ``viser.infra._infra``'s aligned-buffer and placeholder
 helpers, the ``StateSerializer`` attributes ``_messages`` and ``_time``);
@@ -109,9 +108,9 @@ _MARKER_HEIGHT: Final = _DISC_HEIGHT / 2
 _ANGLE_EPS: Final = 1e-5  # rad: joint changes below this are not re-sent
 
 ZSTD_LEVEL: Final = 3
-"""zstd level of our recordings: 0.1-0.3 ms per recording. viser's own ``serialize()`` uses 12
-with a thread per core, 3-4 ms, for a file 5-8 % smaller; level 4 is as small as 3 here but up to
-three times slower on a throw that moves every joint."""
+"""zstd level of our recordings. viser's own ``serialize()`` uses 12 with a thread per core, far
+slower for a slightly smaller file; level 4 is as small as 3 here but slower on a throw that moves
+every joint (``docs/server-measurements.md``)."""
 
 
 class FrameData(Protocol):
@@ -557,7 +556,7 @@ class _PoseWriter:
     """Appends per-frame pose messages to a recording.
 
     ``StateSerializer._insert_message`` turns each message into a dict through viser's generic,
-    type-hint driven encoder (~7 µs per message, a few times all the rest of a recording). For
+    type-hint driven encoder (per message, more than all the rest of a recording costs). For
     the two message types sent per frame the dict is fixed; this writes a copy of the dict viser
     makes for a prototype message with ``name`` and the pose replaced, when the prototype has
     exactly the expected fields (else it falls back to ``_insert_message``). A test checks that
@@ -669,8 +668,8 @@ class _Recording:
 
 
 def _set_position(handle: viser.SceneNodeHandle, xyz: tuple[float, float, float]) -> None:
-    """``handle.position = xyz``, skipped when it is exactly that already (the setter costs
-    ~20 µs even when it finds nothing to send)."""
+    """``handle.position = xyz``, skipped when it is exactly that already (the setter takes its
+    time even when it finds nothing to send)."""
     if handle.position.tolist() != list(xyz):
         handle.position = xyz
 

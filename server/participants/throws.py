@@ -32,9 +32,8 @@ or raises :class:`~server.participants.protocol.ProtocolError`.
   rating it changes a participant's runs or phase. (A repeat, or a lost race, answers with a
   fresh read.)
 
-Measured in-process (recording + shown + rating, scripted engine; ``tests/server/
-bench_protocol.py``) against the ORM version: SQLite 15.2 -> 3.3 ms a cycle, PostgreSQL 44.8 ->
-10.6 ms; the SQLite write lock per rating 5.4 -> 1.1 ms.
+``tests/server/bench_protocol.py`` measures this in-process against the ORM version (the figures
+are in the README's "Scale" paragraph and ``docs/server-measurements.md``).
 """
 
 from __future__ import annotations
