@@ -59,12 +59,16 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from server.core.models import Participant, Run, Study, StudyConfigVersion, Throw
-
-log = logging.getLogger(__name__)
+from study.atomicfile import atomic_write_text
 
 if TYPE_CHECKING:
+    from server.core.studyconfig import StudyParams
     from sim.modes import PhysicsMode
+    from study.batch.settings import RunSettings
+    from study.config import StudyConfig
     from study.rewards import RewardType
+
+log = logging.getLogger(__name__)
 
 
 BASELINE_TRIALS = 40
@@ -267,12 +271,12 @@ class StudyResults:
     notes: list[str] = field(default_factory=list)
 
 
-def summarise(
+def summarise_study(
     slug: str,
     title: str,
     config_version: int,
     versions: list[int],
-    params: Any,
+    params: StudyParams,
     runs: list[RunData],
     participants: int,
     participants_done: int,
@@ -411,7 +415,7 @@ class BaselineCache:
         self._running: dict[str, threading.Thread] = {}
         self.errors: dict[str, tuple[float, str]] = {}  # fingerprint -> (when, message)
 
-    def settings_for(self, config: Any, trials: int = BASELINE_TRIALS) -> Any:
+    def settings_for(self, config: StudyConfig, trials: int = BASELINE_TRIALS) -> RunSettings:
         """Batch-run settings of the baseline for a ``study.config.StudyConfig``."""
         from study.batch.settings import params_of, settings_from_config
 
@@ -425,7 +429,8 @@ class BaselineCache:
     def _dir(self, fingerprint: str) -> Path:
         return self.root / fingerprint
 
-    def get(self, config: Any, success_labels: dict[str, str]) -> tuple[str, BaselineTrials | None]:
+    def get(self, config: StudyConfig, success_labels: dict[str, str]
+            ) -> tuple[str, BaselineTrials | None]:
         """(status, baseline): status ``ready``, ``computing`` or ``error: ...``."""
         settings = self.settings_for(config)
         fp = settings.fingerprint()
@@ -445,7 +450,7 @@ class BaselineCache:
                 thread.start()
         return "computing", None
 
-    def wait(self, config: Any, success_labels: dict[str, str], timeout: float = 600.0
+    def wait(self, config: StudyConfig, success_labels: dict[str, str], timeout: float = 600.0
              ) -> BaselineTrials:
         """Compute (or read) the baseline and wait for it (for the CLI and tests)."""
         deadline = time.monotonic() + timeout
@@ -479,7 +484,7 @@ class BaselineCache:
         os.close(fd)
         return True
 
-    def _compute(self, settings: Any, success_labels: dict[str, str]) -> None:
+    def _compute(self, settings: RunSettings, success_labels: dict[str, str]) -> None:
         """Run :func:`compute_baseline` in a child process (low priority) and wait for it."""
         fp = settings.fingerprint()
         directory = self._dir(fp)
@@ -506,15 +511,13 @@ class BaselineCache:
             self._lock_path(fp).unlink(missing_ok=True)
 
 
-def write_baseline(settings: Any, directory: Path, success_labels: dict[str, str]) -> Path:
+def write_baseline(settings: RunSettings, directory: Path, success_labels: dict[str, str]) -> Path:
     """Compute the baseline and write ``directory/curves.json`` atomically; returns its path."""
     t0 = time.perf_counter()
     trials = compute_baseline(settings, directory, success_labels)
     trials.seconds = time.perf_counter() - t0
     path = directory / "curves.json"
-    tmp = directory / "curves.json.tmp"
-    tmp.write_text(json.dumps(asdict(trials)))
-    os.replace(tmp, path)
+    atomic_write_text(path, json.dumps(asdict(trials)))
     return path
 
 
@@ -530,14 +533,14 @@ def _main(argv: list[str]) -> int:
     return 0
 
 
-def _baseline_conditions(config: Any) -> tuple[RewardType, ...]:
+def _baseline_conditions(config: StudyConfig) -> tuple[RewardType, ...]:
     from study.rewards import REWARD_TYPES
 
     conds = tuple(getattr(config, "conditions", ()) or ("unsigned", "signed"))
     return tuple(c for c in conds if c in REWARD_TYPES)
 
 
-def compute_baseline(settings: Any, directory: Path, success_labels: dict[str, str]
+def compute_baseline(settings: RunSettings, directory: Path, success_labels: dict[str, str]
                      ) -> BaselineTrials:
     """Run the batch grid (serially, in this process) and cut each trial at its first success."""
     from study.batch.executors import SerialExecutor
@@ -631,7 +634,7 @@ def study_results(session: Session, study: Study, cache: BaselineCache | None,
                                  .where(Participant.config_id == config.id)):
         n_part += 1
         n_done += phase == "done"
-    res = summarise(study.slug, study.title, config.version, [v.version for v in versions],
+    res = summarise_study(study.slug, study.title, config.version, [v.version for v in versions],
                     params, runs, n_part, n_done)
     res.notes = [
         "Curves: mean over finished runs; after a run's success rating its last distance is "
@@ -665,7 +668,7 @@ __all__ = [
     "compute_baseline",
     "load_runs",
     "study_results",
-    "summarise",
+    "summarise_study",
     "target_weights",
 ]
 

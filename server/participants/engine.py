@@ -80,7 +80,7 @@ class Iteration:
         return None
 
 
-class Engine(Protocol):
+class LearningEngineProtocol(Protocol):
     """What :mod:`server.participants.protocol` and :mod:`server.participants.throws` need from
     a learning engine."""
 
@@ -107,7 +107,7 @@ def _ms(t0: float) -> float:
 
 
 @dataclass
-class _Setup:
+class _ThrowerSetup:
     """What one thrower configuration needs, built once per process."""
 
     thrower: Thrower
@@ -128,10 +128,10 @@ class LearningEngine:
 
     def __init__(self) -> None:
         self.lock = threading.Lock()
-        self._setups: dict[ThrowerSettings, _Setup] = {}
+        self._setups: dict[ThrowerSettings, _ThrowerSetup] = {}
         self._closed = False
 
-    def _setup(self, config: StudyConfig) -> _Setup:
+    def _setup(self, config: StudyConfig) -> _ThrowerSetup:
         if self._closed:
             raise RuntimeError("the learning engine is closed")
         settings = ThrowerSettings.from_config(config)
@@ -142,7 +142,7 @@ class LearningEngine:
             thrower = Thrower(settings)
             recorder = ThrowRecorder(urdf_path=thrower.scene.urdf_path,
                                      target_height=thrower.scene.preset.target_height)
-            setup = self._setups[settings] = _Setup(thrower=thrower, recorder=recorder)
+            setup = self._setups[settings] = _ThrowerSetup(thrower=thrower, recorder=recorder)
         return setup
 
     def warm_up(self, config: StudyConfig) -> None:
@@ -151,7 +151,7 @@ class LearningEngine:
             if not self._closed:
                 self._setup(config)
 
-    def _next_throw(self, setup: _Setup, learner: PoWER, target: tuple[float, float],
+    def _next_throw(self, setup: _ThrowerSetup, learner: PoWER, target: tuple[float, float],
                     timings: dict[str, float]) -> list[Attempt]:
         """The rejected proposals of this iteration and, last, the throw to show (recorded)."""
         thrower = setup.thrower

@@ -39,7 +39,6 @@ from __future__ import annotations
 import contextlib
 import datetime as dt
 import logging
-import os
 import secrets
 import time
 import uuid
@@ -73,7 +72,8 @@ from server.core.schemas import (
     ThrowOut,
 )
 from server.core.studyconfig import StudyParams, study_params
-from server.participants.engine import Attempt, Engine, Iteration
+from server.participants.engine import Attempt, Iteration, LearningEngineProtocol
+from study.atomicfile import atomic_write_bytes
 
 log = logging.getLogger(__name__)
 
@@ -104,7 +104,7 @@ def not_found(what: str) -> ProtocolError:
 class Context:
     """What the protocol functions share: the engine and where recordings go."""
 
-    engine: Engine
+    engine: LearningEngineProtocol
     recordings_dir: Path
 
 
@@ -152,7 +152,7 @@ def event_row(
     }
 
 
-def load_config(session: Session, config_id: int) -> StudyParams:
+def load_study_params(session: Session, config_id: int) -> StudyParams:
     """The parsed configuration version ``config_id`` (cached: versions never change)."""
     row = session.get(StudyConfigVersion, config_id)
     if row is None:  # pragma: no cover - foreign key
@@ -244,7 +244,7 @@ def compose_state(
 
 def build_state(session: Session, participant: Participant) -> ParticipantState:
     """The participant's state as the API returns it (reads only)."""
-    params = load_config(session, participant.config_id)
+    params = load_study_params(session, participant.config_id)
     study = session.get(Study, participant.study_id)
     assert study is not None
     runs = _runs(session, participant)
@@ -302,13 +302,10 @@ def _write_recording(ctx: Context, participant_id: int, run_index: int, a: Attem
     assert a.recording is not None
     name = f"r{run_index}-i{iteration:03d}-{uuid.uuid4().hex[:12]}.viser"
     rel = Path(f"p{participant_id}") / name
-    path = ctx.recordings_dir / rel
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    with open(tmp, "wb") as fh:
-        fh.write(a.recording)
-    os.replace(tmp, path)
-    return rel.as_posix(), len(a.recording)
+    recording = a.recording
+    # No fsync: this is on every rating's path; the file survives a killed server, as the rating.
+    atomic_write_bytes(ctx.recordings_dir / rel, lambda fh: fh.write(recording), fsync=False)
+    return rel.as_posix(), len(recording)
 
 
 def throw_rows(
@@ -525,7 +522,7 @@ def _start_run(
     session: Session, ctx: Context, participant: Participant, index: int, expect: str
 ) -> None:
     """Compute a run's first throw, then (guarded) store the run and enter ``rating``."""
-    params = load_config(session, participant.config_id)
+    params = load_study_params(session, participant.config_id)
     target = params.targets[participant.target_index]
     seed = params.run_seed(participant.seq * len(params.conditions) + index)
     condition = participant.condition_order[index]
@@ -588,7 +585,7 @@ def advance(session: Session, ctx: Context, token: str, body: NextRequest) -> Pa
     elif phase == Phase.break_.value:
         _start_run(session, ctx, participant, 1, phase)
     elif phase == Phase.questionnaire.value:
-        params = load_config(session, participant.config_id)
+        params = load_study_params(session, participant.config_id)
         answers = _check_answers(params, body.answers or {})
         session.rollback()
         begin_write(session)
@@ -687,7 +684,7 @@ __all__ = [
     "has_control_chars",
     "insert_throws",
     "join",
-    "load_config",
+    "load_study_params",
     "not_found",
     "participant_by_token",
     "check_join",

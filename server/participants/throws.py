@@ -32,9 +32,8 @@ or raises :class:`~server.participants.protocol.ProtocolError`.
   rating it changes a participant's runs or phase. (A repeat, or a lost race, answers with a
   fresh read.)
 
-Measured in-process (recording + shown + rating, scripted engine; ``tests/server/
-bench_protocol.py``) against the ORM version: SQLite 15.2 -> 3.3 ms a cycle, PostgreSQL 44.8 ->
-10.6 ms; the SQLite write lock per rating 5.4 -> 1.1 ms.
+``tests/server/bench_protocol.py`` measures this in-process against the ORM version (the figures
+are in the README's "Scale" paragraph and ``docs/server-measurements.md``).
 """
 
 from __future__ import annotations
@@ -70,7 +69,7 @@ from server.participants.protocol import (
     event_row,
     has_control_chars,
     insert_throws,
-    load_config,
+    load_study_params,
     not_found,
     participant_by_token,
     phase_after_run,
@@ -203,7 +202,7 @@ def _params(session: Session, config_id: int, sha256: str) -> StudyParams:
     key = (config_id, sha256)
     params = _PARAMS.get(key)
     if params is None:
-        params = load_config(session, config_id)
+        params = load_study_params(session, config_id)
         if len(_PARAMS) >= 256:
             _PARAMS.clear()
         _PARAMS[key] = params
