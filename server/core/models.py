@@ -188,6 +188,12 @@ class Throw(Base):
     lateral_error: Mapped[float | None] = mapped_column(Float)
     distance: Mapped[float | None] = mapped_column(Float)
     flight_time: Mapped[float | None] = mapped_column(Float)
+    # Shown throws only (NULL for rejected proposals, and where θ_m is outside the limits or
+    # does not come down): where the noise-free kinematic rollout of the learner's mean θ_m
+    # lands, the mean this throw was drawn around, and its distance from the target centre (m).
+    mean_landing_x: Mapped[float | None] = mapped_column(Float)
+    mean_landing_y: Mapped[float | None] = mapped_column(Float)
+    mean_distance: Mapped[float | None] = mapped_column(Float)
     reward: Mapped[float | None] = mapped_column(Float)
     label: Mapped[str | None] = mapped_column(String(20))
     created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)

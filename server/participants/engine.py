@@ -4,7 +4,10 @@ The server keeps no learner state in memory between requests. For every rating,
 :mod:`server.participants.throws` loads the run's learner state (``PoWER.to_json()``) from the
 database and hands it to :meth:`LearningEngine.step`, which updates PoWER with the rated throw,
 proposes the next θ, rolls the DMP out, simulates the throw in the scene (dynamic mode) and records
-it for the 3D view (:class:`server.participants.recording.ThrowRecorder`). The result goes back to
+it for the 3D view (:class:`server.participants.recording.ThrowRecorder`). With the throw to show
+it also reports where the noise-free kinematic rollout of the learner's mean θ_m lands (the mean
+the throw was drawn around: :attr:`Attempt.mean_landing`, :attr:`Attempt.mean_distance`), the
+policy learnt so far without its exploration. The result goes back to
 the database in one transaction by the caller. This module touches no database.
 
 Rejected proposals. The engine throws through :class:`study.thrower.Thrower`, the one
@@ -53,6 +56,12 @@ class Attempt:
     flight_time: float | None = None
     recording: bytes | None = None
     timings: dict[str, float] = field(default_factory=dict)
+    # Only on the shown throw: where the noise-free (kinematic) rollout of the learner's mean θ_m
+    # lands, the mean this throw was drawn around (after the previous rating's update), and its
+    # distance from the target centre (as ``distance``); ``None`` if θ_m is outside the limits or
+    # its ball never comes down through the target plane.
+    mean_landing: tuple[float, float] | None = None
+    mean_distance: float | None = None
 
     @property
     def showable(self) -> bool:
@@ -106,6 +115,18 @@ def _ms(t0: float) -> float:
     return (time.perf_counter() - t0) * 1000.0
 
 
+def _mean_policy(thrower: Thrower, learner: PoWER, target: tuple[float, float]
+                 ) -> tuple[tuple[float, float] | None, float | None]:
+    """Where the noise-free (kinematic) rollout of the learner's current mean θ_m lands, and its
+    distance from the target centre; ``(None, None)`` where it is outside the limits or does not
+    come down (:meth:`study.thrower.Thrower.mean_landings` gives NaN)."""
+    xy = thrower.mean_landings(np.asarray(learner.mean, dtype=float)[None, :])[0]
+    if not np.all(np.isfinite(xy)):
+        return None, None
+    landing = (float(xy[0]), float(xy[1]))
+    return landing, float(np.hypot(landing[0] - target[0], landing[1] - target[1]))
+
+
 @dataclass
 class _Setup:
     """What one thrower configuration needs, built once per process."""
@@ -155,6 +176,9 @@ class LearningEngine:
                     timings: dict[str, float]) -> list[Attempt]:
         """The rejected proposals of this iteration and, last, the throw to show (recorded)."""
         thrower = setup.thrower
+        t0 = time.perf_counter()  # the mean policy's kinematic rollout counts as "rollout"
+        mean_landing, mean_distance = _mean_policy(thrower, learner, target)
+        timings["rollout"] = timings.get("rollout", 0.0) + _ms(t0)
         selection = thrower.select([learner], np.array([target], dtype=float),
                                    keep_rejected=True, with_frames=True, timings=timings)
         attempts = [Attempt(kind=r.kind, theta=[float(v) for v in r.theta],
@@ -179,6 +203,8 @@ class LearningEngine:
             flight_time=float(result.flight_time),  # type: ignore[arg-type]
             recording=recording,
             timings={k: timings[k] for k in ("sim", "record") if k in timings},
+            mean_landing=mean_landing,
+            mean_distance=mean_distance,
         ))
         return attempts
 

@@ -332,7 +332,7 @@ def throw_rows(
             written.append(ctx.recordings_dir / rel)
             if timings is not None:
                 timings["files"] = timings.get("files", 0.0) + elapsed_ms(tw)
-        landing = a.landing
+        landing, mean_landing = a.landing, a.mean_landing
         rows.append({
             "iteration": iteration,
             "attempt": n,
@@ -346,6 +346,9 @@ def throw_rows(
             "lateral_error": a.lateral_error,
             "distance": a.distance,
             "flight_time": a.flight_time,
+            "mean_landing_x": mean_landing[0] if mean_landing is not None else None,
+            "mean_landing_y": mean_landing[1] if mean_landing is not None else None,
+            "mean_distance": a.mean_distance,
             "recording_path": rel,
             "recording_bytes": size,
             "timings": dict(it.timings) if a is it.shown else (a.timings or None),

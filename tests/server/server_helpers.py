@@ -30,6 +30,11 @@ class ScriptedEngine:
     def __init__(self) -> None:
         self.calls = 0
 
+    @staticmethod
+    def mean_offset(n: int) -> float:
+        """Where the scripted mean policy of the n-th throw lands: closer to the target each time."""
+        return -0.5 / (n + 1)
+
     def _iteration(self, target: tuple[float, float], state: dict[str, Any]) -> Iteration:
         n = state["n"]
         off = self.OFFSETS[n % len(self.OFFSETS)]
@@ -50,6 +55,9 @@ class ScriptedEngine:
                 flight_time=1.0,
                 recording=f"recording {state['seed']} {n}".encode(),
                 timings={"sim": 0.0, "record": 0.0},
+                # the mean policy lands MEAN_OFFSET[n] m from the target along the throw direction
+                mean_landing=(target[0] + self.mean_offset(n), target[1]),
+                mean_distance=abs(self.mean_offset(n)),
             )
         )
         return Iteration(learner_state=json.dumps(state, sort_keys=True), attempts=attempts)

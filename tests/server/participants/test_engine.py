@@ -5,6 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+import pytest
 from fastapi.testclient import TestClient
 from server_helpers import join, non_ending, prepare, rate, to_rating
 from sqlalchemy import select
@@ -15,6 +17,7 @@ from server.core.models import Run, Throw
 from server.participants.engine import LearningEngine
 from server.participants.recording import read_recording
 from study.config import default_config
+from study.thrower import Thrower, ThrowerSettings
 
 
 def _rate_n(client: TestClient, token: str, state: dict[str, Any], n: int) -> dict[str, Any]:
@@ -49,6 +52,7 @@ def test_real_engine_throws_records_and_resumes_bit_for_bit(
         throws = s.scalars(select(Throw).where(Throw.run_id == run.id).order_by(Throw.id)).all()
         stored = [(t.iteration, t.attempt, t.kind, list(t.theta), t.landing_x, t.reward)
                   for t in throws]
+        stored_means = [(t.mean_landing_x, t.mean_landing_y, t.mean_distance) for t in throws]
         seed, target, final_state = run.seed, (run.target_x, run.target_y), run.learner_state
     db.dispose()
     assert [t[0] for t in stored if t[2] != "infeasible"] == list(range(1, 8))
@@ -60,9 +64,13 @@ def test_real_engine_throws_records_and_resumes_bit_for_bit(
     try:
         it = engine.start(config, target, seed)
         replay = []
+        replay_means: list[tuple[float | None, float | None, float | None]] = []
         for iteration in range(1, 8):
             replay += [(iteration, n, a.kind, a.theta, a.landing[0] if a.landing else None)
                        for n, a in enumerate(it.attempts)]
+            replay_means += [(a.mean_landing[0] if a.mean_landing else None,
+                              a.mean_landing[1] if a.mean_landing else None, a.mean_distance)
+                             for a in it.attempts]
             if iteration == 7:
                 break
             shown = it.shown
@@ -73,6 +81,46 @@ def test_real_engine_throws_records_and_resumes_bit_for_bit(
         engine.close()
     assert [t[:5] for t in stored] == replay
     assert it.learner_state == final_state  # the state after proposing the 7th throw
+    assert stored_means == replay_means
+
+
+def _expected_mean_landing(thrower: Thrower, mean: Any, target: tuple[float, float]
+                           ) -> tuple[float, float, float]:
+    xy = thrower.mean_landings(np.asarray(mean, dtype=float)[None, :])[0]
+    return float(xy[0]), float(xy[1]), float(np.hypot(*(xy - np.asarray(target))))
+
+
+def test_the_shown_throw_carries_where_the_mean_it_was_drawn_around_lands() -> None:
+    """start: the demonstration's DMP; step: the previous learner state updated with the rated
+    throw (Thrower.mean_landings of that mean, noise-free and kinematic); rejected: nothing."""
+    from study.power import PoWER
+
+    config = default_config()
+    target = (config.targets.distances[0], 0.0)
+    engine = LearningEngine()
+    thrower = Thrower(ThrowerSettings.from_config(config))
+    try:
+        it = engine.start(config, target, 5)
+        mean = config.power.learner(thrower.dmp.theta, thrower.dmp.slices, 5).mean
+        means: list[tuple[float, float] | None] = []
+        for iteration in range(6):
+            shown = it.shown
+            assert shown is not None and shown.mean_landing is not None
+            x, y, d = _expected_mean_landing(thrower, mean, target)
+            assert shown.mean_landing == pytest.approx((x, y), abs=1e-12)
+            assert shown.mean_distance == pytest.approx(d, abs=1e-12)
+            assert all(a.mean_landing is None and a.mean_distance is None
+                       for a in it.attempts[:-1])
+            means.append(shown.mean_landing)
+            reward = 0.3 + 0.1 * iteration
+            reference = PoWER.from_json(it.learner_state)  # the state handed to step
+            reference.update(np.asarray(shown.theta, dtype=float), reward)
+            mean = reference.mean
+            it = engine.step(config, target, it.learner_state, shown.theta, reward)
+    finally:
+        engine.close()
+        thrower.close()
+    assert len(set(means)) > 1  # the mean moved with the updates, and the landing with it
 
 
 def test_engine_tries_exactly_the_proposals_a_learner_draws_one_by_one() -> None:
