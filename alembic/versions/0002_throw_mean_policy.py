@@ -33,8 +33,11 @@ def upgrade() -> None:
 
 
 def downgrade() -> None:
-    """Revert this migration."""
-    with op.batch_alter_table("throws", schema=None) as batch_op:
-        batch_op.drop_column("mean_distance")
-        batch_op.drop_column("mean_landing_y")
-        batch_op.drop_column("mean_landing_x")
+    """Revert this migration.
+
+    Plain ``ALTER TABLE … DROP COLUMN``, on SQLite too (native since 3.35), never a batch
+    "copy and move": SQLite runs with ``foreign_keys=ON``, so dropping the old ``throws`` table
+    would cascade into every event that points at a throw.
+    """
+    for name in ("mean_distance", "mean_landing_y", "mean_landing_x"):
+        op.drop_column("throws", name)

@@ -32,7 +32,7 @@ class ScriptedEngine:
 
     @staticmethod
     def mean_offset(n: int) -> float:
-        """Where the scripted mean policy of the n-th throw lands: closer to the target each time."""
+        """Where the n-th throw's scripted mean policy lands: nearer the target each time."""
         return -0.5 / (n + 1)
 
     def _iteration(self, target: tuple[float, float], state: dict[str, Any]) -> Iteration:

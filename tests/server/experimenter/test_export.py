@@ -12,6 +12,7 @@ from typing import Any
 
 import pytest
 from admin_helpers import BEARER, admin_client, create_study, run_participant
+from server_helpers import ScriptedEngine
 from sqlalchemy import select
 from typer.testing import CliRunner
 
@@ -114,9 +115,18 @@ def test_every_rating_appears_exactly_once_with_the_same_values(
                       "landing_y", "signed_error", "lateral_error", "distance", "flight_time",
                       "label", "reward", "created_at", "shown_at", "replays", "rated_at",
                       "response_time_ms", "server_response_ms", "recording_path",
-                      "recording_bytes", "timings", "theta"):
+                      "recording_bytes", "timings", "theta", "mean_landing_x",
+                      "mean_landing_y", "mean_distance"):
             assert e[field] == getattr(t, field), (t.id, field, e[field], getattr(t, field))
         assert e["run_id"] == t.run_id
+        # the mean policy: the scripted engine's, for shown throws; empty for rejected ones
+        if t.kind in ("explore", "mean"):
+            off = ScriptedEngine.mean_offset(t.iteration - 1)
+            assert e["mean_distance"] == pytest.approx(abs(off), abs=1e-12)
+            assert e["mean_landing_x"] == pytest.approx(e["target_x"] + off, abs=1e-12)
+            assert e["mean_landing_y"] == pytest.approx(e["target_y"], abs=1e-12)
+        else:
+            assert e["mean_landing_x"] is e["mean_landing_y"] is e["mean_distance"] is None
     rated_rows = [r for r in exported.values() if r["rated_at"] is not None]
     assert sorted(r["throw_id"] for r in rated_rows) == sorted(t.id for t in rated)
     # the other files: one row per stored row, text neutralised, values back as stored

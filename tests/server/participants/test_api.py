@@ -386,6 +386,33 @@ class NoFeasibleThrow(ScriptedEngine):
         return Iteration(learner_state=it.learner_state, attempts=[rejected, rejected])
 
 
+def test_each_shown_throw_stores_where_the_mean_policy_lands(
+    client: TestClient, settings: Settings
+) -> None:
+    """The shown throws keep the engine's mean landing and distance; rejected proposals none."""
+    token = join(client)
+    state = to_rating(client, token)
+    for _ in range(4):
+        state = rate(client, token, state, non_ending(state))
+    engine = make_engine(settings.database_url)
+    with make_sessionmaker(engine)() as s:
+        run = s.scalars(select(Run).order_by(Run.id)).first()
+        assert run is not None
+        throws = s.scalars(select(Throw).where(Throw.run_id == run.id).order_by(Throw.id)).all()
+        target = (run.target_x, run.target_y)
+    engine.dispose()
+    assert [t.iteration for t in throws if t.kind == "explore"] == [1, 2, 3, 4, 5]
+    assert any(t.kind == "infeasible" for t in throws)
+    for t in throws:
+        if t.kind == "infeasible":
+            assert (t.mean_landing_x, t.mean_landing_y, t.mean_distance) == (None, None, None)
+            continue
+        off = ScriptedEngine.mean_offset(t.iteration - 1)
+        assert (t.mean_landing_x, t.mean_landing_y) == (target[0] + off, target[1])
+        assert t.mean_distance == abs(off)
+        assert t.landing_x is not None and t.distance is not None  # the executed throw's, apart
+
+
 @pytest.mark.parametrize("after", [0, 1])
 def test_a_run_without_a_feasible_throw_ends(settings: Settings, after: int) -> None:
     app = create_app(settings, engine_factory=lambda: NoFeasibleThrow(after))
