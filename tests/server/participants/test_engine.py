@@ -127,12 +127,12 @@ def test_engine_tries_exactly_the_proposals_a_learner_draws_one_by_one() -> None
     """Proposals are rolled out and limit-checked a few at a time; the attempts must be the
     learner's proposals in order, each infeasible one named with the violation the scene
     reports for that θ alone, and the learner must end where proposing one by one leaves it."""
-    from sim import ThrowScene, load_demonstration
+    from sim import ThrowScene
     from study.dmp import DMP
 
     config = default_config()
     target = (config.targets.distances[-1], 0.0)
-    demo = load_demonstration()
+    demo = config.demonstration()
     dmp = DMP.fit(demo.t, demo.q, n_kernels=config.dmp.n_kernels)
     reference = config.power.learner(dmp.theta, dmp.slices, 3)
     engine = LearningEngine()
