@@ -157,9 +157,7 @@ def first_violation(t: np.ndarray, q: np.ndarray, qd: np.ndarray) -> tuple[
     time = np.full(b, np.nan)
     value = np.full(b, np.nan)
     limit = np.full(b, np.nan)
-    peak_q = np.abs(q).max(axis=1)
-    peak_qd = np.abs(qd).max(axis=1)
-    rows = np.flatnonzero(((peak_q > _POS_LIM) | (peak_qd > _VEL_LIM)).any(axis=1))
+    rows = np.flatnonzero(~_within(q, qd))
     if rows.size == 0:
         return joint, kind, time, value, limit
     qb, qdb = q[rows], qd[rows]
@@ -177,6 +175,17 @@ def first_violation(t: np.ndarray, q: np.ndarray, qd: np.ndarray) -> tuple[
     value[rows] = np.where(is_pos, qb[r, ti, j], qdb[r, ti, j])
     limit[rows] = np.where(is_pos, _POS_LIM[j], _VEL_LIM[j])
     return joint, kind, time, value, limit
+
+
+def _within(q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+    """(B,) whether each trajectory stays within the position and speed limits.
+
+    The peak of |x| over time as max(max x, −min x): the same number as ``abs(x).max()`` (abs is
+    exact) without a temporary of the whole batch.
+    """
+    peak_q = np.maximum(q.max(axis=1), -q.min(axis=1))
+    peak_qd = np.maximum(qd.max(axis=1), -qd.min(axis=1))
+    return np.asarray(~((peak_q > _POS_LIM) | (peak_qd > _VEL_LIM)).any(axis=1))
 
 
 def _violations(t: np.ndarray, q: np.ndarray, qd: np.ndarray) -> list[Violation | None]:
@@ -395,8 +404,8 @@ class ThrowScene:
             q: (B, T, 7) joint angles (rad).
             qd: optional (B, T, 7) joint velocities; finite differences of ``q`` otherwise.
         """
-        joint, *_ = first_violation(*_candidates(t, q, qd))
-        return np.asarray(joint < 0)
+        _, q, qd = _candidates(t, q, qd)
+        return _within(q, qd)
 
     def violations(self, t: np.ndarray, q: np.ndarray, qd: np.ndarray | None = None
                    ) -> list[Violation | None]:

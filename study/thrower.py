@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 if TYPE_CHECKING:
     from sim import PhysicsMode, ThrowResult, ThrowScene
     from study.config import StudyConfig
-    from study.dmp import DMP, RolloutOperator
+    from study.dmp import DMP, RolloutOperator, Trajectory
     from study.power import PoWER
 
 MAX_PROPOSALS = 20
@@ -293,6 +293,9 @@ class Thrower:
         n = trials.size
         t0 = time.perf_counter()
         traj = self.operator(candidates, accelerations=False)
+        if self.mode == "kinematic" and not (keep_rejected or with_frames):
+            return self._first_landing_kinematic(candidates, traj, targets, trials, size, kind,
+                                                 selection, timings, t0)
         if keep_rejected:
             violations = self.scene.violations(traj.t, traj.q, traj.qd)
             ok = np.array([v is None for v in violations]).reshape(n, size)
@@ -339,6 +342,34 @@ class Thrower:
                     elif j != picked[i]:
                         selection.rejected[trial].append(Rejected("no_landing", theta, NO_LANDING))
         return used
+
+    def _first_landing_kinematic(self, candidates: NDArray[np.float64], traj: Trajectory,
+                                 targets: NDArray[np.float64], trials: NDArray[np.intp],
+                                 size: int, kind: Kind, selection: Selection,
+                                 timings: dict[str, float] | None, t0: float
+                                 ) -> NDArray[np.int64]:
+        """:meth:`_first_landing` when a throw is closed-form ballistics: every candidate is
+        thrown in one vectorised batch (the scene checks the limits itself and executes none
+        outside them), and each learner takes its first that lands: the same pick as one at a
+        time, with one limit check instead of two."""
+        n = trials.size
+        _add_ms(timings, "rollout", t0)
+        t1 = time.perf_counter()
+        landed, landing, signed, lateral, _ = self._execute(
+            traj.t, traj.q, traj.qd, np.repeat(targets[trials], size, axis=0), False)
+        _add_ms(timings, "sim", t1)
+        landed = landed.reshape(n, size)
+        found = landed.any(axis=1)
+        picked = np.where(found, landed.argmax(axis=1), -1)
+        rows = np.flatnonzero(found)
+        flat = rows * size + picked[rows]
+        chosen = trials[rows]
+        selection.theta[chosen] = candidates[flat]
+        selection.kind[chosen] = kind
+        selection.landing[chosen] = landing[flat]
+        selection.signed_error[chosen] = signed[flat]
+        selection.lateral_error[chosen] = lateral[flat]
+        return np.where(found, picked + 1, size)
 
     def _execute(self, t: NDArray[np.float64], q: NDArray[np.float64], qd: NDArray[np.float64],
                  targets: NDArray[np.float64], with_frames: bool
