@@ -283,6 +283,10 @@ class Params:
     release_time: float | None = None
     demonstration: str = "centre"
     demonstration_landing: float | None = None
+    border_factor: float = 1.0
+    """Factor on every simulated-rater border and noise, on top of :meth:`border_scale`'s (not
+    on the hit border nor the sensor): ``throwlab sensitivity`` sweeps it. Left out of
+    ``settings.json`` when 1, so runs from before the field keep their settings."""
 
     def rater_model(self) -> RaterModel:
         """The simulated people and sensor of these settings."""
@@ -303,11 +307,12 @@ class Params:
 
     def border_scale(self, border_model: BorderModel, target_distance: float) -> float:
         """Factor on the raters' borders and noise for a target (:data:`study.raters.BorderModel`):
-        1 in metres, proportional to the distance from the middle of the target range otherwise."""
+        1 in metres, proportional to the distance from the middle of the target range otherwise;
+        times :attr:`border_factor`."""
         if border_model == "metres":
-            return 1.0
+            return float(self.border_factor)
         reference = (min(self.targets) + max(self.targets)) / 2
-        return float(target_distance) / reference
+        return self.border_factor * float(target_distance) / reference
 
 
 def params_from_config(config: dict[str, Any]) -> Params:
@@ -432,6 +437,8 @@ def settings_from_params(
         iterations=int(iterations if iterations is not None else params.max_iterations),
     )
     data = json.loads(json.dumps(asdict(params)))  # tuples → lists: what settings.json holds
+    if data.get("border_factor") == 1.0:  # the default: runs from before the field match
+        del data["border_factor"]
     settings = RunSettings(grid, physics, int(seed), data, relative_labels, border_model)
     settings.validate()
     return settings
