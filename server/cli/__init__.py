@@ -1,5 +1,6 @@
 """The ``throwlab`` command line: one module per command (:mod:`server.cli.serve`,
-:mod:`~server.cli.bots`, :mod:`~server.cli.export`, :mod:`~server.cli.reproduce`) and the
+:mod:`~server.cli.bots`, :mod:`~server.cli.export`, :mod:`~server.cli.reproduce`,
+:mod:`~server.cli.sensitivity`) and the
 ``throwlab bench`` group (:mod:`server.cli.bench`), all registered here, so ``throwlab --help``
 lists the whole tool.
 """
@@ -8,7 +9,7 @@ from __future__ import annotations
 
 import typer
 
-from server.cli import bench, bots, export, reproduce, serve
+from server.cli import bench, bots, export, reproduce, sensitivity, serve
 
 app = typer.Typer(
     name="throwlab",
@@ -28,3 +29,4 @@ app.command("serve")(serve.serve)
 app.command("bots")(bots.bots)
 app.command("export")(export.export_command)
 app.command("reproduce")(reproduce.reproduce)
+app.command("sensitivity")(sensitivity.sensitivity)

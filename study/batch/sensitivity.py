@@ -413,6 +413,10 @@ def _fmt_offsets(values: Sequence[float]) -> str:
     return ", ".join(f"{v:+g}" for v in values) if values else "none"
 
 
+def _times(values: Sequence[float]) -> str:
+    return ", ".join(f"×{v:g}" for v in values)
+
+
 def render_markdown(sweep: Sweep, results: Sequence[CellResult]) -> str:
     """``sensitivity.md``: the rule, then each claim where it holds and fails, with numbers."""
     from study.batch.analysis import ALMOST_AS_GOOD
@@ -423,8 +427,8 @@ def render_markdown(sweep: Sweep, results: Sequence[CellResult]) -> str:
         "# Where the paper's claims hold",
         "",
         f"{len(sweep.cells)} cells: offsets {_fmt_offsets(sweep.offsets)} m (target − "
-        f"demonstration landing) × rater border scales {', '.join(f'×{b:g}' for b in sweep.border_scales)}"
-        f" × σ_w scales {', '.join(f'×{s:g}' for s in sweep.sigma_scales)}; each cell "
+        f"demonstration landing) × rater border scales {_times(sweep.border_scales)} × σ_w "
+        f"scales {_times(sweep.sigma_scales)}; each cell "
         f"{', '.join(sweep.cells[0].settings.grid.rewards)} × {sweep.trials} trials × {n_iter} "
         f"iterations at one target ({sweep.n_throws:,} throws, "
         f"{sweep.cells[0].settings.physics} physics, base seed {sweep.cells[0].settings.seed}, "
@@ -465,7 +469,8 @@ def render_markdown(sweep: Sweep, results: Sequence[CellResult]) -> str:
                         f"in {loose} of {len(vs)}.")
         if name.startswith("Unsigned works"):
             slight = sum(v.holds is True and float(v.text) <= SLIGHTLY for v in vs)
-            summary += f" Of the cells where it holds, {slight} by at most {SLIGHTLY:g}× (slightly)."
+            summary += (f" Of the cells where it holds, {slight} by at most {SLIGHTLY:g}× "
+                        "(slightly).")
         lines += [summary, ""]
         lines += [
             "| border × | σ × | " + " | ".join(f"{o:+g}" for o in sweep.offsets)
