@@ -373,11 +373,11 @@ def _worst(r: CellResult) -> Verdict:
     u, s = r.summaries["unsigned"], r.summaries["signed"]
     if s.n_censored and u.n_censored:
         better, tie = s.n_censored < u.n_censored, s.n_censored == u.n_censored
-        text = f"{s.n_censored}/{u.n_censored}∅"
+        text = f"never {s.n_censored}/{u.n_censored}"
     else:
         better = s.worst_first_hit < u.worst_first_hit
         tie = s.worst_first_hit == u.worst_first_hit
-        text = f"{s.worst_text()}/{u.worst_text()}".replace(f"not hit within {s.iterations}", "∅")
+        text = "/".join("never" if x.n_censored else str(x.worst_first_hit) for x in (s, u))
     return Verdict(r.cell, None if tie else better, text)
 
 
@@ -396,8 +396,9 @@ CLAIMS: tuple[Claim, ...] = (
      "factors", _almost),
     ("Signed has a better worst case than unsigned",
      "signed's worst first hit earlier than unsigned's, or, when both have trials that never "
-     "hit, fewer of them; the entry is signed/unsigned (worst first hit, or never-hit counts "
-     "marked ∅; ∅ alone = not hit within the run)", _worst),
+     "hit, fewer of them; the entry is signed/unsigned: their worst first hits (*never*: some "
+     "trial did not hit within the run), or *never s/u*: how many trials of each never hit",
+     _worst),
     ("Unsigned works slightly better than signed on average",
      "unsigned's mean first hit ≤ signed's; the entry is signed's mean over unsigned's "
      f"(≤ {SLIGHTLY:g} counts as *slightly*)", _slightly),
@@ -435,7 +436,8 @@ def render_markdown(sweep: Sweep, results: Sequence[CellResult]) -> str:
         "the same in every cell).",
         "",
         "**Cell rule.** The offset o maps linearly onto the paper's target range: "
-        f"T = {TARGET_RANGE[0]:g} + (o − ({OFFSET_RANGE[0]:g})) · "
+        f"T = {TARGET_RANGE[0]:g} + (o {'+' if OFFSET_RANGE[0] < 0 else '−'} "
+        f"{abs(OFFSET_RANGE[0]):g}) · "
         f"{TARGET_RANGE[1] - TARGET_RANGE[0]:g} / {OFFSET_RANGE[1] - OFFSET_RANGE[0]:g} m, and the "
         "generated demonstration lands at L = T − o. Offset and target distance therefore move "
         "together. The border scale multiplies every simulated rater's borders and noise "
@@ -522,6 +524,7 @@ def sensitivity_figure(sweep: Sweep, results: Sequence[CellResult]) -> Figure:
                              sharex=True, squeeze=False, layout="constrained")
     by = {(r.cell.offset, r.cell.border_scale, r.cell.sigma_scale): r for r in results}
     rewards = list(sweep.cells[0].settings.grid.rewards)
+    relative = sweep.cells[0].settings.relative_labels
     x = np.array(sweep.offsets)
     n_iter = sweep.iterations
     for j, b in enumerate(sweep.border_scales):
@@ -552,8 +555,10 @@ def sensitivity_figure(sweep: Sweep, results: Sequence[CellResult]) -> Figure:
             if i == ns - 1:
                 bottom.set_xlabel("target − demonstration landing (m)")
     handles, labels = axes[1, 0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="outside upper center", ncol=len(labels), fontsize=8,
-               frameon=False)
+    labels = [f"{lab} ({relative} labels)" if lab == STYLE["relative"][2] else lab
+              for lab in labels]
+    fig.legend(handles, labels, loc="outside lower center", ncol=min(len(labels), 5),
+               fontsize=8, frameon=False)
     fig.suptitle(f"Where the claims hold ({sweep.trials} trials per reward and cell; never-hit "
                  f"trials count as {n_iter + 1})", fontsize=10)
     return fig
