@@ -452,7 +452,10 @@ def render_markdown(sweep: Sweep, results: Sequence[CellResult]) -> str:
         "",
         f"First hits are 1-based iterations; a trial that never hits within {n_iter} counts as "
         f"{n_iter + 1}, so means are lower bounds where trials are censored (see "
-        "`sensitivity.csv`, column `censored`).",
+        "`sensitivity.csv`, column `censored`). Each share is over "
+        f"{sweep.trials} trials, so one trial moves it by {100 / sweep.trials:.1g} percentage "
+        "points: verdicts near a threshold are within the noise; read the pattern over "
+        "neighbouring offsets, not single cells.",
         "",
     ]
     for name, rule, _ in CLAIMS:
