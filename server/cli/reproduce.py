@@ -15,16 +15,8 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich.console import Console
-from rich.progress import (
-    BarColumn,
-    MofNCompleteColumn,
-    Progress,
-    TaskID,
-    TextColumn,
-    TimeElapsedColumn,
-    TimeRemainingColumn,
-)
 
+from server.cli.batchrun import fail, make_pool, run_with_progress
 from sim.modes import PHYSICS_MODES, PhysicsMode
 from study.batch.executors import ExecutorKind
 from study.raters import BorderModel, RelativeLabels
@@ -33,33 +25,6 @@ if TYPE_CHECKING:
     from study.batch.settings import RunSettings
 
 DEFAULT_OUT = "results/reproduce-<physics>-<date>"
-
-
-class _Bar:
-    """The rich progress bar behind :class:`study.batch.runner.RunProgress`."""
-
-    def __init__(self, progress: Progress) -> None:
-        self.progress = progress
-        self.task: TaskID | None = None
-        self.t0 = time.perf_counter()
-        self.throws = 0
-
-    def start(self, total_trials: int, done_trials: int, iterations: int) -> None:
-        self.t0 = time.perf_counter()
-        self.task = self.progress.add_task(
-            "trials", total=total_trials, completed=done_trials, rate="–"
-        )
-
-    def advance(self, trials: int, throws: int) -> None:
-        assert self.task is not None
-        self.throws += throws
-        rate = self.throws / max(time.perf_counter() - self.t0, 1e-9)
-        self.progress.update(self.task, advance=trials, rate=f"{rate:,.0f}")
-
-
-def _fail(message: str, code: int = 2) -> typer.Exit:
-    typer.secho(f"Error: {message}", err=True, fg=typer.colors.RED)
-    return typer.Exit(code)
 
 
 def reproduce(
@@ -134,7 +99,6 @@ def reproduce(
     Writes throws.csv (every throw), summary.md (the statistics and the paper's claims checked)
     and the figures (Fig. 2, 3, 5 as PNG and SVG) into one output folder.
     """
-    from study.batch import executors as ex
     from study.batch.outputs import write_outputs
     from study.batch.runner import run_grid
     from study.batch.settings import SettingsError
@@ -146,21 +110,14 @@ def reproduce(
                              relative_labels, borders)
         settings.validate()
     except (SettingsError, ValueError, OSError) as exc:
-        raise _fail(str(exc)) from exc
-    if ray_address is not None and executor != "ray":
-        raise _fail("--ray-address needs --executor ray")
+        raise fail(str(exc)) from exc
     out_dir = out or Path(f"results/reproduce-{physics}-{_dt.date.today().isoformat()}")
     try:
         check_output(out_dir, settings)
     except SettingsError as exc:
-        raise _fail(str(exc)) from exc
+        raise fail(str(exc)) from exc
 
-    n_workers = workers or ex.default_workers()
-    try:
-        pool = ex.make_executor(executor, n_workers, ray_address)
-    except ex.ExecutorError as exc:
-        raise _fail(str(exc)) from exc
-
+    pool = make_pool(executor, workers, ray_address)
     grid = settings.grid
     console = Console(stderr=True)
     console.print(
@@ -169,42 +126,12 @@ def reproduce(
         f"rater borders {settings.border_model}, {executor} executor with {pool.workers} worker(s)"
         f" → {out_dir}"
     )
-    t0 = time.perf_counter()
-    progress = Progress(
-        TextColumn("[bold]{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("{task.fields[rate]} throws/s"),
-        TimeElapsedColumn(),
-        TextColumn("left"),
-        TimeRemainingColumn(),
-        console=console,
-    )
-    bar = _Bar(progress)
     # The analysis and figure modules (scipy.stats, matplotlib) take seconds to import: do it
     # while the workers throw, in this otherwise idle process.
     warm = threading.Thread(target=_import_outputs, name="import-outputs", daemon=True)
     warm.start()
-    try:
-        with progress:
-            store = run_grid(settings, out_dir, pool, chunk_size=chunk_size,
-                                lockstep=lockstep, progress=bar)
-    except KeyboardInterrupt:
-        pool.close()
-        console.print(
-            f"interrupted: finished trials are kept in {out_dir}; run the same command to continue"
-        )
-        raise typer.Exit(130) from None
-    except SettingsError as exc:
-        pool.close()
-        raise _fail(str(exc)) from exc
-    pool.close()
-    wall = time.perf_counter() - t0
-    rate = bar.throws / wall if bar.throws else 0.0
-    console.print(
-        f"done in {wall:.1f} s ({bar.throws:,} throws run now, {rate:,.0f} throws/s, "
-        f"{rate / pool.workers:,.0f} throws/s per worker)"
-    )
+    store = run_with_progress(pool, out_dir, console, lambda bar: run_grid(
+        settings, out_dir, pool, chunk_size=chunk_size, lockstep=lockstep, progress=bar))
     t1 = time.perf_counter()
     warm.join()
     outputs = write_outputs(settings, out_dir, store)
@@ -273,5 +200,5 @@ def bench_reproduce(
     modes = tuple(m for m in PHYSICS_MODES if m in names)
     bad = [m for m in names if m not in PHYSICS_MODES]
     if bad or not modes:
-        raise _fail(f"unknown physics mode(s) {bad or physics!r}; use kinematic and/or dynamic")
+        raise fail(f"unknown physics mode(s) {bad or physics!r}; use kinematic and/or dynamic")
     typer.echo(report(bench(modes, workers, repeats, dynamic_trials, trials)))

@@ -14,16 +14,8 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich.console import Console
-from rich.progress import (
-    BarColumn,
-    MofNCompleteColumn,
-    Progress,
-    TextColumn,
-    TimeElapsedColumn,
-    TimeRemainingColumn,
-)
 
-from server.cli.reproduce import _Bar, _fail
+from server.cli.batchrun import fail, make_pool, run_with_progress
 from study.batch.executors import ExecutorKind
 
 if TYPE_CHECKING:
@@ -32,25 +24,12 @@ if TYPE_CHECKING:
 DEFAULT_OUT = "results/sensitivity-<date>"
 
 
-class _ThrowBar(_Bar):
-    """The progress bar counted in throws (all cells' trials have the same length)."""
-
-    def start(self, total_trials: int, done_trials: int, iterations: int) -> None:
-        self.t0 = time.perf_counter()
-        self.task = self.progress.add_task(
-            "throws", total=total_trials * iterations, completed=done_trials * iterations,
-            rate="–")
-
-    def advance(self, trials: int, throws: int) -> None:
-        super().advance(throws, throws)
-
-
 def _floats(name: str, text: str) -> tuple[float, ...]:
     parts = [p.strip() for p in text.split(",") if p.strip()]
     try:
         return tuple(float(p) for p in parts)
     except ValueError:
-        raise _fail(f"--{name} must be comma-separated numbers, got {text!r}") from None
+        raise fail(f"--{name} must be comma-separated numbers, got {text!r}") from None
 
 
 def sensitivity(
@@ -102,7 +81,6 @@ def sensitivity(
     Writes sensitivity.csv, sensitivity.png/.svg and sensitivity.md (each claim checked cell by
     cell) into one output folder, each cell's run under cells/<name>/.
     """
-    from study.batch import executors as ex
     from study.batch.sensitivity import check_sweep_output, run_sweep
     from study.batch.settings import SettingsError, load_study_config
 
@@ -114,21 +92,14 @@ def sensitivity(
         sweep = _sweep(load_study_config(config), offs, borders, sigmas, trials, iterations,
                        seed)
     except (SettingsError, ValueError, OSError) as exc:
-        raise _fail(str(exc)) from exc
-    if ray_address is not None and executor != "ray":
-        raise _fail("--ray-address needs --executor ray")
+        raise fail(str(exc)) from exc
     out_dir = out or Path(f"results/sensitivity-{_dt.date.today().isoformat()}")
     try:
         check_sweep_output(out_dir, sweep)
     except SettingsError as exc:
-        raise _fail(str(exc)) from exc
+        raise fail(str(exc)) from exc
 
-    n_workers = workers or ex.default_workers()
-    try:
-        pool = ex.make_executor(executor, n_workers, ray_address)
-    except ex.ExecutorError as exc:
-        raise _fail(str(exc)) from exc
-
+    pool = make_pool(executor, workers, ray_address)
     console = Console(stderr=True)
     console.print(
         f"sensitivity: {len(sweep.offsets)} offsets × {len(sweep.border_scales)} border scales × "
@@ -137,32 +108,9 @@ def sensitivity(
         f"{sweep.iterations} iterations = {sweep.n_throws:,} throws, {executor} executor with "
         f"{pool.workers} worker(s) → {out_dir}"
     )
-    t0 = time.perf_counter()
-    progress = Progress(
-        TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-        TextColumn("{task.fields[rate]} throws/s"), TimeElapsedColumn(), TextColumn("left"),
-        TimeRemainingColumn(), console=console,
-    )
-    bar = _ThrowBar(progress)
-    try:
-        with progress:
-            stores = run_sweep(sweep, out_dir, pool, progress=bar)
-    except KeyboardInterrupt:
-        pool.close()
-        console.print(
-            f"interrupted: finished trials are kept in {out_dir}; run the same command to continue"
-        )
-        raise typer.Exit(130) from None
-    except SettingsError as exc:
-        pool.close()
-        raise _fail(str(exc)) from exc
-    pool.close()
-    wall = time.perf_counter() - t0
-    rate = bar.throws / wall if bar.throws else 0.0
-    console.print(
-        f"done in {wall:.1f} s ({bar.throws:,} throws run now, {rate:,.0f} throws/s, "
-        f"{rate / pool.workers:,.0f} throws/s per worker)"
-    )
+    stores = run_with_progress(pool, out_dir, console,
+                               lambda bar: run_sweep(sweep, out_dir, pool, progress=bar),
+                               unit="throws")
     from study.batch.sensitivity import verdict_lines, write_sensitivity_outputs
 
     t1 = time.perf_counter()
