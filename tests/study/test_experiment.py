@@ -329,3 +329,34 @@ def test_written_files_get_the_usual_permissions(tmp_path: Path) -> None:
     (tmp_path / "b.txt").write_text("x")
     mode = {p.name: p.stat().st_mode & 0o777 for p in tmp_path.iterdir()}
     assert mode["a.txt"] == mode["b.txt"]
+
+
+def test_mean_policy_columns_are_the_rollouts_of_each_iterations_mean() -> None:
+    """mean_landing_* of iteration k is where the noise-free rollout of the mean θ_m the k-th
+    throw was drawn around lands: at iteration 1 the demonstration's DMP for every trial; later
+    the mean of the per-trial learner replayed with the same rated throws."""
+    from study.power import PoWER
+    from study.thrower import LearnerList
+
+    settings = _settings(rewards=("exact", "signed"), n_targets=2, trials=1, iterations=6)
+    keys = settings.grid.keys()
+    results = run_trials(settings, keys)
+    ctx = RunContext(settings)
+    thrower = ctx.thrower
+    start = thrower.mean_landings(thrower.dmp.theta[None])[0]
+    for key, result in zip(keys, results, strict=True):
+        assert (result.mean_landing_x[0], result.mean_landing_y[0]) == tuple(start)
+        target = settings.grid.targets[key.target_index]
+        assert result.mean_distance[0] == pytest.approx(np.hypot(start[0] - target, start[1]),
+                                                        abs=1e-12)
+        # replay the trial with a per-trial learner: the recorded means are its means
+        learner_seed, _ = trial_streams(result.seed)
+        learner: PoWER = ctx.learner(learner_seed)
+        targets = np.array([[target, 0.0]])
+        for it in range(settings.grid.iterations):
+            landing = thrower.mean_landings(learner.mean[None])[0]
+            assert np.array_equal(landing, [result.mean_landing_x[it], result.mean_landing_y[it]])
+            selection = thrower.select(LearnerList([learner]), targets)
+            if selection.landed[0]:
+                learner.update(selection.theta[0], result.reward[it])
+    assert len({float(r.mean_distance[-1]) for r in results}) == len(results)
