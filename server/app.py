@@ -18,10 +18,19 @@ import anyio.to_thread
 from fastapi import FastAPI, Request
 from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
+from uvicorn.middleware.proxy_headers import ProxyHeadersMiddleware
 
-from server.api import admin, health, pages, participants, studies
+from server.api import admin, docs, health, pages, participants, studies
+from server.core import csp
 from server.core.db import make_engine, make_sessionmaker
-from server.core.http import BodySizeLimit, RedactTokens, document_errors, install_error_handlers
+from server.core.http import (
+    BodySizeLimit,
+    RedactTokens,
+    SecurityHeaders,
+    document_errors,
+    install_error_handlers,
+)
+from server.core.ratelimit import RateLimits
 from server.core.settings import Settings, get_settings
 from server.participants.engine import LearningEngineProtocol
 from server.participants.protocol import ProtocolError
@@ -36,6 +45,14 @@ def viser_client_dir() -> Path:
     import viser
 
     return Path(viser.__file__).resolve().parent / "client" / "build"
+
+
+def policy_for(path: str) -> str:
+    """The content security policy of an HTML response at ``path`` (:mod:`server.core.csp`):
+    the viser client's under ``/viser/``, the pages' everywhere else."""
+    if path.startswith("/viser"):
+        return csp.viewer_policy(viser_client_dir() / "index.html")
+    return csp.page_policy()
 
 
 def create_app(
@@ -80,6 +97,7 @@ def create_app(
                 configs = open_study_configs(session)
             for config in configs:
                 warm(config)
+            policy_for("/viser/")  # decodes the viser client once, to hash its inline code
         except Exception:  # pragma: no cover - a failed warm-up only delays the first throw
             log.exception("engine warm-up failed; it will be built at the first throw")
 
@@ -106,6 +124,8 @@ def create_app(
         summary="Human-in-the-loop rating studies: a simulated PA-10 learns to throw.",
         version="0.1.0",
         lifespan=lifespan,
+        docs_url=None,  # server.api.docs: the same pages with assets of our own
+        redoc_url=None,
     )
 
     def openapi() -> dict[str, Any]:
@@ -119,6 +139,7 @@ def create_app(
     app.state.sessionmaker = make_sessionmaker(db_engine)
     app.state.get_learning_engine = get_learning_engine
     app.state.engine_built = lambda: bool(built)
+    app.state.rate_limits = RateLimits(settings)
 
     @app.exception_handler(ProtocolError)
     async def _protocol_error(request: Request, exc: ProtocolError) -> JSONResponse:
@@ -130,6 +151,7 @@ def create_app(
     app.include_router(participants.router)
     app.include_router(studies.router)
     app.include_router(pages.router)
+    docs.install(app)
     admin.install(app, settings)  # experimenter API and dashboard
     app.mount("/static", StaticFiles(directory=WEB_DIR / "static", check_dir=False), "static")
     app.mount("/viser", StaticFiles(directory=viser_client_dir(), html=True, check_dir=False),
@@ -139,4 +161,8 @@ def create_app(
         limit=settings.max_body_bytes,
         uploads={("POST", "/api/admin/studies"): settings.max_upload_bytes},
     )
+    app.add_middleware(SecurityHeaders, policy_for=policy_for)
+    # outermost: the client address (rate limits) and scheme (Secure cookie) from the trusted
+    # proxies' X-Forwarded-For / X-Forwarded-Proto only (`throwlab serve` leaves them to us)
+    app.add_middleware(ProxyHeadersMiddleware, trusted_hosts=settings.trusted_proxies)
     return app

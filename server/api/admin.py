@@ -29,6 +29,7 @@ from fastapi.responses import (
 from pydantic import BaseModel
 
 from server.api.deps import SessionDep, SettingsDep
+from server.core.http import RATE_LIMITED
 from server.core.schemas import ErrorOut
 from server.core.settings import Settings
 from server.experimenter import auth, dashboard, export, results
@@ -49,6 +50,7 @@ WEB_ADMIN = FilePath(__file__).resolve().parent.parent.parent / "web" / "admin"
 ERRORS: dict[int | str, dict[str, object]] = {
     401: {"model": ErrorOut, "description": "The experimenter token is missing or wrong"},
     404: {"model": ErrorOut, "description": "Unknown study, participant or throw"},
+    429: RATE_LIMITED,
 }
 
 router = APIRouter(prefix="/api/admin", tags=["experimenter"], responses=ERRORS,
@@ -335,7 +337,7 @@ async def post_login(request: Request) -> Response:
         form = {}
     token = (form.get("token") or [""])[0].strip()
     target = _safe_next((form.get("next") or ["/admin/"])[0])
-    if not token or not auth.get_auth(request).check_token(token):
+    if not token or not auth.check_presented_token(request, token):
         await asyncio.sleep(FAILED_LOGIN_DELAY_S)  # slows down guessing through the form
         return login_page(target, "That is not the experimenter token.", status_code=401)
     response = RedirectResponse(target, status_code=303)

@@ -1,4 +1,5 @@
-"""FastAPI dependencies: settings, database sessions, the engine, the participant."""
+"""FastAPI dependencies: settings, database sessions, the engine, the participant, the
+enrolment rate limit."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ from typing import Annotated
 from fastapi import Depends, Path, Request
 from sqlalchemy.orm import Session, sessionmaker
 
+from server.core.ratelimit import client_address, get_rate_limits
 from server.core.settings import Settings
 from server.participants.engine import LearningEngineProtocol
 from server.participants.protocol import Context
@@ -52,3 +54,13 @@ Token = Annotated[
 DbId = Annotated[int, Path(ge=1, le=2**31 - 1, description="A database id.")]
 """A row id in a path (ids are 32-bit integers on PostgreSQL): out-of-range values are a 422, not
 an overflow in the database driver."""
+
+
+def limit_enrolment(slug: str, request: Request) -> None:
+    """Dependency of the enrolment routes: count the enrolment per client address and per
+    study (:mod:`server.core.ratelimit`), before anything is read or written; 429 beyond."""
+    get_rate_limits(request).check_enrolment(client_address(request), slug)
+
+
+EnrolmentLimit = Depends(limit_enrolment)
+"""``dependencies=[EnrolmentLimit]`` on a route that enrols a participant."""

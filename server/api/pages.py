@@ -8,12 +8,22 @@ from pathlib import Path
 from fastapi import APIRouter, Request
 from fastapi.responses import FileResponse, HTMLResponse, RedirectResponse, Response
 
-from server.api.deps import SessionDep, Token
+from server.api.deps import EnrolmentLimit, SessionDep, Token
+from server.core import csp
 from server.participants import protocol
 
 WEB_DIR = Path(__file__).resolve().parent.parent.parent / "web"
 PARTICIPANT_PAGE = WEB_DIR / "participant" / "index.html"
 EXTERNAL_ID_PARAMS = ("PROLIFIC_PID", "external_id", "workerId", "participant")
+
+BODY_STYLE = "font-family:sans-serif;max-width:40em;margin:3em auto"
+"""The inline style of the short pages here (allowed by hash in their content security policy)."""
+
+JOIN_SCRIPT = "document.forms[0].submit()"
+"""The join page's one inline script (allowed by hash in its content security policy)."""
+
+MESSAGE_POLICY = csp.page_policy(style_attributes=[BODY_STYLE])
+JOIN_POLICY = csp.page_policy(scripts=[JOIN_SCRIPT], style_attributes=[BODY_STYLE])
 
 router = APIRouter(include_in_schema=False)
 
@@ -22,10 +32,11 @@ def _message(status: int, title: str, text: str) -> HTMLResponse:
     html = (
         "<!doctype html><html lang=en><meta charset=utf-8>"
         f"<title>{escape(title)}</title>"
-        "<body style='font-family:sans-serif;max-width:40em;margin:3em auto'>"
+        f"<body style='{BODY_STYLE}'>"
         f"<h1>{escape(title)}</h1><p>{escape(text)}</p></body></html>"
     )
-    return HTMLResponse(html, status_code=status)
+    return HTMLResponse(html, status_code=status,
+                        headers={"Content-Security-Policy": MESSAGE_POLICY})
 
 
 @router.get("/", name="root")
@@ -62,16 +73,17 @@ def join_page(slug: str, request: Request, session: SessionDep) -> Response:
         "<meta name=viewport content='width=device-width,initial-scale=1'>"
         "<meta name=robots content=noindex>"
         f"<title>{escape(title)}</title>"
-        "<body style='font-family:sans-serif;max-width:40em;margin:3em auto'>"
+        f"<body style='{BODY_STYLE}'>"
         f"<h1>{escape(title)}</h1>"
         f"<form method=post action='{escape(action, quote=True)}'>"
         "<p>Opening the study…</p><button type=submit>Continue to the study</button></form>"
-        "<script>document.forms[0].submit()</script></body></html>"
+        f"<script>{JOIN_SCRIPT}</script></body></html>"
     )
-    return HTMLResponse(page, headers={"Cache-Control": "no-store"})
+    return HTMLResponse(page, headers={"Cache-Control": "no-store",
+                                       "Content-Security-Policy": JOIN_POLICY})
 
 
-@router.post("/join/{slug}", name="join")
+@router.post("/join/{slug}", name="join", dependencies=[EnrolmentLimit])
 def join(slug: str, request: Request, session: SessionDep) -> Response:
     """Enrol a participant from a study link and send them to their page.
 

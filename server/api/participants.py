@@ -8,7 +8,8 @@ from typing import Annotated
 from fastapi import APIRouter, Body, Request, Response, status
 from fastapi.responses import FileResponse
 
-from server.api.deps import ContextDep, DbId, SessionDep, SettingsDep, Token
+from server.api.deps import ContextDep, DbId, EnrolmentLimit, SessionDep, SettingsDep, Token
+from server.core.http import RATE_LIMITED
 from server.core.schemas import (
     ErrorOut,
     JoinOut,
@@ -38,6 +39,8 @@ def base_url(request: Request) -> str:
     status_code=status.HTTP_201_CREATED,
     response_model=JoinOut,
     summary="Enrol a participant",
+    dependencies=[EnrolmentLimit],
+    responses={429: RATE_LIMITED},
 )
 def join_study(
     slug: str,

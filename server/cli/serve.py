@@ -61,7 +61,8 @@ def serve(
         host=settings.host,
         port=settings.port,
         workers=workers,
-        proxy_headers=True,
+        # the app believes X-Forwarded-* from THROWLAB_TRUSTED_PROXIES only (server/app.py)
+        proxy_headers=False,
         # A participant thinks between requests: keep their connection open that long, so a
         # rating rarely races the server closing an idle keep-alive connection.
         timeout_keep_alive=75,

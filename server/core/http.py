@@ -1,19 +1,34 @@
-"""HTTP plumbing of the app that is not a route: the request body limit (ASGI middleware), the
-access log's redaction of secrets and personal data, the JSON error answers and the OpenAPI
-document's description of them."""
+"""HTTP plumbing of the app that is not a route: the request body limit and the security
+headers (ASGI middleware), the access log's redaction of secrets and personal data, the JSON
+error answers (429 of the rate limits included) and the OpenAPI document's description of
+them."""
 
 from __future__ import annotations
 
 import json
 import logging
 import re
+from collections.abc import Callable
 from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from starlette.datastructures import MutableHeaders
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+from server.core.ratelimit import RateLimited
+from server.core.schemas import ErrorOut
+
+RATE_LIMITED: dict[str, object] = {
+    "model": ErrorOut,
+    "description": "Too many requests from this client address (or into this study): wait "
+                   "``Retry-After`` seconds",
+    "headers": {"Retry-After": {"description": "Seconds to wait before trying again",
+                                "schema": {"type": "integer", "minimum": 1}}},
+}
+"""The OpenAPI description of a rate limit's 429 (``responses={429: RATE_LIMITED}``)."""
 
 
 class BodySizeLimit:
@@ -90,6 +105,42 @@ async def _no_receive() -> Message:  # pragma: no cover - a response never reads
     return {"type": "http.disconnect"}
 
 
+class SecurityHeaders:
+    """ASGI middleware: the security headers of every response.
+
+    Every response gets ``X-Content-Type-Options: nosniff`` and ``Referrer-Policy: no-referrer``
+    (participant tokens are in page, viewer and API URLs; external ids in join links: none of
+    them may travel on in a ``Referer``). Every HTML response without a
+    ``Content-Security-Policy`` of its own gets ``policy_for(path)`` and the matching
+    ``X-Frame-Options`` (for browsers without ``frame-ancestors``). A route that needs another
+    policy (say, one with the hash of its inline script) sets the header itself.
+    """
+
+    def __init__(self, app: ASGIApp, policy_for: Callable[[str], str]) -> None:
+        self.app = app
+        self.policy_for = policy_for
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+
+        async def send_with_headers(message: Message) -> None:
+            if message["type"] == "http.response.start":
+                headers = MutableHeaders(scope=message)
+                headers.setdefault("X-Content-Type-Options", "nosniff")
+                headers.setdefault("Referrer-Policy", "no-referrer")
+                if headers.get("content-type", "").startswith("text/html"):
+                    if "content-security-policy" not in headers:
+                        headers["Content-Security-Policy"] = self.policy_for(scope["path"])
+                    if "x-frame-options" not in headers:
+                        framed = "frame-ancestors 'self'" in headers["content-security-policy"]
+                        headers["X-Frame-Options"] = "SAMEORIGIN" if framed else "DENY"
+            await send(message)
+
+        await self.app(scope, receive, send_with_headers)
+
+
 _TOKEN_PATH = re.compile(r"/(p|participants)/[A-Za-z0-9_-]{16,}")
 _QUERY_VALUE = re.compile(r"([?&][^=&#\s]*=)[^&#\s]*")
 
@@ -120,8 +171,6 @@ def document_errors(schema: dict[str, Any]) -> dict[str, Any]:
     - Every operation with a request body may answer 400 (the body cannot be parsed: not JSON,
       not UTF-8) and 413 (the body is larger than the limit).
     """
-    from server.core.schemas import ErrorOut
-
     components = schema.setdefault("components", {}).setdefault("schemas", {})
     if "ErrorOut" not in components:
         components["ErrorOut"] = ErrorOut.model_json_schema(
@@ -152,8 +201,8 @@ def _validation_message(exc: RequestValidationError) -> str:
 
 
 def install_error_handlers(app: FastAPI) -> None:
-    """Answer request validation errors (422) and HTTP errors with the app's JSON error
-    (``ErrorOut``)."""
+    """Answer request validation errors (422), rate limits (429 with ``Retry-After``) and HTTP
+    errors with the app's JSON error (``ErrorOut``)."""
 
     @app.exception_handler(RequestValidationError)
     async def _validation_error(request: Request, exc: RequestValidationError) -> JSONResponse:
@@ -163,6 +212,12 @@ def install_error_handlers(app: FastAPI) -> None:
         return JSONResponse(
             {"detail": _validation_message(exc), "errors": errors}, status_code=422
         )
+
+    @app.exception_handler(RateLimited)
+    async def _rate_limited(request: Request, exc: RateLimited) -> JSONResponse:
+        return JSONResponse({"detail": exc.detail}, status_code=429,
+                            headers={"Retry-After": str(exc.retry_after),
+                                     "Cache-Control": "no-store"})
 
     @app.exception_handler(StarletteHTTPException)
     async def _http_error(request: Request, exc: StarletteHTTPException) -> JSONResponse:

@@ -12,6 +12,16 @@
 |  |  | against a killed server, not a power cut |
 | ``THROWLAB_MAX_UPLOAD_BYTES`` | ``524288`` | largest configuration upload (experimenter) |
 | ``THROWLAB_THREADS`` | ``8`` | worker threads per process for the (synchronous) requests |
+| ``THROWLAB_TRUSTED_PROXIES`` | ``127.0.0.1`` | reverse proxies whose ``X-Forwarded-For`` and |
+|  |  | ``X-Forwarded-Proto`` are believed (comma-separated addresses or networks; empty: none) |
+| ``THROWLAB_RATE_LIMITS`` | ``true`` | ``false``: every rate limit off (the load benchmark) |
+| ``THROWLAB_ENROL_LIMIT_PER_ADDRESS`` | ``200/hour`` | enrolments from one client address |
+| ``THROWLAB_ENROL_LIMIT_PER_STUDY`` | ``1000/hour`` | enrolments into one study, from anywhere |
+| ``THROWLAB_TOKEN_FAILURES_FREE`` | ``5`` | wrong experimenter tokens per address before a delay |
+| ``THROWLAB_TOKEN_FAILURE_DELAY_S`` | ``1`` | the first delay; it doubles with every further |
+|  |  | wrong token, up to ``THROWLAB_TOKEN_FAILURE_MAX_DELAY_S`` (``300``) |
+
+The rate limits are counted in each worker process's memory: see the README's security section.
 """
 
 from __future__ import annotations
@@ -20,7 +30,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Literal
 
-from pydantic import Field, SecretStr, model_validator
+from pydantic import Field, SecretStr, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
@@ -50,6 +60,52 @@ class Settings(BaseSettings):
         "beyond it queue in arrival order; fewer threads fighting over the GIL hold the engine "
         "and database locks for less time (p95 under load 2-3 times lower than with 40).",
     )
+
+    trusted_proxies: str = Field(
+        default="127.0.0.1",
+        description="Addresses or networks (comma-separated) of the reverse proxies whose "
+        "X-Forwarded-For (the client address) and X-Forwarded-Proto (https) headers are "
+        "believed; from anyone else those headers are ignored. Empty: trust no one.",
+    )
+    rate_limits: bool = Field(
+        default=True, description="False switches every rate limit off (the load benchmark)."
+    )
+    enrol_limit_per_address: str = Field(
+        default="200/hour",
+        description="Enrolments from one client address (a `limits` rate: COUNT/PERIOD, e.g. "
+        "'200/hour', '20 per minute'). Generous: a lab room or a campus network may reach us "
+        "from one address, and 200 in an hour is several rooms' worth.",
+    )
+    enrol_limit_per_study: str = Field(
+        default="1000/hour",
+        description="Enrolments into one study from all addresses together: bounds how fast a "
+        "script with many addresses can fill a study and skew its counterbalancing, while a "
+        "crowd-sourcing launch (hundreds of people within minutes) stays below it.",
+    )
+    token_failures_free: int = Field(
+        default=5, ge=0,
+        description="Distinct wrong experimenter tokens one client address may send before "
+        "it has to wait.",
+    )
+    token_failure_delay_s: float = Field(
+        default=1.0, gt=0, description="The wait after the first wrong token beyond the free "
+        "ones; it doubles with each further distinct wrong token.",
+    )
+    token_failure_max_delay_s: float = Field(
+        default=300.0, gt=0, description="The longest wait between two token guesses.",
+    )
+
+    @field_validator("enrol_limit_per_address", "enrol_limit_per_study")
+    @classmethod
+    def _a_rate(cls, value: str) -> str:
+        from limits import parse
+
+        try:
+            parse(value)
+        except ValueError:
+            raise ValueError(
+                f"{value!r} is not a rate such as '200/hour' or '20 per minute'") from None
+        return value
 
     @model_validator(mode="after")
     def _defaults(self) -> Settings:

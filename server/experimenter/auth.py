@@ -42,6 +42,7 @@ from typing import Annotated, TextIO
 
 from fastapi import Depends, HTTPException, Request, Response, status
 
+from server.core.ratelimit import client_address, get_rate_limits
 from server.core.settings import Settings
 
 log = logging.getLogger(__name__)
@@ -202,12 +203,30 @@ def _same_origin(request: Request) -> bool:
     return origin.split("://", 1)[-1].rstrip("/") == host
 
 
+def check_presented_token(request: Request, token: str) -> bool:
+    """Whether ``token`` (a bearer token or the log-in form's) is the experimenter token.
+
+    Rate-limited per client address (:mod:`server.core.ratelimit`): raises
+    :class:`~server.core.ratelimit.RateLimited` (429) while the address has to wait after too
+    many wrong tokens, before this token is compared; notes a wrong one, forgets them on the
+    right one.
+    """
+    limits = get_rate_limits(request)
+    address = client_address(request)
+    limits.check_token_wait(address)
+    if get_auth(request).check_token(token):
+        limits.token_succeeded(address)
+        return True
+    limits.token_failed(address, token)
+    return False
+
+
 def is_admin(request: Request) -> bool:
     """Whether the request carries the experimenter token or a valid dashboard session."""
     auth = get_auth(request)
     token = bearer_token(request)
     if token is not None:
-        return auth.check_token(token)
+        return check_presented_token(request, token)
     cookie = request.cookies.get(COOKIE_NAME)
     if cookie is None or not auth.check_session(cookie):
         return False
@@ -268,6 +287,7 @@ __all__ = [
     "AdminAuth",
     "AdminDep",
     "bearer_token",
+    "check_presented_token",
     "clear_session_cookie",
     "install",
     "is_admin",

@@ -88,8 +88,11 @@ class ServerProcess:
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         env = {k: v for k, v in os.environ.items() if not k.startswith("THROWLAB_")}
+        # hundreds of bots enrol from one address within seconds: the rate limits would
+        # measure themselves, not the server
         env.update(THROWLAB_DATA_DIR=str(data_dir), THROWLAB_DATABASE_URL=database_url,
-                   THROWLAB_ADMIN_TOKEN="bench-load-experimenter-token-000")
+                   THROWLAB_ADMIN_TOKEN="bench-load-experimenter-token-000",
+                   THROWLAB_RATE_LIMITS="false")
         env.update(server_env or {})
         self.log = open(data_dir / "server.log", "wb")  # noqa: SIM115 - closed in stop()
         self.proc = subprocess.Popen(

@@ -1,0 +1,154 @@
+"""The content security policies of the app's HTML: participant and public pages, the viser
+client (the 3D viewer under ``/viser/``) and the API documentation.
+
+Every asset is our own (no CDN), so every policy starts from ``default-src 'self'`` and adds
+only what a page is seen to need (``tests/browser/test_security_headers.py`` loads each page in
+headless Chromium under its policy and fails on any violation):
+
+- pages (``/``, ``/join/...``, ``/p/...``, error pages): scripts and styles from files of ours,
+  plus the hashes of the few inline scripts and style attributes a route names
+  (:func:`page_policy`); the viewer in a frame of our own; no one may frame a page
+  (``frame-ancestors 'none'``: no click-jacking of the rating buttons).
+- the viser client (:func:`viewer_policy`): see there; only our own pages may frame it
+  (``frame-ancestors 'self'``).
+"""
+
+from __future__ import annotations
+
+import base64
+import hashlib
+import html
+import re
+from collections.abc import Iterable
+from functools import lru_cache
+from pathlib import Path
+
+import zstandard
+
+BASE = {
+    "default-src": "'self'",
+    "img-src": "'self' data:",
+    "frame-src": "'self'",
+    "object-src": "'none'",
+    "base-uri": "'none'",
+    "form-action": "'self'",
+    "frame-ancestors": "'none'",
+}
+"""What every page may do: everything from our own origin, data: images (the favicon),
+frames of our own (the viewer); no plug-ins, no ``<base>``, forms post to us only, and no one
+frames the page."""
+
+
+def source_hash(text: str) -> str:
+    """The CSP source expression of an inline script, style or style attribute: its SHA-256."""
+    digest = base64.b64encode(hashlib.sha256(text.encode("utf-8")).digest()).decode("ascii")
+    return f"'sha256-{digest}'"
+
+
+def render(directives: dict[str, str]) -> str:
+    """A policy header value from ``{directive: sources}``."""
+    return "; ".join(f"{name} {value}" for name, value in directives.items())
+
+
+def page_policy(scripts: Iterable[str] = (), style_attributes: Iterable[str] = ()) -> str:
+    """The policy of a page of ours that runs the given inline ``scripts`` and has the given
+    inline ``style="..."`` attribute values (allowed by hash, nothing else inline)."""
+    directives = dict(BASE)
+    scripts = [source_hash(s) for s in scripts]
+    if scripts:
+        directives["script-src"] = " ".join(["'self'", *scripts])
+    styles = [source_hash(s) for s in style_attributes]
+    if styles:
+        directives["style-src"] = " ".join(["'self'", "'unsafe-hashes'", *styles])
+    return render(directives)
+
+
+_LOADER = re.compile(r"<script([^>]*)>(.*?)</script>", re.S)
+_DATA = re.compile(r'\s(data-[a-z]+)="([^"]*)"')
+_BASE88 = ("!#$%()*+,-./0123456789:;=?@ABCDEFGHIJKLMNOPQRSTUVWXYZ[\\]^_"
+           "abcdefghijklmnopqrstuvwxyz{|}~")
+_BASE88_VALUE = {c: i for i, c in enumerate(_BASE88)}
+
+
+def _base88(text: str) -> bytes:
+    """Decode the viser loader's base-88 text (5 characters per 4 bytes, as its ``de()``)."""
+    out = bytearray()
+    whole = len(text) // 5 * 5
+    for i in range(0, whole, 5):
+        value = 0
+        for c in text[i:i + 5]:
+            value = value * 88 + _BASE88_VALUE[c]
+        out += value.to_bytes(4, "big")
+    rest = len(text) - whole
+    if rest:
+        value = 0
+        for c in text[whole:]:
+            value = value * 88 + _BASE88_VALUE[c]
+        out += value.to_bytes(rest - 1, "big")
+    return bytes(out)
+
+
+@lru_cache(maxsize=4)
+def viewer_inline_code(index_html: Path) -> tuple[str, str, str]:
+    """(loader script, module script, style sheet) of the viser client's ``index.html``.
+
+    viser 1.1 ships its client as one HTML file: one inline loader script whose ``data-p``
+    attribute holds the style sheet and the application (an ES module) zstd-compressed and
+    base-88 encoded; the loader decompresses them with a WebAssembly zstd build and inserts
+    them as an inline ``<style>`` and an inline ``<script type="module">``. We decode them the
+    same way to hash them. Raises ``ValueError`` if the file is not of that form.
+    """
+    text = index_html.read_text(encoding="utf-8")
+    loaders = _LOADER.findall(text)
+    if len(loaders) != 1:
+        raise ValueError(f"{index_html}: expected one inline loader script, found "
+                         f"{len(loaders)}")
+    attrs, loader = loaders[0]
+    data = {name: html.unescape(value) for name, value in _DATA.findall(attrs)}
+    try:
+        sizes = int(data["data-ss"]), int(data["data-cs"])
+        packed = _base88(data["data-p"])
+    except (KeyError, ValueError) as exc:
+        raise ValueError(f"{index_html}: the loader's data attributes are not viser 1.1's") \
+            from exc
+    raw = zstandard.ZstdDecompressor().decompress(packed, max_output_size=sum(sizes))
+    if len(raw) != sum(sizes):
+        raise ValueError(f"{index_html}: the packed client is {len(raw)} bytes, not "
+                         f"{sum(sizes)}")
+    style, module = raw[:sizes[0]].decode("utf-8"), raw[sizes[0]:].decode("utf-8")
+    return loader, module, style
+
+
+@lru_cache(maxsize=4)
+def viewer_policy(index_html: Path) -> str:
+    """The policy of the viser client (``/viser/``), from its ``index.html``.
+
+    What the client needs, and why (found by reading the client and by playing throws in
+    headless Chromium under this policy, ``tests/browser/test_security_headers.py``):
+
+    - ``script-src``: its inline loader and the module the loader inserts, each by hash (no
+      ``'unsafe-inline'``), and ``'wasm-unsafe-eval'``: the loader decompresses the client
+      with a WebAssembly zstd decoder, and the client decodes the ``.viser`` recordings with it.
+    - ``worker-src blob:``: the client starts Web Workers from ``blob:`` URLs it makes from
+      code in its bundle (mesh and splat processing).
+    - ``style-src 'unsafe-inline'``: besides the inserted style sheet, its UI library writes
+      ``<style>`` elements at run time (theme variables) whose text is not known in advance.
+    - ``img-src data: blob:`` and ``font-src data:``: icons, textures and fonts inside the
+      bundle.
+    - ``connect-src 'self'``: the recording it plays is fetched from our API.
+    - ``frame-ancestors 'self'``: only our own pages (participant page, dashboard replay) may
+      frame it.
+    """
+    loader, module, _style = viewer_inline_code(index_html)
+    directives = dict(BASE)
+    directives.update({
+        "script-src": f"'self' {source_hash(loader)} {source_hash(module)} 'wasm-unsafe-eval'",
+        "worker-src": "'self' blob:",
+        "style-src": "'self' 'unsafe-inline'",
+        "img-src": "'self' data: blob:",
+        "font-src": "'self' data:",
+        "connect-src": "'self'",
+        "form-action": "'none'",
+        "frame-ancestors": "'self'",
+    })
+    return render(directives)
