@@ -135,9 +135,19 @@ def viewer_policy(index_html: Path) -> str:
       ``<style>`` elements at run time (theme variables) whose text is not known in advance.
     - ``img-src data: blob:`` and ``font-src data:``: icons, textures and fonts inside the
       bundle.
-    - ``connect-src 'self'``: the recording it plays is fetched from our API.
+    - ``connect-src 'self' data:``: the recording it plays is fetched from our API, and the
+      environment map that lights the scene (an HDR JPEG inside the bundle) is fetched from a
+      ``data:`` URL (which goes nowhere).
     - ``frame-ancestors 'self'``: only our own pages (participant page, dashboard replay) may
       frame it.
+
+    Not allowed, on purpose: ``'unsafe-eval'``. At start the client instantiates two embedded
+    WebAssembly modules (Gaussian-splat sorting and mesh batching) whose Emscripten bindings
+    build functions with ``Function(...)``, i.e. eval, and a server-sent "run JavaScript"
+    message would too. ThrowLab's scenes (URDF primitives, ball, target, marker) use none of
+    that, the throws play without it, and eval is what an injected script would want most. So
+    the browser refuses it (one ``script-src`` "eval" violation per viewer load, the only
+    violation: see the browser test).
     """
     loader, module, _style = viewer_inline_code(index_html)
     directives = dict(BASE)
@@ -147,7 +157,7 @@ def viewer_policy(index_html: Path) -> str:
         "style-src": "'self' 'unsafe-inline'",
         "img-src": "'self' data: blob:",
         "font-src": "'self' data:",
-        "connect-src": "'self'",
+        "connect-src": "'self' data:",
         "form-action": "'none'",
         "frame-ancestors": "'self'",
     })

@@ -54,7 +54,6 @@ PUBLIC = {
     ("GET", "/api/health"),
     ("GET", "/openapi.json"),
     ("GET", "/docs"),
-    ("GET", "/redoc"),
     ("GET", "/admin"),  # redirects to /admin/
     ("GET", "/admin/login"),
     ("POST", "/admin/login"),

@@ -1,0 +1,204 @@
+"""The content security policies hold in a real browser, and the API docs work offline.
+
+A real ``throwlab serve`` (the real engine, the viser recordings) runs on a loopback port; headless
+Chromium (Playwright) goes through the pages under the policies the server sends, with every
+request to any other host refused (an offline lab), and records every
+``securitypolicyviolation`` event (in every frame: the viser client runs in an iframe), every
+console error and every request:
+
+- the join link (its page posts itself: an inline script allowed by hash), the participant page,
+  two throws played in the viser client and a rating between them;
+- the short message pages (``/``, an unknown participant link);
+- ``/docs``: Swagger UI renders every operation of our API, with assets from our own server
+  only.
+
+Nothing may be blocked, and the browser may ask nothing of any origin but ours.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+
+from server.loadtest.live import free_port
+
+pytestmark = [pytest.mark.browser, pytest.mark.slow]
+
+CHROMIUM = Path("/usr/bin/chromium")
+CHROMIUM_ARGS = ["--no-sandbox", "--enable-unsafe-swiftshader", "--disable-background-networking",
+                 "--disable-component-update", "--disable-sync", "--no-first-run"]
+THROWLAB = Path(sys.executable).parent / "throwlab"
+THROW_TIMEOUT_MS = 90_000  # software WebGL is slow
+
+EVAL_REFUSED = {"frame": "/viser/", "directive": "script-src", "blocked": "eval", "sample": ""}
+"""The viser client's splat/mesh-batching WebAssembly bindings try eval at start: refused by its
+policy on purpose (server/core/csp.py); ThrowLab's scenes do not use them."""
+
+WATCH = """
+window.__violations = [];
+document.addEventListener('securitypolicyviolation', (e) => {
+  window.__violations.push({frame: location.pathname, directive: e.effectiveDirective,
+                            blocked: e.blockedURI, sample: e.sample});
+});
+"""
+"""Runs in every frame before its own scripts: collects the policy violations of that frame."""
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
+    data = tmp_path_factory.mktemp("data")
+    port = free_port()
+    env = {k: v for k, v in os.environ.items() if not k.startswith("THROWLAB_")}
+    env.update(THROWLAB_DATA_DIR=str(data),
+               THROWLAB_ADMIN_TOKEN="security-headers-browser-token-1234")
+    with (data / "server.log").open("wb") as log:
+        proc = subprocess.Popen([str(THROWLAB), "serve", "--host", "127.0.0.1", "--port",
+                                 str(port)], env=env, stdout=log, stderr=subprocess.STDOUT)
+    url = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.monotonic() + 120
+        while True:
+            assert proc.poll() is None, (data / "server.log").read_text()[-3000:]
+            try:
+                if httpx.get(f"{url}/api/health", timeout=2).json().get("engine") == "ready":
+                    break
+            except (httpx.HTTPError, ValueError):
+                pass
+            assert time.monotonic() < deadline, "server not ready"
+            time.sleep(0.2)
+        yield url
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:  # pragma: no cover - a hung server
+            proc.kill()
+            proc.wait()
+
+
+@pytest.fixture(scope="module")
+def browser() -> Iterator[Any]:
+    from playwright.sync_api import sync_playwright
+
+    assert CHROMIUM.exists(), "Debian's chromium is needed (tests/run.sh installs it)"
+    with sync_playwright() as pw:
+        b = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
+        try:
+            yield b
+        finally:
+            b.close()
+
+
+class Watched:
+    """A browser context that is offline but for our server and records what happens."""
+
+    def __init__(self, browser: Any, origin: str) -> None:
+        self.origin = origin
+        self.context = browser.new_context(viewport={"width": 1280, "height": 800})
+        self.context.add_init_script(WATCH)
+        self.requests: list[str] = []
+        self.refused: list[str] = []
+        self.errors: list[str] = []
+        self.context.on("request", lambda r: self.requests.append(r.url))
+        self.context.route("**/*", self._route)
+        self.page = self.context.new_page()
+        self.page.on("console", lambda m: self.errors.append(m.text) if m.type == "error"
+                     else None)
+        self.page.on("pageerror", lambda exc: self.errors.append(str(exc)))
+
+    def _route(self, route: Any) -> None:
+        url = route.request.url
+        if url.startswith(self.origin + "/"):
+            route.continue_()
+        else:  # the lab is offline
+            self.refused.append(url)
+            route.abort()
+
+    def violations(self) -> list[dict[str, Any]]:
+        """The policy violations of every frame of the page so far."""
+        found: list[dict[str, Any]] = []
+        for frame in self.page.frames:
+            found += frame.evaluate("() => window.__violations || []")
+        return found
+
+    def foreign_requests(self) -> list[str]:
+        return [u for u in self.requests
+                if not u.startswith(self.origin + "/") and not u.startswith(("data:", "blob:"))]
+
+
+def _check_scene(png: bytes) -> None:
+    """The viewer drew the robot (blue joint housings), the yellow ball and the red target."""
+    import io
+
+    import numpy as np
+    from PIL import Image
+
+    img = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)
+    r, g, b = img[..., 0], img[..., 1], img[..., 2]
+    assert ((b > r + 40) & (b > g + 15)).sum() > 300, "robot not drawn"
+    assert ((r > 150) & (g < 110) & (b < 110)).sum() > 5, "target not drawn"
+    assert ((r > 170) & (g > 150) & (b < 110)).sum() > 4, "ball not drawn"
+
+
+def test_pages_and_the_viewer_run_under_their_policies(server: str, browser: Any,
+                                                       tmp_path: Path) -> None:
+    w = Watched(browser, server)
+    page = w.page
+    page.goto(f"{server}/join/demo?PROLIFIC_PID=CSP-0001")  # posts itself (inline script)
+    page.wait_for_url(f"{server}/p/*", timeout=30_000)
+    token = page.url.rsplit("/", 1)[1]
+    base = f"{server}/api/participants/{token}"
+    assert httpx.post(f"{base}/consent").status_code == 200
+    state = httpx.post(f"{base}/next", json={"from_phase": "instructions"}).json()
+    assert state["phase"] == "rating"
+    page.reload()  # the page now plays the first throw in the viser client
+    for played in range(2):
+        page.wait_for_selector("#label-buttons button:not([disabled])", timeout=THROW_TIMEOUT_MS)
+        viewer = next(f for f in page.frames if "/viser/" in f.url)
+        assert "playbackPath=" in viewer.url
+        if played == 0:
+            first = page.evaluate("() => window.throwlab.state.throw.id")
+            page.locator("#label-buttons button:not([disabled])").first.click()
+            page.wait_for_function("(id) => window.throwlab.state.throw.id !== id", arg=first,
+                                   timeout=THROW_TIMEOUT_MS)
+    page.wait_for_timeout(3000)  # the second throw has played; the view holds its landing
+    frame = page.locator("iframe[src*='/viser/']")
+    _check_scene(frame.screenshot(path=str(tmp_path / "viewer.png")))
+    violations = w.violations()
+    errors = [e[:300] for e in w.errors if "'unsafe-eval' is not an allowed source" not in e]
+    assert errors == [], "\n".join(errors)  # (the refused eval is reported as a violation)
+    for path in ("/", f"/p/{token}x"):  # the short pages (root, unknown link)
+        page.goto(server + path)
+        page.wait_for_load_state("load")
+        violations += w.violations()
+    assert [v for v in violations if v != EVAL_REFUSED] == [], violations
+    assert w.foreign_requests() == [] and w.refused == []
+    w.context.close()
+
+
+def test_api_docs_work_offline_with_our_assets_only(server: str, browser: Any) -> None:
+    operations = len([op for ops in httpx.get(f"{server}/openapi.json").json()["paths"].values()
+                      for op in ops])
+    w = Watched(browser, server)
+    page = w.page
+    page.goto(f"{server}/docs")
+    page.wait_for_selector(".opblock", timeout=60_000)
+    assert page.locator(".opblock").count() == operations
+    page.locator(".opblock").first.click()  # an operation opens (its parameters, responses)
+    page.wait_for_selector(".opblock-body", timeout=30_000)
+    page.wait_for_timeout(500)
+    assert w.violations() == [], w.violations()
+    assert not [e for e in w.errors if "Content Security Policy" in e], w.errors
+    assert w.refused == [] and w.foreign_requests() == []
+    ours = {u.split("?")[0].removeprefix(server) for u in w.requests}
+    assert {"/docs", "/docs-assets/swagger-ui-bundle.js", "/docs-assets/swagger-ui.css",
+            "/openapi.json"} <= ours
+    w.context.close()
