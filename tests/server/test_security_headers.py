@@ -1,0 +1,176 @@
+"""Security headers: a content security policy on every HTML response, ``nosniff`` and
+``no-referrer`` on every response, framing only of the viewer and only by our own pages; the
+viser client's policy hashes exactly its inline code; ``/docs`` needs no other host.
+
+The HTML routes are found, not listed: every GET route of the app (and the viser client's
+mount) is requested with its path parameters filled in (a real participant token and an unknown
+one, the demo study and an unknown one, ids), as a visitor and as the logged-in experimenter;
+every answer that is HTML is checked, and the set of routes that answered HTML must hold the
+known pages (so the walk cannot silently miss them).
+"""
+
+from __future__ import annotations
+
+import base64
+import hashlib
+import re
+import secrets
+from typing import Any
+
+from fastapi.testclient import TestClient
+from live_helpers import ADMIN_TOKEN
+from pydantic import SecretStr
+from server_helpers import ScriptedEngine, join
+from test_security import routes
+
+from server.app import create_app, viser_client_dir
+from server.core import csp
+from server.core.settings import Settings
+
+KNOWN_HTML = {"/", "/join/{slug}", "/p/{token}", "/docs", "/admin/", "/admin/login",
+              "/admin/studies/{slug}", "/admin/studies/{slug}/results",
+              "/admin/participants/{participant_id}", "/viser/"}
+
+
+def directives(policy: str) -> dict[str, list[str]]:
+    out: dict[str, list[str]] = {}
+    for part in policy.split(";"):
+        name, *sources = part.split()
+        assert name not in out, f"{name} twice in {policy}"
+        out[name] = sources
+    return out
+
+
+def check_headers(r: Any, where: str) -> None:
+    """The headers every HTML response must carry."""
+    assert r.headers["x-content-type-options"] == "nosniff", where
+    assert r.headers["referrer-policy"] == "no-referrer", where
+    policy = directives(r.headers["content-security-policy"])
+    assert policy["default-src"] == ["'self'"], where
+    assert policy["object-src"] == ["'none'"] and policy["base-uri"] == ["'none'"], where
+    for name in ("script-src", "style-src", "default-src"):
+        sources = policy.get(name, [])
+        assert "'unsafe-eval'" not in sources and "*" not in sources, (where, name)
+        assert not [s for s in sources if s.startswith(("http:", "https:"))], (where, name)
+    assert "'unsafe-inline'" not in policy.get("script-src", []), where
+    if where.startswith("/viser"):  # only our own pages may frame the viewer
+        assert policy["frame-ancestors"] == ["'self'"], where
+        assert r.headers["x-frame-options"] == "SAMEORIGIN", where
+    else:  # no one frames a page
+        assert policy["frame-ancestors"] == ["'none'"], where
+        assert r.headers["x-frame-options"] == "DENY", where
+
+
+def fill(template: str, values: dict[str, str]) -> str:
+    return re.sub(r"\{([^}]+)\}", lambda m: values.get(m.group(1), "1"), template)
+
+
+def test_every_html_route_sends_the_security_headers(client: TestClient,
+                                                     settings: Settings) -> None:
+    token = join(client)
+    app = create_app(settings.model_copy(update={"admin_token": SecretStr(ADMIN_TOKEN)}),
+                     engine_factory=ScriptedEngine)
+    html_routes: set[str] = set()
+    checked = 0
+    with TestClient(app) as c:
+        get_routes = [p for m, p in routes(app) if m == "GET"] + ["/viser/"]
+        for values in ({"token": token, "slug": "demo", "participant_id": "1"},
+                       {"token": secrets.token_urlsafe(32), "slug": "no-such-study",
+                        "participant_id": "999"}):
+            for login in (False, True):
+                c.cookies.clear()
+                if login:
+                    assert c.post("/admin/login", data={"token": ADMIN_TOKEN},
+                                  follow_redirects=False).status_code == 303
+                for template in get_routes:
+                    path = fill(template, values)
+                    r = c.get(path, follow_redirects=False)
+                    assert r.headers["x-content-type-options"] == "nosniff", path
+                    assert r.headers["referrer-policy"] == "no-referrer", path
+                    if r.headers.get("content-type", "").startswith("text/html"):
+                        check_headers(r, template)
+                        html_routes.add(template)
+                        checked += 1
+        # the page of a POST that fails
+        r = c.post("/join/no-such-study")
+        assert r.headers["content-type"].startswith("text/html")
+        check_headers(r, "/join/{slug} (POST)")
+    assert html_routes >= KNOWN_HTML, KNOWN_HTML - html_routes
+    assert checked >= 2 * len(KNOWN_HTML)
+
+
+def test_every_response_is_nosniff_and_no_referrer(client: TestClient) -> None:
+    token = join(client)
+    big = b"{" + b" " * 70_000 + b"}"
+    answers = [
+        client.get("/api/health"),  # JSON
+        client.get(f"/api/participants/{token}"),  # JSON with the token in the URL
+        client.get("/static/participant.js"),  # a static file
+        client.get("/docs-assets/swagger-ui-bundle.js"),
+        client.get("/no/such/path"),  # 404
+        client.post(f"/api/participants/{token}/next", content=big,
+                    headers={"content-type": "application/json"}),  # 413 (body limit)
+        client.get("/api/admin/studies"),  # 401
+    ]
+    assert [r.status_code for r in answers] == [200, 200, 200, 200, 404, 413, 401]
+    for r in answers:
+        assert r.headers["x-content-type-options"] == "nosniff", r.url
+        assert r.headers["referrer-policy"] == "no-referrer", r.url
+        assert "content-security-policy" not in r.headers or r.headers[
+            "content-type"].startswith("text/html")
+
+
+def test_the_viewer_policy_hashes_exactly_the_viser_clients_inline_code() -> None:
+    index = viser_client_dir() / "index.html"
+    text = index.read_text(encoding="utf-8")
+    inline = re.findall(r"<script[^>]*>(.*?)</script>", text, re.S)
+    assert len(inline) == 1
+    loader, module, style = csp.viewer_inline_code(index)
+    assert loader == inline[0]
+    # the loader inserts the decoded module and style sheet; data-ss/data-cs are their sizes
+    assert len(style.encode()) + len(module.encode()) == sum(
+        int(n) for n in re.findall(r'data-(?:ss|cs)="(\d+)"', text))
+    assert "createRoot" in module and "viser" in module.lower()  # a React app: the client
+    policy = directives(csp.viewer_policy(index))
+    digest = base64.b64encode(hashlib.sha256(loader.encode()).digest()).decode()
+    assert f"'sha256-{digest}'" in policy["script-src"]
+    assert csp.source_hash(module) in policy["script-src"]
+    assert policy["script-src"] == ["'self'", csp.source_hash(loader), csp.source_hash(module),
+                                    "'wasm-unsafe-eval'"]
+    assert policy["worker-src"] == ["'self'", "blob:"]
+    assert policy["connect-src"] == ["'self'", "data:"]
+
+
+def test_the_join_page_and_messages_allow_only_their_own_inline_code(client: TestClient) -> None:
+    r = client.get("/join/demo?PROLIFIC_PID=abc")
+    script = re.findall(r"<script>(.*?)</script>", r.text)
+    styles = set(re.findall(r"style='([^']*)'", r.text))
+    policy = directives(r.headers["content-security-policy"])
+    assert policy["script-src"] == ["'self'", *(csp.source_hash(s) for s in script)]
+    assert policy["style-src"] == ["'self'", "'unsafe-hashes'",
+                                   *(csp.source_hash(s) for s in styles)]
+    assert policy["form-action"] == ["'self'"]
+    r = client.get(f"/p/{secrets.token_urlsafe(32)}")  # the "link not valid" message
+    assert r.status_code == 404
+    policy = directives(r.headers["content-security-policy"])
+    assert "script-src" not in policy  # default-src 'self': no inline script at all
+    assert policy["style-src"] == ["'self'", "'unsafe-hashes'", *(
+        csp.source_hash(s) for s in set(re.findall(r"style='([^']*)'", r.text)))]
+
+
+def test_docs_load_nothing_from_another_host(client: TestClient) -> None:
+    r = client.get("/docs")
+    assert r.status_code == 200
+    urls = re.findall(r"""(?:src|href)=["']([^"']+)["']""", r.text)
+    urls += re.findall(r"url: '([^']+)'", r.text)
+    assert sorted(urls) == ["/docs-assets/favicon.png", "/docs-assets/swagger-ui-bundle.js",
+                            "/docs-assets/swagger-ui.css", "/openapi.json"]
+    assert "cdn" not in r.text.lower() and '"validatorUrl": null' in r.text
+    for url in urls:
+        asset = client.get(url)
+        assert asset.status_code == 200 and len(asset.content) > 1000, url
+    inline = re.findall(r"<script>(.*?)</script>", r.text, re.S)
+    policy = directives(r.headers["content-security-policy"])
+    assert policy["script-src"] == ["'self'", *(csp.source_hash(s) for s in inline)]
+    assert client.get("/redoc").status_code == 404  # ReDoc would show a logo from its CDN
+    assert client.get("/docs/oauth2-redirect").status_code == 404
