@@ -88,6 +88,7 @@ def test_two_workers_serve_the_bots(database_url: str, data_dir: Path) -> None:
     assert log.count("ThrowLab: database") == 1  # migrations and the demo study: once, parent
     assert log.count("Started server process") == 2
     assert "Traceback" not in log
+    assert "rate limit" not in log  # the default limits leave a bot run alone
 
     engine = make_engine(database_url)
     with make_sessionmaker(engine)() as s:

@@ -55,3 +55,15 @@ def test_a_step_against_real_servers_and_the_report(postgres_server_url: str) ->
                   engine=(20.0, 25.0))
     assert "| sqlite | 1 | 2 |" in text and "| postgres | 1 | 2 |" in text
     assert "db_write" in text and "First errors" not in text
+
+
+@pytest.mark.slow
+def test_the_benchmark_runs_without_rate_limits() -> None:
+    """The benchmark's bots enrol from one address within seconds: its servers run with
+    ``THROWLAB_RATE_LIMITS=false``, so even a limit of one enrolment an hour changes nothing."""
+    with fresh_server("sqlite", 1, None, {"THROWLAB_ENROL_LIMIT_PER_ADDRESS": "1/hour",
+                                          "THROWLAB_ENROL_LIMIT_PER_STUDY": "1/hour"}) as server:
+        step = run_step(server, 3, 0.05, 0.2, 2.0, rater_factory(None), seed=2)
+        log = (server.data_dir / "server.log").read_text()
+    assert not step.errors and not step.hung, step.errors
+    assert step.latencies and "rate limit" not in log and " 429 " not in log
