@@ -124,6 +124,8 @@ class SecurityHeaders:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
+        # the path within the app (Starlette's scope["path"] includes a proxy's root path)
+        path = scope["path"].removeprefix(scope.get("root_path", ""))
 
         async def send_with_headers(message: Message) -> None:
             if message["type"] == "http.response.start":
@@ -132,7 +134,7 @@ class SecurityHeaders:
                 headers.setdefault("Referrer-Policy", "no-referrer")
                 if headers.get("content-type", "").startswith("text/html"):
                     if "content-security-policy" not in headers:
-                        headers["Content-Security-Policy"] = self.policy_for(scope["path"])
+                        headers["Content-Security-Policy"] = self.policy_for(path)
                     if "x-frame-options" not in headers:
                         framed = "frame-ancestors 'self'" in headers["content-security-policy"]
                         headers["X-Frame-Options"] = "SAMEORIGIN" if framed else "DENY"
