@@ -2,7 +2,7 @@
 client (the 3D viewer under ``/viser/``) and the API documentation.
 
 Every asset is our own (no CDN), so every policy starts from ``default-src 'self'`` and adds
-only what a page is seen to need (``tests/browser/test_security_headers.py`` loads each page in
+only what a page is seen to need (``tests/browser/test_page_policies.py`` loads each page in
 headless Chromium under its policy and fails on any violation):
 
 - pages (``/``, ``/join/...``, ``/p/...``, error pages): scripts and styles from files of ours,
@@ -124,11 +124,11 @@ def viewer_policy(index_html: Path) -> str:
     """The policy of the viser client (``/viser/``), from its ``index.html``.
 
     What the client needs, and why (found by reading the client and by playing throws in
-    headless Chromium under this policy, ``tests/browser/test_security_headers.py``):
+    headless Chromium under this policy, ``tests/browser/test_page_policies.py``):
 
     - ``script-src``: its inline loader and the module the loader inserts, each by hash (no
       ``'unsafe-inline'``), and ``'wasm-unsafe-eval'``: the loader decompresses the client
-      with a WebAssembly zstd decoder, and the client decodes the ``.viser`` recordings with it.
+      with a WebAssembly zstd decoder, and the client decodes the ``.viser`` recordings with it;
     - ``worker-src blob:``: the client starts Web Workers from ``blob:`` URLs it makes from
       code in its bundle (mesh and splat processing).
     - ``style-src 'unsafe-inline'``: besides the inserted style sheet, its UI library writes
@@ -141,18 +141,17 @@ def viewer_policy(index_html: Path) -> str:
     - ``frame-ancestors 'self'``: only our own pages (participant page, dashboard replay) may
       frame it.
 
-    Not allowed, on purpose: ``'unsafe-eval'``. At start the client instantiates two embedded
-    WebAssembly modules (Gaussian-splat sorting and mesh batching) whose Emscripten bindings
-    build functions with ``Function(...)``, i.e. eval, and a server-sent "run JavaScript"
-    message would too. ThrowLab's scenes (URDF primitives, ball, target, marker) use none of
-    that, the throws play without it, and eval is what an injected script would want most. So
-    the browser refuses it (one ``script-src`` "eval" violation per viewer load, the only
-    violation: see the browser test).
+    - ``'unsafe-eval'`` as well: at start the client instantiates two embedded WebAssembly
+      modules (Gaussian-splat sorting, mesh batching) whose Emscripten bindings build functions
+      with ``Function(...)``; refused, that throws an uncaught error in every viewer. The risk
+      is small here: every script source is a hash or our origin, and the viewer shows only
+      recordings our server made.
     """
     loader, module, _style = viewer_inline_code(index_html)
     directives = dict(BASE)
     directives.update({
-        "script-src": f"'self' {source_hash(loader)} {source_hash(module)} 'wasm-unsafe-eval'",
+        "script-src": f"'self' {source_hash(loader)} {source_hash(module)} 'wasm-unsafe-eval' "
+                      "'unsafe-eval'",
         "worker-src": "'self' blob:",
         "style-src": "'self' 'unsafe-inline'",
         "img-src": "'self' data: blob:",

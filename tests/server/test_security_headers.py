@@ -50,7 +50,9 @@ def check_headers(r: Any, where: str) -> None:
     assert policy["object-src"] == ["'none'"] and policy["base-uri"] == ["'none'"], where
     for name in ("script-src", "style-src", "default-src"):
         sources = policy.get(name, [])
-        assert "'unsafe-eval'" not in sources and "*" not in sources, (where, name)
+        assert "*" not in sources, (where, name)
+        if not where.startswith("/viser"):  # (the viser client's bindings need eval)
+            assert "'unsafe-eval'" not in sources, (where, name)
         assert not [s for s in sources if s.startswith(("http:", "https:"))], (where, name)
     assert "'unsafe-inline'" not in policy.get("script-src", []), where
     if where.startswith("/viser"):  # only our own pages may frame the viewer
@@ -136,7 +138,7 @@ def test_the_viewer_policy_hashes_exactly_the_viser_clients_inline_code() -> Non
     assert f"'sha256-{digest}'" in policy["script-src"]
     assert csp.source_hash(module) in policy["script-src"]
     assert policy["script-src"] == ["'self'", csp.source_hash(loader), csp.source_hash(module),
-                                    "'wasm-unsafe-eval'"]
+                                    "'wasm-unsafe-eval'", "'unsafe-eval'"]
     assert policy["worker-src"] == ["'self'", "blob:"]
     assert policy["connect-src"] == ["'self'", "data:"]
 

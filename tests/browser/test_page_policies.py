@@ -38,10 +38,6 @@ CHROMIUM_ARGS = ["--no-sandbox", "--enable-unsafe-swiftshader", "--disable-backg
 THROWLAB = Path(sys.executable).parent / "throwlab"
 THROW_TIMEOUT_MS = 90_000  # software WebGL is slow
 
-EVAL_REFUSED = {"frame": "/viser/", "directive": "script-src", "blocked": "eval", "sample": ""}
-"""The viser client's splat/mesh-batching WebAssembly bindings try eval at start: refused by its
-policy on purpose (server/core/csp.py); ThrowLab's scenes do not use them."""
-
 WATCH = """
 window.__violations = [];
 document.addEventListener('securitypolicyviolation', (e) => {
@@ -173,13 +169,13 @@ def test_pages_and_the_viewer_run_under_their_policies(server: str, browser: Any
     frame = page.locator("iframe[src*='/viser/']")
     _check_scene(frame.screenshot(path=str(tmp_path / "viewer.png")))
     violations = w.violations()
-    errors = [e[:300] for e in w.errors if "'unsafe-eval' is not an allowed source" not in e]
-    assert errors == [], "\n".join(errors)  # (the refused eval is reported as a violation)
+    errors = [e[:300] for e in w.errors]
+    assert errors == [], "\n".join(errors)
     for path in ("/", f"/p/{token}x"):  # the short pages (root, unknown link)
         page.goto(server + path)
         page.wait_for_load_state("load")
         violations += w.violations()
-    assert [v for v in violations if v != EVAL_REFUSED] == [], violations
+    assert violations == [], violations
     assert w.foreign_requests() == [] and w.refused == []
     w.context.close()
 
