@@ -41,6 +41,16 @@ from study.raters import (
     Seed,
 )
 from study.rewards import REWARD_TYPES, RewardType, reward_for
+from study.texts import (
+    DEFAULT_QUESTIONNAIRE,
+    ITEM_KINDS,
+    QUESTIONNAIRE_ITEMS,
+    CompletionUrl,
+    Language,
+    QuestionnaireItem,
+    TextSettings,
+    WebUrl,
+)
 
 DEFAULT_STUDY_FILE = "default_study.toml"
 """The default configuration's file name inside the ``study`` package."""
@@ -259,8 +269,22 @@ class StudyConfig(_Section):
     external_id_params: tuple[Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_]*$")], ...] \
         = ("PROLIFIC_PID",)
     """Query parameters of the study link that carry an external participant id."""
-    completion_code: str | None = None
-    """Code shown at the end (e.g. for a crowdsourcing platform); none if omitted."""
+    completion_code: str | None = Field(default=None, min_length=1, max_length=64)
+    """Code shown at the end (e.g. for a crowdsourcing platform); a random one per participant
+    if omitted."""
+    completion_url: CompletionUrl | None = None
+    """Where the participant goes at the end, after the code is shown: an http(s) URL with a
+    ``{code}`` placeholder (e.g. ``https://app.prolific.com/submissions/complete?cc={code}``)."""
+    return_url: WebUrl | None = None
+    """Where a participant who declines or cannot take part goes back to (an http(s) URL)."""
+    language: Language = "en"
+    """The participant pages' language (``<html lang>`` and the translation table's strings)."""
+    strings: dict[str, Annotated[str, Field(max_length=2000)]] = {}
+    """``[strings]``: overrides of the translation table's strings, by key (the server checks
+    the keys)."""
+    texts: TextSettings = TextSettings()
+    questionnaire: tuple[QuestionnaireItem, ...] = DEFAULT_QUESTIONNAIRE
+    """``[[questionnaire]]``: the closing questionnaire's items in order (none: ``[]``)."""
     targets: TargetSettings = TargetSettings()
     dmp: DMPSettings = DMPSettings()
     power: PowerSettings = PowerSettings()
@@ -272,6 +296,9 @@ class StudyConfig(_Section):
     def _consistent(self) -> StudyConfig:
         if len(set(self.conditions)) != len(self.conditions):
             raise ValueError(f"conditions: each condition at most once, got {self.conditions}")
+        ids = [item.id for item in self.questionnaire]
+        if twice := sorted({i for i in ids if ids.count(i) > 1}):
+            raise ValueError(f"questionnaire: item ids must differ, {', '.join(twice)} repeated")
         radius = self.targets.radius
         stars = self.raters.unsigned.borders
         if not radius < stars[0] < stars[1] < stars[2]:
@@ -333,7 +360,7 @@ class StudyConfig(_Section):
 
     def to_toml(self) -> str:
         """This configuration as TOML text that :func:`parse_config` reads back equal."""
-        return _to_toml(self.model_dump(mode="json", exclude_none=True))
+        return _to_toml(self.model_dump(mode="json", exclude_none=True, by_alias=True))
 
 
 def parse_config(text: str, source: str = "study configuration") -> StudyConfig:
@@ -372,9 +399,15 @@ def default_config() -> StudyConfig:
 
 def _describe(error: ErrorDetails) -> str:
     """One pydantic error as ``dotted.path: reason (got value)``."""
-    path = "".join(f"[{part}]" if isinstance(part, int) else f".{part}" for part in error["loc"])
+    loc = _without_union_tags(error["loc"])
+    path = "".join(f"[{part}]" if isinstance(part, int) else f".{part}" for part in loc)
     path = path.lstrip(".")
     message, kind = error["msg"], error["type"]
+    if kind == "union_tag_invalid":
+        tag = error.get("ctx", {}).get("tag")
+        return f"{path}.kind: unknown item kind {json.dumps(tag)}; kinds: {', '.join(ITEM_KINDS)}"
+    if kind == "union_tag_not_found":
+        return f"{path}.kind: required ({', '.join(ITEM_KINDS)})"
     if kind == "extra_forbidden":
         allowed = _allowed_keys(error["loc"][:-1])
         return f"{path}: unknown key; allowed: {', '.join(allowed)}"
@@ -393,6 +426,17 @@ def _describe(error: ErrorDetails) -> str:
     return f"{path}: {message}"
 
 
+def _without_union_tags(loc: tuple[int | str, ...]) -> tuple[int | str, ...]:
+    """``loc`` without the tag pydantic puts after a questionnaire item's index
+    (``questionnaire.0.choice.choices`` is ``questionnaire[0].choices`` to the researcher)."""
+    out: list[int | str] = []
+    for i, part in enumerate(loc):
+        if i == 2 and loc[0] == "questionnaire" and part in ITEM_KINDS:
+            continue
+        out.append(part)
+    return tuple(out)
+
+
 def _root_causes(errors: list[ErrorDetails]) -> list[ErrorDetails]:
     """Drop a container's length error when one of its items is itself invalid."""
     def inside(error: ErrorDetails, container: ErrorDetails) -> bool:
@@ -404,19 +448,24 @@ def _root_causes(errors: list[ErrorDetails]) -> list[ErrorDetails]:
 
 
 def _allowed_keys(loc: tuple[int | str, ...]) -> list[str]:
-    """The keys of the section at ``loc``."""
+    """The keys of the section at ``loc`` (pydantic's, with a questionnaire item's tag)."""
+    if len(loc) == 3 and loc[0] == "questionnaire" and loc[2] in ITEM_KINDS:
+        return list(QUESTIONNAIRE_ITEMS[str(loc[2])].model_fields)
     model: type[BaseModel] = StudyConfig
     for part in loc:
         annotation = model.model_fields[str(part)].annotation
         if not (isinstance(annotation, type) and issubclass(annotation, BaseModel)):
             return []
         model = annotation
-    return list(model.model_fields)
+    return [field.alias or name for name, field in model.model_fields.items()]
 
 
 def _to_toml(data: dict[str, Any]) -> str:
     """TOML for a dict of scalars, lists of scalars and nested dicts (tables)."""
     def value(v: Any) -> str:
+        if isinstance(v, dict):  # an inline table (a questionnaire item)
+            pairs = (f"{json.dumps(k)} = {value(item)}" for k, item in v.items())
+            return "{" + ", ".join(pairs) + "}"
         if isinstance(v, list):
             return "[" + ", ".join(value(item) for item in v) + "]"
         if isinstance(v, bool):

@@ -10,10 +10,12 @@ from fastapi.responses import FileResponse
 
 from server.api.deps import ContextDep, DbId, SessionDep, SettingsDep, Token
 from server.core.schemas import (
+    ClientContext,
     ErrorOut,
     JoinOut,
     JoinRequest,
     NextRequest,
+    PageEventRequest,
     ParticipantState,
     RatingRequest,
 )
@@ -57,9 +59,27 @@ def get_state(token: Token, session: SessionDep) -> ParticipantState:
 
 
 @router.post("/participants/{token}/consent", response_model=ParticipantState)
-def give_consent(token: Token, session: SessionDep) -> ParticipantState:
-    """Record consent and move to the instructions (repeats change nothing)."""
-    return protocol.consent(session, token)
+def give_consent(
+    token: Token,
+    session: SessionDep,
+    body: Annotated[ClientContext | None, Body()] = None,
+) -> ParticipantState:
+    """Record consent (and the browser's context) and move to the instructions (repeats change
+    nothing)."""
+    return protocol.consent(session, token, body)
+
+
+@router.post("/participants/{token}/decline", response_model=ParticipantState)
+def decline_consent(token: Token, session: SessionDep) -> ParticipantState:
+    """Decline at the consent form: only a ``declined`` event is kept (repeats change nothing)."""
+    return protocol.decline(session, token)
+
+
+@router.post("/participants/{token}/page-events", status_code=status.HTTP_204_NO_CONTENT)
+def page_event(token: Token, body: PageEventRequest, session: SessionDep) -> Response:
+    """Log that the page lost or regained the focus (tab switches)."""
+    protocol.page_event(session, token, body)
+    return Response(status_code=status.HTTP_204_NO_CONTENT)
 
 
 @router.post("/participants/{token}/next", response_model=ParticipantState)

@@ -116,6 +116,9 @@ class Participant(Base):
     # secrets.token_urlsafe(32): 256 bits of randomness, 43 characters.
     token: Mapped[str] = mapped_column(String(64), unique=True)
     external_id: Mapped[str | None] = mapped_column(String(200))
+    # Every configured external-id parameter the link carried ({"PROLIFIC_PID": ..., ...});
+    # ``external_id`` is the first of them, the key a returning participant is found by.
+    external_ids: Mapped[dict[str, Any] | None] = mapped_column()
     seq: Mapped[int] = mapped_column(Integer)  # 0-based join order within the study
     condition_order: Mapped[list[Any]] = mapped_column()  # e.g. ["signed", "unsigned"]
     order_key: Mapped[str] = mapped_column(String(100))  # "signed,unsigned": for balancing
@@ -128,6 +131,12 @@ class Participant(Base):
     completion_code: Mapped[str | None] = mapped_column(String(64))
     questionnaire: Mapped[dict[str, Any] | None] = mapped_column()
     last_activity_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
+    # The browser at consent, as the page reported it.
+    user_agent: Mapped[str | None] = mapped_column(Text)
+    viewport_width: Mapped[int | None] = mapped_column(Integer)  # CSS pixels
+    viewport_height: Mapped[int | None] = mapped_column(Integer)
+    device_pixel_ratio: Mapped[float | None] = mapped_column(Float)
+    webgl_renderer: Mapped[str | None] = mapped_column(Text)
 
     runs: Mapped[list[Run]] = relationship(
         back_populates="participant", order_by="Run.condition_index"

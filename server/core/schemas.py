@@ -6,7 +6,7 @@ The names are the API contract used by the participant pages, the bots and outsi
 from __future__ import annotations
 
 from enum import StrEnum
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -20,6 +20,7 @@ class Phase(StrEnum):
     break_ = "break"
     questionnaire = "questionnaire"
     done = "done"
+    declined = "declined"
 
 
 PHASE_ORDER = [p.value for p in Phase]
@@ -86,12 +87,20 @@ class StudyOut(BaseModel):
 
 
 class QuestionOut(BaseModel):
-    """One (optional) question of the closing questionnaire."""
+    """One item of the closing questionnaire (``[[questionnaire]]`` of the configuration)."""
 
     id: str
     text: str
-    kind: str = Field(description="'text', 'scale' (1..5) or 'choice'.")
-    choices: list[str] | None = None
+    kind: str = Field(description="'choice', 'scale' (1..points), 'text' or 'number'.")
+    required: bool = False
+    choices: list[str] | None = Field(default=None, description="'choice': the answers.")
+    points: int | None = Field(default=None, description="'scale': the highest point.")
+    low_label: str | None = Field(default=None, description="'scale': what 1 means.")
+    high_label: str | None = Field(default=None, description="'scale': what `points` means.")
+    min: float | None = Field(default=None, description="'number': the smallest answer.")
+    max: float | None = Field(default=None, description="'number': the largest answer.")
+    integer: bool | None = Field(default=None, description="'number': whole numbers only.")
+    max_length: int | None = Field(default=None, description="'text': the longest answer.")
 
 
 class ParticipantState(BaseModel):
@@ -111,6 +120,35 @@ class ParticipantState(BaseModel):
     runs: list[RunSummary]
     questionnaire: list[QuestionOut]
     completion_code: str | None
+    completion_url: str | None = Field(
+        default=None, description="Where the page sends the participant at the end (with the "
+        "completion code filled in); only in `done`.")
+    return_url: str | None = Field(
+        default=None, description="Where a participant who declines or leaves goes back to.")
+
+
+class ClientContext(BaseModel):
+    """The participant's browser at consent (body of ``POST .../consent``, all optional)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    user_agent: Annotated[str, Field(max_length=1000)] | None = None
+    viewport_width: Annotated[int, Field(ge=0, le=100_000)] | None = None
+    viewport_height: Annotated[int, Field(ge=0, le=100_000)] | None = None
+    device_pixel_ratio: Annotated[float, Field(gt=0, le=100)] | None = None
+    webgl_renderer: Annotated[str, Field(max_length=500)] | None = Field(
+        default=None, description="WEBGL_debug_renderer_info's unmasked renderer, or RENDERER.")
+
+
+class PageEventRequest(BaseModel):
+    """Body of ``POST /api/participants/{token}/page-events``: the page gained or lost focus."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    kind: Literal["focus", "blur"] = Field(description="'blur': the participant left the page "
+                                           "(another tab or window); 'focus': came back.")
+    client_time_ms: Annotated[float, Field(ge=0, le=1e15)] | None = Field(
+        default=None, description="The browser's clock (ms since the epoch), for ordering.")
 
 
 AnswerValue = str | int | float | bool | None

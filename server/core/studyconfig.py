@@ -12,57 +12,45 @@ from __future__ import annotations
 
 import hashlib
 import secrets
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from functools import lru_cache
 from importlib import resources
 from typing import Any
+from urllib.parse import quote
 
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from server.core.schemas import LabelOut, QuestionOut
+from server.core.strings import EN, strings_for, unknown_keys
 from study.config import DEFAULT_STUDY_FILE, ConfigError, StudyConfig, default_config, parse_config
+from study.texts import QuestionnaireItem
 
 PARTICIPANT_CONDITIONS = ("unsigned", "signed")
 """Conditions a person can rate in (``exact`` is a sensor, for batch runs only)."""
 
-_TEXTS = {
-    "1": "★", "2": "★★", "3": "★★★", "4": "★★★★", "5": "★★★★★",
-    "too_short": "Too short", "short": "Short", "hit": "Hit", "long": "Long",
-    "too_long": "Too long",
-}
 _KEYS = {
     "1": "1", "2": "2", "3": "3", "4": "4", "5": "5",
     "too_short": "a", "short": "s", "hit": "d", "long": "f", "too_long": "g",
 }
 """Keyboard shortcuts: 1–5 for the stars; a s d f g (left to right) for the signed buttons."""
 
-DEFAULT_QUESTIONS = (
-    QuestionOut(
-        id="easier",
-        text="Which way of rating was easier for you?",
-        kind="choice",
-        choices=["stars", "buttons", "no difference"],
-    ),
-    QuestionOut(
-        id="confidence",
-        text="How sure were you of your ratings? (1 = not at all, 5 = very)",
-        kind="scale",
-    ),
-    QuestionOut(id="comments", text="Anything else you noticed?", kind="text"),
-)
-"""The closing questionnaire: every question optional."""
 
-
-@lru_cache(maxsize=8)
-def condition_labels(condition: str) -> tuple[LabelOut, ...]:
-    """The labels of a rating condition in display order (:func:`study.rewards.labels`)."""
+def condition_labels(condition: str, strings: Mapping[str, str] | None = None
+                     ) -> tuple[LabelOut, ...]:
+    """The labels of a rating condition in display order (:func:`study.rewards.labels`), their
+    texts from ``strings`` (the translation table's ``label.*``; English if omitted)."""
     from study.rewards import labels
 
-    return tuple(
-        LabelOut(value=v, text=_TEXTS.get(v, v), key=_KEYS.get(v, "")) for v in labels(condition)
-    )
+    table = strings or EN
+    return tuple(LabelOut(value=v, text=table.get(f"label.{v}", v), key=_KEYS.get(v, ""))
+                 for v in labels(condition))
+
+
+def question_out(item: QuestionnaireItem) -> QuestionOut:
+    """A configured questionnaire item as the participant page gets it."""
+    return QuestionOut.model_validate(item.model_dump())
 
 
 @dataclass(frozen=True)
@@ -77,10 +65,17 @@ class StudyParams:
     questions: list[QuestionOut]
     completion_code: str | None
     external_id_params: tuple[str, ...]
+    strings: dict[str, str]
+    """The translation table's strings in the study's language, with its ``[strings]``."""
 
     def labels(self, condition: str) -> list[LabelOut]:
         """The allowed labels of ``condition`` in display order."""
-        return list(condition_labels(condition))
+        return list(condition_labels(condition, self.strings))
+
+    def completion_url(self, code: str) -> str | None:
+        """Where the participant goes at the end: ``completion_url`` with the code filled in."""
+        url = self.config.completion_url
+        return None if url is None else url.replace("{code}", quote(code, safe=""))
 
     def ends_run(self, condition: str, label: str) -> bool:
         """Whether ``label`` ends a run (five stars / hit)."""
@@ -108,15 +103,19 @@ def _params_from(config: StudyConfig) -> StudyParams:
             [f"conditions: participants rate in {' or '.join(PARTICIPANT_CONDITIONS)} "
              f"conditions, not {', '.join(bad)}"]
         )
+    if unknown := unknown_keys(config.strings):
+        raise ConfigError([f"strings.{key}: unknown string; the keys are those of "
+                           f"server/core/strings.py" for key in unknown])
     return StudyParams(
         config=config,
         conditions=tuple(config.conditions),
         targets=tuple(config.targets.positions),
         target_radius=float(config.targets.radius),
         max_iterations=int(config.max_iterations),
-        questions=list(DEFAULT_QUESTIONS),
+        questions=[question_out(item) for item in config.questionnaire],
         completion_code=config.completion_code,
         external_id_params=tuple(config.external_id_params),
+        strings=strings_for(config.language, config.strings),
     )
 
 

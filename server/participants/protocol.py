@@ -47,7 +47,7 @@ from itertools import permutations
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import Connection, func, insert, select, update
+from sqlalchemy import Connection, delete, func, insert, select, update
 from sqlalchemy.orm import Session
 
 from server.core.db import begin_read, begin_write
@@ -62,16 +62,18 @@ from server.core.models import (
     utcnow,
 )
 from server.core.schemas import (
+    ClientContext,
     JoinOut,
     NextRequest,
+    PageEventRequest,
     ParticipantState,
     Phase,
-    QuestionOut,
     RunSummary,
     StudyOut,
     ThrowOut,
 )
 from server.core.studyconfig import StudyParams, study_params
+from server.participants.answers import answer_problem
 from server.participants.engine import Attempt, Iteration, LearningEngineProtocol
 from study.atomicfile import atomic_write_bytes
 
@@ -239,6 +241,9 @@ def compose_state(
         runs=runs,
         questionnaire=params.questions if phase is Phase.questionnaire else [],
         completion_code=completion_code if phase is Phase.done else None,
+        completion_url=(params.completion_url(completion_code)
+                        if phase is Phase.done and completion_code else None),
+        return_url=params.config.return_url,
     )
 
 
@@ -415,8 +420,14 @@ def check_join(session: Session, slug: str, external_id: str | None) -> str:
         session.rollback()
 
 
-def join(session: Session, slug: str, external_id: str | None, base_url: str) -> JoinOut:
-    """Enrol a participant in study ``slug`` (or find the one with this external id)."""
+def join(session: Session, slug: str, external_id: str | None, base_url: str,
+         external_ids: dict[str, str] | None = None) -> JoinOut:
+    """Enrol a participant in study ``slug`` (or find the one with this external id).
+
+    ``external_ids`` are all the configured external-id parameters the link carried (stored
+    with the participant); ``external_id``, the first of them, finds a returning participant.
+    Participants who declined count in neither the condition orders nor the targets.
+    """
     if has_control_chars(slug):
         raise not_found(f"unknown study {slug!r}")
     if external_id is not None and has_control_chars(external_id):
@@ -434,7 +445,8 @@ def join(session: Session, slug: str, external_id: str | None, base_url: str) ->
         if external_id is not None:
             existing = session.scalars(
                 select(Participant)
-                .where(Participant.study_id == study.id, Participant.external_id == external_id)
+                .where(Participant.study_id == study.id, Participant.external_id == external_id,
+                       Participant.phase != Phase.declined.value)
                 .order_by(Participant.id)
             ).first()
             if existing is not None:
@@ -455,7 +467,8 @@ def join(session: Session, slug: str, external_id: str | None, base_url: str) ->
         counts = dict(
             session.execute(
                 select(Participant.order_key, func.count())
-                .where(Participant.study_id == study.id)
+                .where(Participant.study_id == study.id,
+                       Participant.phase != Phase.declined.value)
                 .group_by(Participant.order_key)
             ).all()
         )
@@ -468,6 +481,7 @@ def join(session: Session, slug: str, external_id: str | None, base_url: str) ->
             config_id=config.id,
             token=token,
             external_id=external_id,
+            external_ids=external_ids or None,
             seq=study.participant_seq - 1,
             condition_order=order,
             order_key=",".join(order),
@@ -476,7 +490,8 @@ def join(session: Session, slug: str, external_id: str | None, base_url: str) ->
         )
         session.add(participant)
         session.flush()
-        _event(session, participant, "joined", external_id=external_id, order=order,
+        _event(session, participant, "joined", external_id=external_id,
+               external_ids=external_ids or None, order=order,
                target_index=participant.target_index, config_version=config.version)
         session.commit()
     except BaseException:
@@ -506,19 +521,59 @@ def _set_phase(
     return True
 
 
-def consent(session: Session, token: str) -> ParticipantState:
-    """Record consent (idempotent: later calls return the state unchanged)."""
+def consent(session: Session, token: str, client: ClientContext | None = None
+            ) -> ParticipantState:
+    """Record consent and the browser's context (idempotent: later calls change nothing)."""
     participant = participant_by_token(session, token)
     if participant.phase != Phase.consent.value:
         return state(session, participant)
     session.rollback()
     begin_write(session)
     now = utcnow()
+    context = client.model_dump() if client is not None else {}
     if _set_phase(session, participant, Phase.consent.value, Phase.instructions.value,
-                  consent_at=now):
+                  consent_at=now, **context):
         _event(session, participant, "consent", now=now)
     session.commit()
     return refetch(session, token)
+
+
+def decline(session: Session, token: str) -> ParticipantState:
+    """The participant declines at the consent form: everything the join stored about them
+    (external ids, the ``joined`` event) is erased, one ``declined`` event stays (so the
+    experimenter can count refusals); idempotent."""
+    participant = participant_by_token(session, token)
+    if participant.phase != Phase.consent.value:
+        if participant.phase == Phase.declined.value:
+            return state(session, participant)
+        session.rollback()
+        raise ProtocolError(409, "only a participant at the consent form can decline")
+    session.rollback()
+    begin_write(session)
+    result = session.execute(
+        update(Participant)
+        .where(Participant.id == participant.id, Participant.phase == Phase.consent.value)
+        .values(phase=Phase.declined.value, external_id=None, external_ids=None,
+                last_activity_at=utcnow())
+    )
+    if result.rowcount == 1:  # type: ignore[attr-defined]
+        session.execute(delete(Event).where(Event.participant_id == participant.id))
+        _event(session, participant, "declined")
+    session.commit()
+    return refetch(session, token)
+
+
+def page_event(session: Session, token: str, body: PageEventRequest) -> None:
+    """Log that the participant's page lost (``blur``) or regained (``focus``) the focus."""
+    participant = participant_by_token(session, token)
+    if participant.phase == Phase.declined.value:  # nothing more is kept about them
+        session.rollback()
+        raise ProtocolError(409, "the participant declined")
+    session.rollback()
+    begin_write(session)
+    data = {} if body.client_time_ms is None else {"client_time_ms": body.client_time_ms}
+    _event(session, participant, f"page_{body.kind}", **data)
+    session.commit()
 
 
 def _start_run(
@@ -602,6 +657,9 @@ def advance(session: Session, ctx: Context, token: str, body: NextRequest) -> Pa
     elif phase == Phase.consent.value:
         session.rollback()
         raise ProtocolError(409, "consent first: POST /api/participants/{token}/consent")
+    elif phase == Phase.declined.value:
+        session.rollback()
+        raise ProtocolError(409, "the participant declined to take part")
     elif phase == Phase.rating.value:
         session.rollback()
         raise ProtocolError(409, "rate the current throw to go on")
@@ -625,30 +683,27 @@ def _position(participant: Participant, phase: str | None = None) -> int:
         Phase.break_.value: 3,
         Phase.questionnaire.value: 2 * n + 1,
         Phase.done.value: 2 * n + 2,
+        Phase.declined.value: 2 * n + 3,
     }[phase]
 
 
 def _check_answers(params: StudyParams, answers: dict[str, Any]) -> dict[str, Any]:
+    """The answers, checked against the configured items (422 naming the item otherwise);
+    empty answers are dropped."""
     known = {q.id: q for q in params.questions}
     unknown = sorted(set(answers) - set(known))
     if unknown:
         raise ProtocolError(
             422, f"unknown question(s) {', '.join(unknown)}; questions: {', '.join(known)}"
         )
-    clean: dict[str, Any] = {}
-    for key, value in answers.items():
-        q: QuestionOut = known[key]
-        if value is None or value == "":
-            continue
-        if isinstance(value, str) and len(value) > 2000:
-            raise ProtocolError(422, f"answer to '{key}' is longer than 2000 characters")
-        if q.kind == "scale" and not (isinstance(value, int) and 1 <= value <= 5):
-            raise ProtocolError(422, f"answer to '{key}' must be an integer from 1 to 5")
-        if q.kind == "choice" and q.choices is not None and value not in q.choices:
-            raise ProtocolError(
-                422, f"answer to '{key}' must be one of: {', '.join(q.choices)}"
-            )
-        clean[key] = value
+    clean = {key: value for key, value in answers.items() if value is not None and value != ""}
+    for item in params.questions:
+        if item.id in clean:
+            problem = answer_problem(item, clean[item.id])
+        else:
+            problem = "is required" if item.required else None
+        if problem is not None:
+            raise ProtocolError(422, f"answer to '{item.id}' {problem}")
     return clean
 
 
@@ -682,6 +737,7 @@ __all__ = [
     "compose_state",
     "compose_throw",
     "consent",
+    "decline",
     "elapsed_ms",
     "event_row",
     "has_control_chars",
@@ -691,6 +747,7 @@ __all__ = [
     "not_found",
     "participant_by_token",
     "check_join",
+    "page_event",
     "participant_state",
     "phase_after_run",
     "recording_url",
