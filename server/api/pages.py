@@ -1,46 +1,43 @@
-"""HTML entry points: the join link and the participant page shell."""
+"""HTML entry points: the join link, the participant page and the pages that say why not."""
 
 from __future__ import annotations
 
-from html import escape
-from pathlib import Path
-
 from fastapi import APIRouter, Request
-from fastapi.responses import FileResponse, HTMLResponse, RedirectResponse, Response
+from fastapi.responses import HTMLResponse, RedirectResponse, Response
 
 from server.api.deps import SessionDep, Token
-from server.participants import protocol
+from server.core.studyconfig import StudyParams, newest_study_params
+from server.participants import pages, protocol
 
-WEB_DIR = Path(__file__).resolve().parent.parent.parent / "web"
-PARTICIPANT_PAGE = WEB_DIR / "participant" / "index.html"
 EXTERNAL_ID_PARAMS = ("PROLIFIC_PID", "external_id", "workerId", "participant")
+"""Where an external id is looked for when the study is not known (the page says so anyway)."""
+
+# The page's own scripts only: a text that slipped past the sanitiser still could not run.
+PAGE_HEADERS = {"Cache-Control": "no-store", "Referrer-Policy": "no-referrer",
+                "Content-Security-Policy": "script-src 'self'; object-src 'none'; "
+                                           "base-uri 'none'"}
 
 router = APIRouter(include_in_schema=False)
-
-
-def _message(status: int, title: str, text: str) -> HTMLResponse:
-    html = (
-        "<!doctype html><html lang=en><meta charset=utf-8>"
-        f"<title>{escape(title)}</title>"
-        "<body style='font-family:sans-serif;max-width:40em;margin:3em auto'>"
-        f"<h1>{escape(title)}</h1><p>{escape(text)}</p></body></html>"
-    )
-    return HTMLResponse(html, status_code=status)
 
 
 @router.get("/", name="root")
 def root() -> Response:
     """The server's root: a short pointer to the join link."""
-    return _message(200, "ThrowLab", "Open the study link you were given to take part.")
+    return HTMLResponse(pages.message_page(None, "message.home_text"))
 
 
-def _external_id(session: SessionDep, slug: str, request: Request) -> str | None:
-    from server.core.studyconfig import external_id_param_names
+def _external_ids(params: StudyParams | None, request: Request) -> dict[str, str]:
+    """Every configured external-id parameter the link carries (at most 200 characters each)."""
+    names = params.external_id_params if params is not None else EXTERNAL_ID_PARAMS
+    return {n: request.query_params[n][:200] for n in names if request.query_params.get(n)}
 
-    names = external_id_param_names(session, slug) or EXTERNAL_ID_PARAMS
-    external_id = next((request.query_params[n] for n in names if request.query_params.get(n)),
-                       None)
-    return None if external_id is None else external_id[:200]
+
+def _refusal(exc: protocol.ProtocolError, known: tuple[str, StudyParams] | None) -> Response:
+    """Why the study link cannot be followed, with the study's title and what to do next."""
+    title, params = known if known is not None else (None, None)
+    text = "message.unknown_study" if exc.status == 404 else "message.closed"
+    return HTMLResponse(pages.message_page("message.cannot_join", text, title=title,
+                                           params=params), status_code=exc.status)
 
 
 @router.get("/join/{slug}", name="join_page")
@@ -52,22 +49,15 @@ def join_page(slug: str, request: Request, session: SessionDep) -> Response:
     the same URL (query included) as soon as it loads; a browser without scripts shows its
     button.
     """
+    known = newest_study_params(session, slug)
+    ids = _external_ids(known[1] if known else None, request)
     try:
-        title = protocol.check_join(session, slug, _external_id(session, slug, request))
+        title = protocol.check_join(session, slug, next(iter(ids.values()), None))
     except protocol.ProtocolError as exc:
-        return _message(exc.status, "Cannot join", exc.detail)
+        return _refusal(exc, known)
     action = request.url.path + (f"?{request.url.query}" if request.url.query else "")
-    page = (
-        "<!doctype html><html lang=en><meta charset=utf-8>"
-        "<meta name=viewport content='width=device-width,initial-scale=1'>"
-        "<meta name=robots content=noindex>"
-        f"<title>{escape(title)}</title>"
-        "<body style='font-family:sans-serif;max-width:40em;margin:3em auto'>"
-        f"<h1>{escape(title)}</h1>"
-        f"<form method=post action='{escape(action, quote=True)}'>"
-        "<p>Opening the study…</p><button type=submit>Continue to the study</button></form>"
-        "<script>document.forms[0].submit()</script></body></html>"
-    )
+    page = pages.message_page(None, None, title=title, params=known[1] if known else None,
+                              form_action=action)
     return HTMLResponse(page, headers={"Cache-Control": "no-store"})
 
 
@@ -75,31 +65,33 @@ def join_page(slug: str, request: Request, session: SessionDep) -> Response:
 def join(slug: str, request: Request, session: SessionDep) -> Response:
     """Enrol a participant from a study link and send them to their page.
 
-    An external id may come as a query parameter (``PROLIFIC_PID`` or the name the study
-    configuration sets); the same external id joining again resumes that participant.
+    External ids come as query parameters (the names the study configuration's
+    ``external_id_params`` sets, e.g. ``PROLIFIC_PID``, ``STUDY_ID``, ``SESSION_ID``): all are
+    stored; the first one present finds a returning participant, who resumes.
     """
     from server.api.participants import base_url
 
-    external_id = _external_id(session, slug, request)
+    known = newest_study_params(session, slug)
+    ids = _external_ids(known[1] if known else None, request)
     try:
-        joined = protocol.join(session, slug, external_id, base_url(request))
+        joined = protocol.join(session, slug, next(iter(ids.values()), None), base_url(request),
+                               external_ids=ids)
     except protocol.ProtocolError as exc:
-        return _message(exc.status, "Cannot join", exc.detail)
+        return _refusal(exc, known)
     return RedirectResponse(joined.url, status_code=303)
 
 
 @router.get("/p/{token}", name="participant_page")
 def participant_page(token: Token, session: SessionDep) -> Response:
-    """The participant page (an app shell that reads ``GET /api/participants/{token}``)."""
+    """The participant page (an app shell that reads ``GET /api/participants/{token}``), in the
+    language and with the texts of the participant's configuration version."""
     try:
-        protocol.participant_by_token(session, token)
+        participant = protocol.participant_by_token(session, token)
+        params = protocol.load_study_params(session, participant.config_id)
+        title = protocol.study_title(session, participant.study_id)
     except protocol.ProtocolError:
-        return _message(404, "Link not valid", "This participant link is not known.")
+        return HTMLResponse(pages.message_page("message.link_invalid",
+                                               "message.unknown_participant"), status_code=404)
     finally:
         session.rollback()
-    if not PARTICIPANT_PAGE.is_file():
-        return _message(503, "Page missing", "The participant page is not installed.")
-    return FileResponse(PARTICIPANT_PAGE, media_type="text/html",
-                        headers={"Cache-Control": "no-store",
-                                 # the URL holds the token: never send it on as a Referer
-                                 "Referrer-Policy": "no-referrer"})
+    return HTMLResponse(pages.participant_page(params, title), headers=PAGE_HEADERS)

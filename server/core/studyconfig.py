@@ -146,12 +146,13 @@ def default_config_toml() -> str:
     return text
 
 
-def external_id_param_names(session: Session, slug: str) -> tuple[str, ...] | None:
-    """Query parameter names that carry an external participant id for study ``slug``."""
+def newest_study_params(session: Session, slug: str) -> tuple[str, StudyParams] | None:
+    """The title and newest configuration of study ``slug`` (None if there is no such study);
+    ends the read transaction."""
     from server.core.models import Study, StudyConfigVersion
 
     row = session.execute(
-        select(StudyConfigVersion.id, StudyConfigVersion.toml)
+        select(Study.title, StudyConfigVersion.id, StudyConfigVersion.toml)
         .join(Study, Study.id == StudyConfigVersion.study_id)
         .where(Study.slug == slug)
         .order_by(StudyConfigVersion.version.desc())
@@ -159,7 +160,7 @@ def external_id_param_names(session: Session, slug: str) -> tuple[str, ...] | No
     session.rollback()
     if row is None:
         return None
-    return study_params(row[0], row[1]).external_id_params
+    return row[0], study_params(row[1], row[2])
 
 
 def open_study_configs(session: Session) -> list[StudyConfig]:

@@ -177,6 +177,14 @@ def participant_by_token(session: Session, token: str) -> Participant:
     return participant
 
 
+def study_title(session: Session, study_id: int) -> str:
+    """The title of study ``study_id``."""
+    study = session.get(Study, study_id)
+    if study is None:  # pragma: no cover - foreign key
+        raise not_found(f"study {study_id} not found")
+    return study.title
+
+
 def _runs(session: Session, participant: Participant) -> list[Run]:
     return list(
         session.scalars(
@@ -753,5 +761,6 @@ __all__ = [
     "recording_url",
     "refetch",
     "state",
+    "study_title",
     "throw_rows",
 ]

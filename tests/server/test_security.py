@@ -202,7 +202,9 @@ def test_every_route_is_public_a_participants_or_the_experimenters(client: TestC
         if participant:
             # an unknown token is refused before anything is read
             probe = path.replace("{token}", secrets.token_urlsafe(32)).replace("{throw_id}", "1")
-            r = client.request(method, probe, json={"label": "3"} if "rating" in path else None)
+            body = {"label": "3"} if "rating" in path else {"kind": "blur"} \
+                if "page-events" in path else None
+            r = client.request(method, probe, json=body)
             assert r.status_code == 404, (method, path, r.status_code)
         elif experimenter:
             continue  # test_admin_routes.py and the live test below: 401 without the token

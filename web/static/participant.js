@@ -6,6 +6,11 @@
 // it and re-sent after a reload (the server treats a repeated rating as a no-op), so no click is
 // lost. Reloading the page or restarting the server resumes at the same throw.
 //
+// Words: every string this script shows comes from the translation table the server put in the
+// page (t("key", values); server/core/strings.py), every text from the study's configuration
+// (rendered and sanitised on the server, in the page already). A test fails on a participant-
+// facing string written here.
+//
 // "Shown": the 3D view is the viser client (served by us at /viser/, same origin) playing the
 // throw's recording. The page reads the client's playback slider (role="slider",
 // aria-valuenow / aria-valuemax = playback time / recording length, in seconds). A recording ends
@@ -19,12 +24,20 @@
   const POLL_MS = 100;
   const VIEW_TIMEOUT_MS = 20000; // no playback by then: reload the view (longer each time)
   const MAX_BACKOFF_MS = 8000;
+  const REDIRECT_DELAY_MS = 4000; // the completion code stays in view this long before the redirect
 
   const token = decodeURIComponent(location.pathname.replace(/\/+$/, "").split("/").pop() || "");
   const apiBase = `/api/participants/${encodeURIComponent(token)}`;
   const pendingKey = `throwlab:${token}:pending-rating`;
 
   const $ = (id) => document.getElementById(id);
+  const STRINGS = JSON.parse($("throwlab-strings").textContent);
+
+  // The string `key` of the translation table with its {placeholders} filled in from `values`.
+  function t(key, values) {
+    const text = Object.prototype.hasOwnProperty.call(STRINGS, key) ? STRINGS[key] : key;
+    return text.replace(/\{(\w+)\}/g, (all, name) => (values && name in values ? String(values[name]) : all));
+  }
   const viewer = $("viewer");
 
   let state = null; // last ParticipantState from the server
@@ -46,7 +59,7 @@
   function setOffline(offline) {
     const notice = $("notice");
     if (offline) {
-      notice.textContent = "Connection lost. Reconnecting… Your answers are kept.";
+      notice.textContent = t("notice.offline");
       notice.hidden = false;
     } else if (!notice.dataset.sticky) {
       notice.hidden = true;
@@ -110,18 +123,26 @@
 
   function render(next) {
     state = next;
-    $("study-title").textContent = next.study && next.study.title ? next.study.title : "Study";
+    $("study-title").textContent = next.study && next.study.title ? next.study.title : t("page.title");
     document.title = $("study-title").textContent;
     const progress = $("progress");
     if (next.phase === "rating" && next.iteration) {
-      const part = next.n_conditions > 1 ? `Part ${next.condition_index + 1} of ${next.n_conditions} · ` : "";
-      progress.textContent = `${part}Throw ${next.iteration}`;
+      const values = { part: next.condition_index + 1, parts: next.n_conditions,
+        iteration: next.iteration, max: next.max_iterations };
+      progress.textContent = t(next.n_conditions > 1 ? "progress.part_throw" : "progress.throw", values);
     } else {
       progress.textContent = "";
     }
     if (next.phase !== "rating") stopView();
     switch (next.phase) {
       case "consent":
+        $("consent-button").disabled = !$("consent-checkbox").checked; // a restored tick counts
+        break;
+      case "declined":
+        if (next.return_url) {
+          location.assign(next.return_url);
+          return;
+        }
         break;
       case "instructions":
         fillControlsHelp($("instructions-controls"), next.condition, next.labels);
@@ -136,10 +157,10 @@
         renderQuestionnaire(next.questionnaire || []);
         break;
       case "done":
-        renderDone(next.completion_code);
+        renderDone(next.completion_code, next.completion_url);
         break;
       default:
-        showError(`Unknown step "${next.phase}".`);
+        showError(t("error.unknown_step"));
         return;
     }
     showPhase(next.phase);
@@ -161,35 +182,25 @@
   // After a 4xx: show it if the link is bad, otherwise re-read the state and carry on.
   async function recover(err) {
     if (err instanceof ApiError && err.status === 404 && !state) {
-      showError("This study link is not valid. Please use the link you were given.");
+      showError(t("error.bad_link"));
       return;
     }
     try {
       render(await request("GET", ""));
     } catch (again) {
-      showError(again.message || String(again));
+      showError(t("error.generic"));
     }
   }
 
   // ---- instructions and break ------------------------------------------------------------
 
-  function describeControls(condition, labels) {
-    const keys = labels.map((l) => l.key.toUpperCase()).join(" ");
-    if (condition === "unsigned") {
-      return `Rate each throw with one to five stars: five stars for a throw that hits the target, `
-        + `fewer stars the worse it is. Click a button or press its key (${keys}).`;
-    }
-    if (condition === "signed") {
-      return `Tell the robot where the ball landed compared with the target: too short, short, `
-        + `hit, long or too long. Click a button or press its key (${keys}).`;
-    }
-    return `Click a button or press its key (${keys}).`;
-  }
-
   function fillControlsHelp(container, condition, labels) {
     container.replaceChildren();
-    const text = document.createElement("p");
-    text.textContent = describeControls(condition, labels || []);
+    // The condition's text, rendered and sanitised by the server into a <template>.
+    const template = document.querySelector(`template.condition-text[data-condition="${CSS.escape(condition || "")}"]`);
+    const text = document.createElement("div");
+    text.className = "study-text condition-help";
+    if (template) text.append(template.content.cloneNode(true));
     const preview = document.createElement("div");
     preview.className = "preview";
     preview.setAttribute("aria-hidden", "true");
@@ -200,7 +211,9 @@
   // ---- rating ----------------------------------------------------------------------------
 
   function labelName(label, condition) {
-    if (condition === "unsigned") return `${label.value} star${label.value === "1" ? "" : "s"}`;
+    if (condition === "unsigned") {
+      return label.value === "1" ? t("label.stars_one") : t("label.stars_many", { n: label.value });
+    }
     return label.text;
   }
 
@@ -219,7 +232,8 @@
     if (preview) {
       button.tabIndex = -1;
     } else {
-      button.setAttribute("aria-label", `${labelName(label, condition)} (key ${label.key.toUpperCase()})`);
+      button.setAttribute("aria-label", t("rating.button_name",
+        { name: labelName(label, condition), key: label.key.toUpperCase() }));
       button.setAttribute("aria-keyshortcuts", label.key.toUpperCase());
       button.addEventListener("click", () => rate(label.value));
     }
@@ -237,13 +251,13 @@
     if (!t) {
       // No throw to show yet (should not happen); look again shortly.
       setControls(false);
-      $("rating-status").textContent = "Please wait…";
+      $("rating-status").textContent = t("rating.wait");
       stopView();
       setTimeout(() => !busy && request("GET", "").then(render).catch(recover), 2000);
       return;
     }
     const distance = Math.hypot(t.target[0], t.target[1]);
-    $("target-info").textContent = `Target: ${distance.toFixed(2)} m from the robot`;
+    $("target-info").textContent = t("rating.target", { distance: distance.toFixed(2) });
     if (!view || view.id !== t.id) startView(t);
     for (const b of box.querySelectorAll("button")) b.classList.remove("chosen");
     setControls(t.shown || (view && view.reported));
@@ -253,7 +267,7 @@
     const ready = Boolean(enabled) && !busy;
     for (const b of $("label-buttons").querySelectorAll("button")) b.disabled = !ready;
     $("replay-button").disabled = !ready;
-    $("rating-status").textContent = ready ? "Rate this throw." : "Watch the throw…";
+    $("rating-status").textContent = ready ? t("rating.rate") : t("rating.watch");
   }
 
   async function rate(value) {
@@ -269,7 +283,7 @@
       b.classList.toggle("chosen", b.dataset.label === value);
     }
     $("replay-button").disabled = true;
-    $("rating-status").textContent = "Thanks! The robot is getting ready…";
+    $("rating-status").textContent = t("rating.thanks");
     try {
       await sendRating(pending);
     } finally {
@@ -332,7 +346,7 @@
   }
 
   async function loadView(v) {
-    $("viewer-status").textContent = v.attempts ? "Loading the throw again…" : "Loading the throw…";
+    $("viewer-status").textContent = t(v.attempts ? "rating.loading_again" : "rating.loading");
     $("viewer-status").hidden = false;
     // Fetch the recording first (retried): it is cached (immutable), so the viewer's own request
     // is served from the cache and a dropped connection cannot leave the view half-loaded.
@@ -441,7 +455,7 @@
     if (busy || !view || !(view.reported || (state.throw && state.throw.shown))) return;
     const v = view;
     v.playing = false;
-    $("viewer-status").textContent = "Replaying…";
+    $("viewer-status").textContent = t("rating.replaying");
     $("viewer-status").hidden = false;
     v.lastTime = -1;
     v.staleDoc = viewer.contentDocument; // ignore the old playback until the reload replaces it
@@ -452,84 +466,179 @@
 
   // ---- questionnaire and completion ------------------------------------------------------
 
+  // One item of the questionnaire as a form field (the browser checks required answers and a
+  // number's bounds before sending; the server checks everything again).
+  function questionField(q, i) {
+    const id = `q-${i}`;
+    const title = q.required ? `${q.text} ${t("questionnaire.required")}` : q.text;
+    if (q.kind === "text" || q.kind === "number") {
+      const wrap = document.createElement("div");
+      wrap.className = "field";
+      const label = document.createElement("label");
+      label.className = "q-label";
+      label.htmlFor = id;
+      label.textContent = title;
+      let input;
+      if (q.kind === "text") {
+        input = document.createElement("textarea");
+        input.maxLength = q.max_length || 2000;
+      } else {
+        input = document.createElement("input");
+        input.type = "number";
+        input.step = q.integer ? "1" : "any";
+        if (q.min !== null && q.min !== undefined) input.min = String(q.min);
+        if (q.max !== null && q.max !== undefined) input.max = String(q.max);
+      }
+      input.id = id;
+      input.name = q.id;
+      input.required = Boolean(q.required);
+      wrap.append(label, input);
+      return wrap;
+    }
+    const scale = q.kind === "scale";
+    const options = scale ? Array.from({ length: q.points || 5 }, (_, j) => String(j + 1)) : q.choices || [];
+    const fieldset = document.createElement("fieldset");
+    fieldset.dataset.question = q.id;
+    const legend = document.createElement("legend");
+    legend.textContent = title;
+    const choices = document.createElement("div");
+    choices.className = scale ? "choices scale" : "choices";
+    if (scale && q.low_label) {
+      const low = document.createElement("span");
+      low.className = "scale-end muted";
+      low.textContent = q.low_label;
+      choices.append(low);
+    }
+    options.forEach((option, j) => {
+      const label = document.createElement("label");
+      const input = document.createElement("input");
+      input.type = "radio";
+      input.name = q.id;
+      input.value = option;
+      input.id = `${id}-${j}`;
+      input.required = Boolean(q.required);
+      label.append(input, document.createTextNode(option));
+      choices.append(label);
+    });
+    if (scale && q.high_label) {
+      const high = document.createElement("span");
+      high.className = "scale-end muted";
+      high.textContent = q.high_label;
+      choices.append(high);
+    }
+    fieldset.append(legend, choices);
+    return fieldset;
+  }
+
   function renderQuestionnaire(questions) {
     const box = $("questions");
     const signature = questions.map((q) => q.id).join(",");
     if (box.dataset.signature === signature) return;
     box.dataset.signature = signature;
-    box.replaceChildren();
-    questions.forEach((q, i) => {
-      const id = `q-${i}`;
-      if (q.kind === "text") {
-        const wrap = document.createElement("div");
-        wrap.className = "field";
-        const label = document.createElement("label");
-        label.className = "q-label";
-        label.htmlFor = id;
-        label.textContent = q.text;
-        const area = document.createElement("textarea");
-        area.id = id;
-        area.name = q.id;
-        area.maxLength = 2000;
-        wrap.append(label, area);
-        box.append(wrap);
-        return;
-      }
-      const options = q.kind === "scale" ? ["1", "2", "3", "4", "5"] : q.choices || [];
-      const fieldset = document.createElement("fieldset");
-      const legend = document.createElement("legend");
-      legend.textContent = q.text;
-      const choices = document.createElement("div");
-      choices.className = "choices";
-      options.forEach((option, j) => {
-        const label = document.createElement("label");
-        const input = document.createElement("input");
-        input.type = "radio";
-        input.name = q.id;
-        input.value = option;
-        input.id = `${id}-${j}`;
-        input.dataset.kind = q.kind;
-        label.append(input, document.createTextNode(option));
-        choices.append(label);
-      });
-      fieldset.append(legend, choices);
-      box.append(fieldset);
-    });
+    const required = questions.some((q) => q.required);
+    $("questionnaire-intro").textContent = t(required ? "questionnaire.intro_required"
+      : "questionnaire.intro_optional");
+    $("questionnaire-skip").hidden = required;
+    $("questionnaire-error").hidden = true;
+    box.replaceChildren(...questions.map(questionField));
   }
 
   function questionnaireAnswers() {
     const answers = {};
     for (const q of state.questionnaire || []) {
-      if (q.kind === "text") {
-        const value = document.querySelector(`textarea[name="${CSS.escape(q.id)}"]`).value.trim();
-        if (value) answers[q.id] = value;
+      const name = CSS.escape(q.id);
+      if (q.kind === "text" || q.kind === "number") {
+        const value = document.querySelector(`[name="${name}"]`).value.trim();
+        if (value) answers[q.id] = q.kind === "number" ? Number(value) : value;
       } else {
-        const checked = document.querySelector(`input[name="${CSS.escape(q.id)}"]:checked`);
+        const checked = document.querySelector(`input[name="${name}"]:checked`);
         if (checked) answers[q.id] = q.kind === "scale" ? Number(checked.value) : checked.value;
       }
     }
     return answers;
   }
 
-  function renderDone(code) {
+  async function sendAnswers(answers) {
+    if (busy) return;
+    busy = true;
+    try {
+      render(await request("POST", "/next", { from_phase: "questionnaire", answers }));
+    } catch (err) {
+      if (err instanceof ApiError && err.status === 422) {
+        $("questionnaire-error").textContent = t("questionnaire.invalid", { problem: err.message });
+        $("questionnaire-error").hidden = false;
+      } else {
+        await recover(err);
+      }
+    } finally {
+      busy = false;
+    }
+  }
+
+  let redirectTimer = null;
+
+  // The end: the code, then (with a completion URL) the way back to the platform, taken by
+  // itself after REDIRECT_DELAY_MS.
+  function renderDone(code, completionUrl) {
     $("completion").hidden = !code;
-    $("no-code").hidden = Boolean(code);
+    $("no-code").hidden = Boolean(code) || Boolean(completionUrl);
+    $("code-hint").hidden = Boolean(completionUrl);
     $("completion-code").textContent = code || "";
+    $("redirect").hidden = !completionUrl;
+    if (completionUrl) {
+      $("redirect-link").href = completionUrl;
+      clearTimeout(redirectTimer);
+      redirectTimer = setTimeout(() => location.assign(completionUrl), REDIRECT_DELAY_MS);
+    }
   }
 
   async function copyCode() {
     const code = $("completion-code").textContent;
     try {
       await navigator.clipboard.writeText(code);
-      $("copy-code").textContent = "Copied";
+      $("copy-code").textContent = t("done.copied");
     } catch (err) {
       const range = document.createRange();
       range.selectNodeContents($("completion-code"));
       const selection = window.getSelection();
       selection.removeAllRanges();
       selection.addRange(range);
-      $("copy-code").textContent = "Selected: press Ctrl+C";
+      $("copy-code").textContent = t("done.selected");
     }
+  }
+
+  // ---- client context -------------------------------------------------------------------
+
+  // The browser as the consent records it: user agent, viewport, pixel ratio, WebGL renderer.
+  function clientContext() {
+    const context = {
+      user_agent: navigator.userAgent.slice(0, 1000),
+      viewport_width: Math.round(window.innerWidth),
+      viewport_height: Math.round(window.innerHeight),
+      device_pixel_ratio: window.devicePixelRatio || 1,
+    };
+    try {
+      const gl = document.createElement("canvas").getContext("webgl");
+      if (gl) {
+        const info = gl.getExtension("WEBGL_debug_renderer_info");
+        const renderer = gl.getParameter(info ? info.UNMASKED_RENDERER_WEBGL : gl.RENDERER);
+        if (renderer) context.webgl_renderer = String(renderer).slice(0, 500);
+      }
+    } catch (err) {
+      // no WebGL: the renderer stays unknown
+    }
+    return context;
+  }
+
+  // Tab switches: logged once the participant has a session (never after declining).
+  function pageEvent(kind) {
+    if (!state || state.phase === "declined") return;
+    fetch(`${apiBase}/page-events`, {
+      method: "POST",
+      headers: { "Content-Type": "application/json" },
+      body: JSON.stringify({ kind, client_time_ms: Date.now() }),
+      keepalive: true,
+    }).catch(() => {});
   }
 
   // ---- keyboard --------------------------------------------------------------------------
@@ -555,25 +664,34 @@
   // ---- start -----------------------------------------------------------------------------
 
   function wire() {
-    $("consent-button").addEventListener("click", () => act("POST", "/consent"));
+    $("consent-checkbox").addEventListener("change", () => {
+      $("consent-button").disabled = !$("consent-checkbox").checked;
+    });
+    $("consent-form").addEventListener("submit", (event) => {
+      event.preventDefault();
+      if ($("consent-checkbox").checked) act("POST", "/consent", clientContext());
+    });
+    $("decline-button").addEventListener("click", () => act("POST", "/decline"));
     $("instructions-button").addEventListener("click",
       () => act("POST", "/next", { from_phase: "instructions" }));
     $("break-button").addEventListener("click", () => act("POST", "/next", { from_phase: "break" }));
     $("questionnaire-form").addEventListener("submit", (event) => {
       event.preventDefault();
-      act("POST", "/next", { from_phase: "questionnaire", answers: questionnaireAnswers() });
+      sendAnswers(questionnaireAnswers());
     });
     $("questionnaire-skip").addEventListener("click",
       () => act("POST", "/next", { from_phase: "questionnaire" }));
     $("replay-button").addEventListener("click", replay);
     $("copy-code").addEventListener("click", copyCode);
     document.addEventListener("keydown", onKey);
+    window.addEventListener("focus", () => pageEvent("focus"));
+    window.addEventListener("blur", () => pageEvent("blur"));
   }
 
   async function start() {
     wire();
     if (!token) {
-      showError("This study link is not valid. Please use the link you were given.");
+      showError(t("error.bad_link"));
       return;
     }
     let first;
@@ -588,7 +706,7 @@
       // A rating was clicked but its answer never arrived: send it again (idempotent).
       render(first);
       busy = true;
-      $("rating-status").textContent = "Sending your rating…";
+      $("rating-status").textContent = t("rating.sending");
       try {
         await sendRating(pending);
       } finally {

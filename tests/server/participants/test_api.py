@@ -239,7 +239,7 @@ def test_opening_the_study_link_enrols_no_one_until_the_page_posts(
         assert page.status_code == 200 and page.headers["cache-control"] == "no-store"
     assert participants() == before
     html = page.text
-    assert "<form method=post action='/join/demo?PROLIFIC_PID=P-77&amp;x=%3Cb%3E'>" in html
+    assert '<form method="post" action="/join/demo?PROLIFIC_PID=P-77&amp;x=%3Cb%3E">' in html
     assert "document.forms[0].submit()" in html and "noindex" in html
     r = client.post("/join/demo?PROLIFIC_PID=P-77&x=<b>", follow_redirects=False)
     assert r.status_code == 303 and participants() == before + 1
