@@ -14,9 +14,11 @@ def export_command(
                                       file_okay=False)],
     study: Annotated[str | None, typer.Option(help="Only this study (its slug).")] = None,
 ) -> None:
-    """Write participants.csv, runs.csv, throws.csv and events.csv (docs/data-dictionary.md)."""
+    """Write participants.csv, runs.csv, throws.csv, events.csv and questionnaire.csv
+    (docs/data-dictionary.md)."""
     from server.core.db import make_engine, make_sessionmaker
     from server.core.settings import Settings
+    from server.experimenter.answers_export import ANSWERS_FILE, export_answers
     from server.experimenter.export import export_all
 
     settings = Settings()
@@ -25,6 +27,7 @@ def export_command(
         with make_sessionmaker(engine)() as session:
             try:
                 written = export_all(session, out, study)
+                answers = export_answers(session, out, study)
             except KeyError as exc:
                 typer.echo(f"error: {exc.args[0]}", err=True)
                 raise typer.Exit(2) from None
@@ -32,4 +35,5 @@ def export_command(
         engine.dispose()
     for r in written:
         typer.echo(f"{r.path}: {r.rows} rows")
+    typer.echo(f"{out / ANSWERS_FILE}: {answers} rows")
     typer.echo("Columns are described in docs/data-dictionary.md.")

@@ -1,4 +1,5 @@
-"""CSV export of a study's data: ``participants.csv``, ``runs.csv``, ``throws.csv``, ``events.csv``.
+"""CSV export of a study's data: ``participants.csv``, ``runs.csv``, ``throws.csv``, ``events.csv``
+(``throwlab export`` adds ``questionnaire.csv``, one column per item: :mod:`.answers_export`).
 
 Used by ``throwlab export --out DIR`` and by the dashboard's download buttons; both write the
 same bytes. Every column is described in ``docs/data-dictionary.md`` (a test checks that the
@@ -153,6 +154,12 @@ PARTICIPANT_COLUMNS: tuple[Column, ...] = (
     Column("completion_code", "text", P.completion_code),
     Column("last_activity_at", "datetime", P.last_activity_at),
     Column("questionnaire", "json", _raw(P.questionnaire)),
+    Column("external_ids", "json", _raw(P.external_ids)),
+    Column("user_agent", "text", P.user_agent),
+    Column("viewport_width", "int", P.viewport_width),
+    Column("viewport_height", "int", P.viewport_height),
+    Column("device_pixel_ratio", "float", P.device_pixel_ratio),
+    Column("webgl_renderer", "text", P.webgl_renderer),
 )
 
 RUN_COLUMNS: tuple[Column, ...] = (

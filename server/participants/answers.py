@@ -7,9 +7,11 @@ import math
 from server.core.schemas import AnswerValue, QuestionOut
 
 
-def _is_number(value: AnswerValue) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool) \
-        and math.isfinite(value)
+def _number(value: AnswerValue) -> float | None:
+    """``value`` as a finite number, or None (booleans and text are not numbers)."""
+    if isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value):
+        return float(value)
+    return None
 
 
 def answer_problem(item: QuestionOut, value: AnswerValue) -> str | None:
@@ -19,7 +21,8 @@ def answer_problem(item: QuestionOut, value: AnswerValue) -> str | None:
         return None if value in choices else f"must be one of: {', '.join(choices)}"
     if item.kind == "scale":
         points = item.points or 5
-        ok = _is_number(value) and float(value) == int(value) and 1 <= value <= points  # type: ignore[arg-type]
+        point = _number(value)
+        ok = point is not None and point == int(point) and 1 <= point <= points
         return None if ok else f"must be a whole number from 1 to {points}"
     if item.kind == "text":
         limit = item.max_length or 2000
@@ -27,9 +30,9 @@ def answer_problem(item: QuestionOut, value: AnswerValue) -> str | None:
             return "must be text"
         return None if len(value) <= limit else f"must be at most {limit} characters long"
     if item.kind == "number":
-        if not _is_number(value):
+        number = _number(value)
+        if number is None:
             return "must be a number"
-        number = float(value)  # type: ignore[arg-type]
         if item.integer and number != int(number):
             return "must be a whole number"
         if (item.min is not None and number < item.min) or (

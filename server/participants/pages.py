@@ -9,7 +9,7 @@ its ``return_url`` when the study is known; it is also the join page that posts 
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from functools import lru_cache
 from pathlib import Path
 
@@ -29,7 +29,8 @@ def _environment() -> Environment:
                        undefined=StrictUndefined, trim_blocks=True, lstrip_blocks=True)
 
 
-def _translator(strings: Mapping[str, str]):  # type: ignore[no-untyped-def]
+def _translator(strings: Mapping[str, str]) -> Callable[[str], str]:
+    """The templates' ``t(key)``: the string ``key`` of the translation table."""
     def t(key: str) -> str:
         return strings[key]  # a KeyError is a page bug: the table test finds it first
 
@@ -67,9 +68,9 @@ def message_page(heading_key: str | None, text_key: str | None, *, title: str | 
     (``form_action``), the form that posts itself."""
     strings = params.strings if params is not None else EN
     heading = strings[heading_key] if heading_key else title or strings["message.home_title"]
+    return_url = params.config.return_url if params is not None and not form_action else None
     return _environment().get_template("message.html").render(
         lang=params.config.language if params is not None else "en",
         brand=title or strings["message.home_title"], heading=heading,
-        text=strings[text_key] if text_key else "",
-        t=_translator(strings), return_url=params.config.return_url if params and not form_action else None,
-        form_action=form_action)
+        text=strings[text_key] if text_key else "", t=_translator(strings),
+        return_url=return_url, form_action=form_action)

@@ -579,8 +579,7 @@ def page_event(session: Session, token: str, body: PageEventRequest) -> None:
         raise ProtocolError(409, "the participant declined")
     session.rollback()
     begin_write(session)
-    data = {} if body.client_time_ms is None else {"client_time_ms": body.client_time_ms}
-    _event(session, participant, f"page_{body.kind}", **data)
+    _event(session, participant, f"page_{body.kind}", client_time_ms=body.client_time_ms)
     session.commit()
 
 
