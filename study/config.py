@@ -464,7 +464,7 @@ def _to_toml(data: dict[str, Any]) -> str:
     """TOML for a dict of scalars, lists of scalars and nested dicts (tables)."""
     def value(v: Any) -> str:
         if isinstance(v, dict):  # an inline table (a questionnaire item)
-            pairs = (f"{json.dumps(k)} = {value(item)}" for k, item in v.items())
+            pairs = (f"{key_text(k)} = {value(item)}" for k, item in v.items())
             return "{" + ", ".join(pairs) + "}"
         if isinstance(v, list):
             return "[" + ", ".join(value(item) for item in v) + "]"
@@ -474,9 +474,14 @@ def _to_toml(data: dict[str, Any]) -> str:
             return repr(v)
         return json.dumps(v)  # a JSON string is a valid TOML basic string
 
+    def key_text(key: str) -> str:
+        """A bare key, or a quoted one (a ``[strings]`` key such as ``"done.copy"``)."""
+        return key if re.fullmatch(r"[A-Za-z0-9_-]+", key) else json.dumps(key)
+
     def tables(prefix: str, content: dict[str, Any]) -> list[str]:
         """This table's block (if it has plain keys), then its sub-tables' blocks."""
-        lines = [f"{key} = {value(v)}" for key, v in content.items() if not isinstance(v, dict)]
+        lines = [f"{key_text(key)} = {value(v)}" for key, v in content.items()
+                 if not isinstance(v, dict)]
         blocks = ["\n".join([f"[{prefix}]", *lines] if prefix else lines)] if lines else []
         for key, v in content.items():
             if isinstance(v, dict):

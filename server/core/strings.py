@@ -93,7 +93,6 @@ EN: dict[str, str] = {
     "message.link_invalid": "Link not valid",
     "message.unknown_participant": "This participant link is not known. Please use the link you "
                                    "were given, or join again from the study link.",
-    "message.page_missing": "The study page is not installed. Please tell the researchers.",
     "message.return": "Return to the platform",
 }
 

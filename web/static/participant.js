@@ -502,7 +502,8 @@
     const legend = document.createElement("legend");
     legend.textContent = title;
     const choices = document.createElement("div");
-    choices.className = scale ? "choices scale" : "choices";
+    choices.className = "choices";
+    choices.classList.toggle("scale", scale);
     if (scale && q.low_label) {
       const low = document.createElement("span");
       low.className = "scale-end muted";
