@@ -1,11 +1,12 @@
 """``questionnaire.csv``: one row per participant, one column per questionnaire item.
 
 The items are the configured ``[[questionnaire]]`` items of the exported studies' configuration
-versions, in order of first appearance (a study's items first as its first version lists them,
-then those later versions added), each a column ``q_<id>``: ``choice`` and ``text`` answers are
-text, ``scale`` answers int, ``number`` answers float. An empty cell: not answered (or the item was
-not in the participant's version). The cells follow ``export.py``'s format (formula
-neutralising included); ``docs/data-dictionary.md`` describes the file.
+versions, in order of first appearance (a study's items as its first version lists them, then
+those later versions added), each a column ``q_<id>``: ``choice`` and ``text`` answers are text,
+``scale`` answers int, ``number`` answers float (int if the item takes whole numbers). An empty
+cell: not answered (or the item was not in the participant's version). The cells follow
+``export.py``'s format (formula neutralising included); ``docs/data-dictionary.md`` describes the
+file.
 """
 
 from __future__ import annotations
@@ -39,7 +40,8 @@ def item_columns(session: Session, study_id: int | None) -> list[tuple[str, str]
     columns: dict[str, str] = {}
     for config_id, toml in session.execute(stmt):
         for item in study_params(config_id, toml).questions:
-            columns.setdefault(item.id, _ITEM_KINDS[item.kind])
+            kind = "int" if item.kind == "number" and item.integer else _ITEM_KINDS[item.kind]
+            columns.setdefault(item.id, kind)
     return list(columns.items())
 
 
