@@ -222,6 +222,7 @@ def test_whole_session(server: LiveServer, browser: Any, tmp_path: Path) -> None
     token = page.url.rsplit("/", 1)[1]
 
     page.get_by_role("heading", name="Welcome").wait_for()
+    page.get_by_label("I have read the information above and I agree to take part.").check()
     page.get_by_role("button", name="I agree, start the study").click()
     page.get_by_role("heading", name="How it works").wait_for()
     order = [_state(page)["condition"]]
@@ -358,6 +359,7 @@ def test_a_click_survives_a_reload_while_it_is_being_sent(server: LiveServer, br
     page.goto(f"{server.url}/join/{SLUG}?PROLIFIC_PID=BT-0002")
     page.wait_for_url(re.compile(r".*/p/[A-Za-z0-9_-]{16,}$"))
     token = page.url.rsplit("/", 1)[1]
+    page.get_by_label("I have read the information above and I agree to take part.").check()
     page.get_by_role("button", name="I agree, start the study").click()
     page.get_by_role("button", name="Start", exact=True).click()
     state = _wait_rateable(page)

@@ -173,6 +173,7 @@
     try {
       render(await request(method, path, body));
     } catch (err) {
+      console.error(err);
       await recover(err);
     } finally {
       busy = false;
@@ -188,6 +189,7 @@
     try {
       render(await request("GET", ""));
     } catch (again) {
+      console.error(again); // for the researchers' console; the participant reads the table's text
       showError(t("error.generic"));
     }
   }
@@ -247,8 +249,8 @@
       box.replaceChildren(...next.labels.map((l) => labelButton(l, next.condition, false)));
       box.dataset.signature = signature;
     }
-    const t = next.throw;
-    if (!t) {
+    const current = next.throw;
+    if (!current) {
       // No throw to show yet (should not happen); look again shortly.
       setControls(false);
       $("rating-status").textContent = t("rating.wait");
@@ -256,11 +258,11 @@
       setTimeout(() => !busy && request("GET", "").then(render).catch(recover), 2000);
       return;
     }
-    const distance = Math.hypot(t.target[0], t.target[1]);
+    const distance = Math.hypot(current.target[0], current.target[1]);
     $("target-info").textContent = t("rating.target", { distance: distance.toFixed(2) });
-    if (!view || view.id !== t.id) startView(t);
+    if (!view || view.id !== current.id) startView(current);
     for (const b of box.querySelectorAll("button")) b.classList.remove("chosen");
-    setControls(t.shown || (view && view.reported));
+    setControls(current.shown || (view && view.reported));
   }
 
   function setControls(enabled) {
@@ -329,13 +331,13 @@
     viewer.removeAttribute("src");
   }
 
-  function startView(t) {
+  function startView(thrown) {
     stopView();
     view = {
-      id: t.id,
-      url: t.recording_url,
-      reported: t.shown,
-      shownAt: t.shown ? performance.now() : null,
+      id: thrown.id,
+      url: thrown.recording_url,
+      reported: thrown.shown,
+      shownAt: thrown.shown ? performance.now() : null,
       lastTime: -1,
       staleDoc: null,
       poll: null,
