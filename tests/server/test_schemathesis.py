@@ -16,7 +16,7 @@ them through ASGI. Every response is checked:
 Random tokens and ids only reach the "unknown" branches. So that the generated requests also
 reach real participants in every phase, real throws (their own and other participants') and
 the experimenter API behind its token, the valid cases are, at random, given a real token
-(participants in consent, instructions, rating and done), a real throw id, a real participant
+(participants in consent, instructions, rating, done and declined), a real throw id, a real participant
 id or study slug, the experimenter's bearer token, and a rating label from the real label set.
 Those calls change real state (consent, phases, ratings through the real engine), so the run
 walks the protocol too.
@@ -190,11 +190,13 @@ def live(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactor
         c.post(f"/api/participants/{joined}/consent")  # in instructions
         _walk(c, "demo", ratings=2)  # rating: a shown throw, two rated ones
         _walk(c, "short", ratings=None)  # done
+        declined = c.post("/api/studies/demo/participants", json={}).json()["token"]
+        c.post(f"/api/participants/{declined}/decline")  # declined
         with make_sessionmaker(engine)() as s:
             world.tokens = list(s.scalars(select(Participant.token)))
             world.participant_ids = list(s.scalars(select(Participant.id)))
             world.throw_ids = list(s.scalars(select(Throw.id)))
-        assert len(world.tokens) == 4 and len(world.throw_ids) >= 5
+        assert len(world.tokens) == 5 and len(world.throw_ids) >= 5
         try:
             yield Live(app=app, client=c, world=world)
             for op, counts in sorted(world.seen.items()):

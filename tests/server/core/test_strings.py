@@ -71,7 +71,7 @@ def test_templates_write_no_words_of_their_own(template: Path) -> None:
 def _script_literals(source: str) -> list[str]:
     """The string literals of a script (comments removed; ``${…}`` parts of templates too),
     except class names (``className = "…"``) and the ``"use strict"`` directive."""
-    source = re.sub(r"(?m)^\s*//.*$", "", source)
+    source = re.sub(r"(?m)(^|\s)//.*$", "", source)  # line comments (after code too)
     source = re.sub(r"/\*.*?\*/", "", source, flags=re.S)
     pattern = r'"((?:[^"\\\n]|\\.)*)"|\'((?:[^\'\\\n]|\\.)*)\'|`((?:[^`\\]|\\.)*)`'
     out = []
