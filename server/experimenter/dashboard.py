@@ -251,7 +251,7 @@ def _summaries(session: Session, studies: list[Study]) -> list[StudySummary]:
         c = counts[s.id]
         total = sum(c.values())
         done = c.get("done", 0)
-        started = total - done - c.get("consent", 0)
+        started = total - done - c.get("consent", 0) - c.get("declined", 0)
         last_at = last.get(s.id)
         if isinstance(last_at, dt.datetime) and last_at.tzinfo is None:  # SQLite aggregate
             last_at = last_at.replace(tzinfo=dt.UTC)

@@ -16,8 +16,9 @@ them through ASGI. Every response is checked:
 Random tokens and ids only reach the "unknown" branches. So that the generated requests also
 reach real participants in every phase, real throws (their own and other participants') and
 the experimenter API behind its token, the valid cases are, at random, given a real token
-(participants in consent, instructions, rating, done and declined), a real throw id, a real participant
-id or study slug, the experimenter's bearer token, and a rating label from the real label set.
+(participants in consent, instructions, rating, done and declined), a real throw id, a real
+participant id or study slug, the experimenter's bearer token, and a rating label from the real
+label set.
 Those calls change real state (consent, phases, ratings through the real engine), so the run
 walks the protocol too.
 

@@ -276,7 +276,7 @@
       const serverNow = new Date(data.server_time).getTime();
       const counts = { total: data.participants.length };
       for (const p of data.participants) counts[p.phase] = (counts[p.phase] || 0) + 1;
-      const active = data.participants.filter((p) => p.phase !== "done" && serverNow - new Date(p.last_activity_at).getTime() < 120000).length;
+      const active = data.participants.filter((p) => p.phase !== "done" && p.phase !== "declined" && serverNow - new Date(p.last_activity_at).getTime() < 120000).length;
       $("stats").replaceChildren(
         ...[["Participants", counts.total], ["Active now (≤ 2 min)", active], ["Rating", counts.rating || 0],
           ["Break", counts.break || 0], ["Done", counts.done || 0]].map(([k, v]) => h("div", { class: "stat" }, h("b", {}, v), h("span", {}, k))));
