@@ -42,7 +42,8 @@ def _keys(params: StudyParams, condition: str) -> str:
 
 
 def participant_page(params: StudyParams, title: str) -> str:
-    """The participant page of a study (its newest texts are the participant's version's)."""
+    """The participant page in the language and with the texts of ``params`` (the participant's
+    configuration version), under the study's ``title``."""
     config, n = params.config, params.max_iterations
     texts = config.texts
     rendered = {
