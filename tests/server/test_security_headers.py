@@ -148,16 +148,14 @@ def test_the_join_page_and_messages_allow_only_their_own_inline_code(client: Tes
     script = re.findall(r"<script>(.*?)</script>", r.text)
     styles = set(re.findall(r"style='([^']*)'", r.text))
     policy = directives(r.headers["content-security-policy"])
-    assert policy["script-src"] == ["'self'", *(csp.source_hash(s) for s in script)]
-    assert policy["style-src"] == ["'self'", "'unsafe-hashes'",
-                                   *(csp.source_hash(s) for s in styles)]
+    assert script and policy["script-src"] == ["'self'", *(csp.source_hash(s) for s in script)]
+    assert not styles and "style-src" not in policy  # its styles come from participant.css
     assert policy["form-action"] == ["'self'"]
     r = client.get(f"/p/{secrets.token_urlsafe(32)}")  # the "link not valid" message
     assert r.status_code == 404
     policy = directives(r.headers["content-security-policy"])
     assert "script-src" not in policy  # default-src 'self': no inline script at all
-    assert policy["style-src"] == ["'self'", "'unsafe-hashes'", *(
-        csp.source_hash(s) for s in set(re.findall(r"style='([^']*)'", r.text)))]
+    assert not re.findall(r"style=", r.text) and "style-src" not in policy
 
 
 def test_docs_load_nothing_from_another_host(client: TestClient) -> None:
