@@ -245,6 +245,22 @@ class RaterSettings(_Section):
     relative: RelativeRaterSettings = RelativeRaterSettings()
 
 
+class EnrolmentSettings(_Section):
+    """``[enrolment]``: who may still join a participant study, and when one has dropped out."""
+
+    max_participants: int | None = Field(default=None, ge=1)
+    """The study closes once this many participants count (``quota_counts``); no quota if
+    omitted. Test, excluded and withdrawn participants never count."""
+    quota_counts: Literal["finished", "all"] = "finished"
+    """What counts against the quota: finished participants only, or all who joined."""
+    inactive_after_minutes: float | None = Field(default=None, gt=0, allow_inf_nan=False)
+    """A participant who has not finished and did nothing for this long is marked dropped;
+    never if omitted."""
+    reuse_dropout_slots: bool = False
+    """A dropout's (and a withdrawn participant's) condition-order slot goes to the next
+    participant, so the orders stay balanced among those who finish."""
+
+
 class StudyConfig(_Section):
     """A whole study configuration (the TOML file's top level)."""
 
@@ -267,6 +283,7 @@ class StudyConfig(_Section):
     throw: ThrowSettings = ThrowSettings()
     rewards: RewardSettings = RewardSettings()
     raters: RaterSettings = RaterSettings()
+    enrolment: EnrolmentSettings = EnrolmentSettings()
 
     @model_validator(mode="after")
     def _consistent(self) -> StudyConfig:

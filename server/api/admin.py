@@ -29,9 +29,10 @@ from fastapi.responses import (
 from pydantic import BaseModel
 
 from server.api.deps import SessionDep, SettingsDep
-from server.core.schemas import ErrorOut
+from server.core.schemas import ErrorOut, JoinOut
 from server.core.settings import Settings
 from server.experimenter import auth, dashboard, export, results
+from server.experimenter import participants as participant_admin
 from server.experimenter.dashboard import (
     ConfigCreate,
     DashboardError,
@@ -40,9 +41,11 @@ from server.experimenter.dashboard import (
     ParticipantList,
     StudyCreate,
     StudyDetail,
+    StudyDuplicate,
     StudyPatch,
     StudySummary,
 )
+from server.experimenter.participants import ExclusionIn, WithdrawalOut
 
 WEB_ADMIN = FilePath(__file__).resolve().parent.parent.parent / "web" / "admin"
 
@@ -82,10 +85,17 @@ def session_info(request: Request) -> SessionOut:
     return SessionOut(experimenter=True, token_source=auth.get_auth(request).source)
 
 
+IncludeTest = Annotated[bool, Query(description="Include test participants (Preview, "
+                                               "`throwlab bots --test`).")]
+
+
 @router.get("/studies", response_model=list[StudySummary], summary="Every study")
-def get_studies(session: SessionDep) -> list[StudySummary]:
-    """Every study with its participant counts, newest first."""
-    return dashboard.list_studies(session)
+def get_studies(
+    session: SessionDep,
+    include_archived: Annotated[bool, Query(description="Include archived studies.")] = False,
+) -> list[StudySummary]:
+    """Every study with its participant counts, newest first (archived ones only if asked)."""
+    return dashboard.list_studies(session, include_archived)
 
 
 @router.post("/studies", response_model=StudySummary, status_code=status.HTTP_201_CREATED,
@@ -115,9 +125,12 @@ def get_study(slug: StudySlug, session: SessionDep) -> StudyDetail:
         raise _fail(exc) from None
 
 
-@router.patch("/studies/{slug}", response_model=StudySummary, summary="Open or close a study")
+@router.patch("/studies/{slug}", response_model=StudySummary,
+              responses={409: {"model": ErrorOut}},
+              summary="Open, close, rename or archive a study")
 def patch_study(slug: StudySlug, body: StudyPatch, session: SessionDep) -> StudySummary:
-    """Open (participants may join) or close a study, or rename it."""
+    """Open (participants may join) or close a study, rename it, or archive it (closed and
+    hidden from the list, data kept; 409 when opening an archived study)."""
     try:
         return dashboard.patch_study(session, slug, body)
     except DashboardError as exc:
@@ -132,6 +145,29 @@ def post_config(slug: StudySlug, body: ConfigCreate, session: SessionDep) -> Stu
     """A new configuration version; participants who join from now on get it."""
     try:
         return dashboard.add_config(session, slug, body)
+    except DashboardError as exc:
+        raise _fail(exc) from None
+
+
+@router.post("/studies/{slug}/duplicate", response_model=StudySummary,
+             status_code=status.HTTP_201_CREATED, responses={409: {"model": ErrorOut}},
+             summary="Duplicate a study")
+def post_duplicate(slug: StudySlug, body: StudyDuplicate, session: SessionDep) -> StudySummary:
+    """A new open study with the newest configuration of this one and no participants."""
+    try:
+        return dashboard.duplicate_study(session, slug, body)
+    except DashboardError as exc:
+        raise _fail(exc) from None
+
+
+@router.post("/studies/{slug}/preview", response_model=JoinOut,
+             status_code=status.HTTP_201_CREATED, responses={409: {"model": ErrorOut}},
+             summary="Enrol a test participant (Preview)")
+def post_preview(slug: StudySlug, request: Request, session: SessionDep) -> JoinOut:
+    """A test participant who goes through the real protocol (also in a closed study) but is
+    not counted in counterbalancing or the quota and is left out of results and export."""
+    try:
+        return participant_admin.preview(session, slug, str(request.url_for("root")))
     except DashboardError as exc:
         raise _fail(exc) from None
 
@@ -152,6 +188,45 @@ def get_participant(participant_id: RowId, session: SessionDep) -> ParticipantDe
     """A participant's runs, each with every throw (label, reward, distance, times)."""
     try:
         return dashboard.participant_detail(session, participant_id)
+    except DashboardError as exc:
+        raise _fail(exc) from None
+
+
+@router.put("/participants/{participant_id}/exclusion", response_model=ParticipantDetail,
+            responses={409: {"model": ErrorOut}, 422: {"model": ErrorOut}},
+            summary="Exclude a participant")
+def put_exclusion(participant_id: RowId, body: ExclusionIn, session: SessionDep
+                  ) -> ParticipantDetail:
+    """Flag the participant excluded with a reason: kept, left out of results, flagged in the
+    export (again: the reason is replaced)."""
+    try:
+        participant_admin.exclude(session, participant_id, body.reason)
+        return dashboard.participant_detail(session, participant_id)
+    except DashboardError as exc:
+        raise _fail(exc) from None
+
+
+@router.delete("/participants/{participant_id}/exclusion", response_model=ParticipantDetail,
+               responses={409: {"model": ErrorOut}}, summary="Lift an exclusion")
+def delete_exclusion(participant_id: RowId, session: SessionDep) -> ParticipantDetail:
+    """The participant counts in the results again."""
+    try:
+        participant_admin.include(session, participant_id)
+        return dashboard.participant_detail(session, participant_id)
+    except DashboardError as exc:
+        raise _fail(exc) from None
+
+
+@router.delete("/participants/{participant_id}", response_model=WithdrawalOut,
+               responses={409: {"model": ErrorOut}},
+               summary="Withdraw a participant (erase their data)")
+def delete_participant(participant_id: RowId, session: SessionDep, settings: SettingsDep
+                       ) -> WithdrawalOut:
+    """Erase the participant's throws, ratings, learner states, recordings, answers, events,
+    client context and external id; keep a stub and one ``withdrawn`` event without personal
+    data (:mod:`server.experimenter.participants`). 409 if already withdrawn."""
+    try:
+        return participant_admin.withdraw(session, participant_id, settings.recordings_dir)
     except DashboardError as exc:
         raise _fail(exc) from None
 
@@ -182,6 +257,7 @@ def get_results(
     response: Response,
     session: SessionDep,
     config_version: Annotated[int | None, Query(ge=1, le=2**31 - 1)] = None,
+    include_test: IncludeTest = False,
 ) -> results.StudyResults:
     """Mean distance against iteration per condition with the simulated-rater baseline,
     first-success statistics and the effect of condition order (see
@@ -189,7 +265,7 @@ def get_results(
     try:
         study = dashboard.study_by_slug(session, slug)
         res = results.study_results(session, study, request.app.state.baseline_cache,
-                                    config_version)
+                                    config_version, include_test)
     except DashboardError as exc:
         raise _fail(exc) from None
     except LookupError as exc:
@@ -217,6 +293,7 @@ def get_export(
     session: SessionDep,
     study: Annotated[str | None, Query(max_length=64, pattern=dashboard.SLUG_PATTERN,
                                        description="One study's slug.")] = None,
+    include_test: IncludeTest = False,
 ) -> StreamingResponse:
     """``participants.csv``, ``runs.csv``, ``throws.csv`` or ``events.csv`` (all studies or one);
     the same bytes as ``throwlab export``. Columns: ``docs/data-dictionary.md``."""
@@ -232,8 +309,8 @@ def get_export(
 
     def body() -> object:
         try:
-            yield from (chunk.encode("utf-8") for chunk in export.iter_csv(session, table,
-                                                                           study_id))
+            yield from (chunk.encode("utf-8") for chunk in export.iter_csv(
+                session, table, study_id, include_test=include_test))
         finally:
             session.rollback()
 

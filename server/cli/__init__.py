@@ -1,6 +1,7 @@
 """The ``throwlab`` command line: one module per command (:mod:`server.cli.serve`,
-:mod:`~server.cli.bots`, :mod:`~server.cli.export`, :mod:`~server.cli.reproduce`) and the
-``throwlab bench`` group (:mod:`server.cli.bench`), all registered here, so ``throwlab --help``
+:mod:`~server.cli.bots`, :mod:`~server.cli.export`, :mod:`~server.cli.reproduce`), the
+``throwlab bench`` group (:mod:`server.cli.bench`) and ``throwlab participants``
+(:mod:`server.cli.participants`), all registered here, so ``throwlab --help``
 lists the whole tool.
 """
 
@@ -8,7 +9,7 @@ from __future__ import annotations
 
 import typer
 
-from server.cli import bench, bots, export, reproduce, serve
+from server.cli import bench, bots, export, participants, reproduce, serve
 
 app = typer.Typer(
     name="throwlab",
@@ -17,6 +18,7 @@ app = typer.Typer(
     add_completion=False,
 )
 app.add_typer(bench.bench_app, name="bench")
+app.add_typer(participants.participants_app, name="participants")
 
 
 @app.callback()

@@ -21,13 +21,24 @@ def bots(
                      "omitted."),
     ] = None,
     seed: Annotated[int, typer.Option(help="Seed of the bots' raters and timing.")] = 0,
+    test: Annotated[bool, typer.Option(
+        "--test", help="Enrol as test participants (not counted, left out of results and "
+                       "export); needs the experimenter token.")] = False,
+    admin_token: Annotated[str | None, typer.Option(
+        envvar="THROWLAB_ADMIN_TOKEN", show_default=False,
+        help="The experimenter token (for --test).")] = None,
 ) -> None:
     """Simulated participants: go through the whole protocol, rating with simulated raters."""
     from server.core.studyconfig import rater_factory
     from server.loadtest.bots import run_bots
 
+    if test and not admin_token:
+        typer.echo("error: --test needs the experimenter token (--admin-token or "
+                   "THROWLAB_ADMIN_TOKEN)", err=True)
+        raise typer.Exit(2)
     make_rater = rater_factory(config.read_text() if config is not None else None)
-    report = asyncio.run(run_bots(url, study, participants, think_time, make_rater, seed=seed))
+    report = asyncio.run(run_bots(url, study, participants, think_time, make_rater, seed=seed,
+                                  admin_token=admin_token if test else None))
     typer.echo(report.summary())
     for err in report.errors[:20]:
         typer.echo(f"  error: {err}", err=True)

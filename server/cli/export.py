@@ -13,6 +13,8 @@ def export_command(
     out: Annotated[Path, typer.Option("--out", help="Folder to write the CSV files into.",
                                       file_okay=False)],
     study: Annotated[str | None, typer.Option(help="Only this study (its slug).")] = None,
+    include_test: Annotated[bool, typer.Option(
+        "--include-test", help="Include test participants (Preview, bots --test).")] = False,
 ) -> None:
     """Write participants.csv, runs.csv, throws.csv and events.csv (docs/data-dictionary.md)."""
     from server.core.db import make_engine, make_sessionmaker
@@ -24,7 +26,7 @@ def export_command(
     try:
         with make_sessionmaker(engine)() as session:
             try:
-                written = export_all(session, out, study)
+                written = export_all(session, out, study, include_test)
             except KeyError as exc:
                 typer.echo(f"error: {exc.args[0]}", err=True)
                 raise typer.Exit(2) from None

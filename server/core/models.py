@@ -82,6 +82,8 @@ class Study(Base):
     # How many participants ever joined: the row every join updates first, which serialises
     # joins of one study (counterbalancing and target rotation read a consistent count).
     participant_seq: Mapped[int] = mapped_column(Integer, default=0)
+    # Archived: closed and hidden from the studies list; its data are kept.
+    archived_at: Mapped[dt.datetime | None] = mapped_column()
 
     configs: Mapped[list[StudyConfigVersion]] = relationship(
         back_populates="study", order_by="StudyConfigVersion.version"
@@ -128,6 +130,15 @@ class Participant(Base):
     completion_code: Mapped[str | None] = mapped_column(String(64))
     questionnaire: Mapped[dict[str, Any] | None] = mapped_column()
     last_activity_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
+    # The experimenter's flags (server.experimenter.participants): a test participant (Preview,
+    # ``throwlab bots --test``) is not counted in counterbalancing, quotas, results or export;
+    # an excluded one is kept but left out of results; a dropout was inactive for the study's
+    # ``enrolment.inactive_after_minutes``; a withdrawn one is an erased stub.
+    is_test: Mapped[bool] = mapped_column(Boolean, default=False, server_default="0")
+    excluded_at: Mapped[dt.datetime | None] = mapped_column()
+    exclusion_reason: Mapped[str | None] = mapped_column(Text)
+    dropped_at: Mapped[dt.datetime | None] = mapped_column()
+    withdrawn_at: Mapped[dt.datetime | None] = mapped_column()
 
     runs: Mapped[list[Run]] = relationship(
         back_populates="participant", order_by="Run.condition_index"

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import secrets
+import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
@@ -120,9 +121,20 @@ def _params_from(config: StudyConfig) -> StudyParams:
     )
 
 
-def check_config(toml_text: str) -> StudyConfig:
-    """Validate a configuration for a participant study (raises :class:`ConfigError`)."""
-    config = parse_config(toml_text)
+EMPTY_CONFIG_MESSAGE = ("the configuration is empty: it sets no key at all; start from the "
+                        "default configuration (the dashboard's form, or "
+                        "GET /api/admin/config/default) and change what your study needs")
+
+
+def check_config(toml_text: str, source: str = "study configuration") -> StudyConfig:
+    """Validate a configuration for a participant study (raises :class:`ConfigError`).
+
+    An empty text (or one of comments only) is refused: it would silently open a study with
+    every default, which is never what an experimenter who sent it meant.
+    """
+    config = parse_config(toml_text, source)
+    if not tomllib.loads(toml_text):
+        raise ConfigError([EMPTY_CONFIG_MESSAGE], source)
     _params_from(config)
     return config
 

@@ -53,9 +53,15 @@ class StudySummary(BaseModel):
     conditions: list[str]
     max_iterations: int
     join_path: str = Field(description="The participant link, relative to the server root.")
-    participants: int
-    in_progress: int
+    archived: bool = Field(description="Archived: closed and hidden from the list, data kept.")
+    max_participants: int | None = Field(description="The quota ([enrolment]); none if null.")
+    participants: int = Field(description="Real participants: not test, not withdrawn.")
+    in_progress: int = Field(description="Real participants past consent, not done, not dropped.")
     done: int
+    dropped: int = Field(description="Real participants marked dropped (inactive).")
+    excluded: int
+    withdrawn: int
+    tests: int = Field(description="Test participants (Preview, bots --test).")
     last_activity_at: dt.datetime | None
 
 
@@ -96,6 +102,18 @@ class StudyPatch(BaseModel):
 
     is_open: bool | None = Field(default=None, description="Open (participants may join).")
     title: str | None = Field(default=None, min_length=1, max_length=200, pattern=TITLE_PATTERN)
+    archived: bool | None = Field(default=None, description="Archive (closes and hides the "
+                                  "study, keeps its data) or bring back from the archive.")
+
+
+class StudyDuplicate(BaseModel):
+    """Body of ``POST /api/admin/studies/{slug}/duplicate``: the copy's slug and title."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    slug: str = Field(max_length=64, pattern=SLUG_PATTERN)
+    title: str | None = Field(default=None, min_length=1, max_length=200, pattern=TITLE_PATTERN,
+                              description="The original's title with \"(copy)\" if omitted.")
 
 
 class ConfigCreate(BaseModel):
@@ -130,6 +148,12 @@ class ParticipantProgress(BaseModel):
     id: int
     seq: int
     external_id: str | None
+    config_version: int = Field(description="The configuration version they started with.")
+    is_test: bool
+    excluded: bool
+    exclusion_reason: str | None
+    dropped: bool
+    withdrawn: bool
     phase: str
     condition_order: list[str]
     condition: str | None = Field(description="Condition being rated, or next (break).")
@@ -235,11 +259,25 @@ def _summaries(session: Session, studies: list[Study]) -> list[StudySummary]:
         return []
     ids = [s.id for s in studies]
     counts: dict[int, dict[str, int]] = {i: {} for i in ids}
-    for sid, phase, n in session.execute(
-        select(Participant.study_id, Participant.phase, func.count())
-        .where(Participant.study_id.in_(ids)).group_by(Participant.study_id, Participant.phase)
+    excluded = Participant.excluded_at.is_not(None)
+    dropped = Participant.dropped_at.is_not(None)
+    for sid, phase, is_test, is_excluded, is_dropped, n in session.execute(
+        select(Participant.study_id, Participant.phase, Participant.is_test, excluded, dropped,
+               func.count())
+        .where(Participant.study_id.in_(ids))
+        .group_by(Participant.study_id, Participant.phase, Participant.is_test, excluded,
+                  dropped)
     ):
-        counts[sid][phase] = n
+        c = counts[sid]
+        key = "withdrawn" if phase == "withdrawn" else "tests" if is_test else "real"
+        c[key] = c.get(key, 0) + n
+        if key != "real":
+            continue
+        c["done"] = c.get("done", 0) + (n if phase == "done" else 0)
+        c["excluded"] = c.get("excluded", 0) + (n if is_excluded else 0)
+        c["dropped"] = c.get("dropped", 0) + (n if is_dropped else 0)
+        if phase not in ("done", "consent") and not is_dropped:
+            c["in_progress"] = c.get("in_progress", 0) + n
     last = dict(session.execute(
         select(Participant.study_id, func.max(Participant.last_activity_at))
         .where(Participant.study_id.in_(ids)).group_by(Participant.study_id)
@@ -249,9 +287,6 @@ def _summaries(session: Session, studies: list[Study]) -> list[StudySummary]:
         config = latest_config(session, s)
         params = _params(config)
         c = counts[s.id]
-        total = sum(c.values())
-        done = c.get("done", 0)
-        started = total - done - c.get("consent", 0)
         last_at = last.get(s.id)
         if isinstance(last_at, dt.datetime) and last_at.tzinfo is None:  # SQLite aggregate
             last_at = last_at.replace(tzinfo=dt.UTC)
@@ -261,16 +296,21 @@ def _summaries(session: Session, studies: list[Study]) -> list[StudySummary]:
             slug=s.slug, title=s.title, is_open=s.is_open, created_at=s.created_at,
             config_version=config.version, conditions=list(params.conditions),
             max_iterations=int(params.max_iterations), join_path=f"/join/{s.slug}",
-            participants=total, in_progress=started, done=done, last_activity_at=last_at,
+            archived=s.archived_at is not None,
+            max_participants=params.config.enrolment.max_participants,
+            participants=c.get("real", 0), in_progress=c.get("in_progress", 0),
+            done=c.get("done", 0), dropped=c.get("dropped", 0), excluded=c.get("excluded", 0),
+            withdrawn=c.get("withdrawn", 0), tests=c.get("tests", 0), last_activity_at=last_at,
         ))
     return out
 
 
-def list_studies(session: Session) -> list[StudySummary]:
-    """Every study, newest first."""
-    studies = list(session.scalars(select(Study).order_by(Study.created_at.desc(),
-                                                          Study.id.desc())))
-    return _summaries(session, studies)
+def list_studies(session: Session, include_archived: bool = False) -> list[StudySummary]:
+    """Every study (not the archived ones unless asked for), newest first."""
+    query = select(Study).order_by(Study.created_at.desc(), Study.id.desc())
+    if not include_archived:
+        query = query.where(Study.archived_at.is_(None))
+    return _summaries(session, list(session.scalars(query)))
 
 
 def study_summary(session: Session, study: Study) -> StudySummary:
@@ -299,11 +339,12 @@ def study_detail(session: Session, slug: str) -> StudyDetail:
 def validate_config(text: str, source: str | None = None) -> StudyConfig:
     """Parse a configuration like the CLI does; 422 with ``study.config``'s message if invalid."""
     from server.core.studyconfig import check_config
-    from study.config import ConfigError, parse_config
+    from study.config import ConfigError
 
     try:
-        config = parse_config(text, _clean_source(source))  # the CLI's messages, file named
-        check_config(text)  # and what a participant study needs (its two rating conditions)
+        # the CLI's messages, the file named, and what a participant study needs (a non-empty
+        # configuration, its two rating conditions)
+        config = check_config(text, _clean_source(source))
     except ConfigError as exc:
         raise DashboardError(422, str(exc)) from None
     return config
@@ -343,14 +384,43 @@ def create_study(session: Session, body: StudyCreate) -> StudySummary:
 
 
 def patch_study(session: Session, slug: str, body: StudyPatch) -> StudySummary:
-    """Open or close a study, or change its title."""
+    """Open or close a study, change its title, archive it (closed and hidden, data kept) or
+    bring it back from the archive (closed: open it explicitly). An archived study cannot be
+    opened (409)."""
     begin_write(session)
     study = study_by_slug(session, slug)
+    if body.archived is True and study.archived_at is None:
+        study.archived_at = dt.datetime.now(dt.UTC)
+        study.is_open = False
+    elif body.archived is False:
+        study.archived_at = None
     if body.is_open is not None:
+        if body.is_open and study.archived_at is not None:
+            raise DashboardError(409, f"study '{slug}' is archived: bring it back from the "
+                                      "archive before opening it")
         study.is_open = body.is_open
     if body.title is not None:
         study.title = body.title
     session.commit()
+    return study_summary(session, study)
+
+
+def duplicate_study(session: Session, slug: str, body: StudyDuplicate) -> StudySummary:
+    """A new open study with the newest configuration of ``slug`` (no participants)."""
+    from server.experimenter import studies
+
+    original = study_by_slug(session, slug)
+    toml_text = latest_config(session, original).toml
+    title = body.title or f"{original.title} (copy)"[:200]
+    if session.scalar(select(Study.id).where(Study.slug == body.slug)) is not None:
+        session.rollback()
+        raise DashboardError(409, f"a study with slug '{body.slug}' exists already")
+    session.rollback()
+    try:
+        study = studies.create_study(session, body.slug, title, toml_text)
+    except IntegrityError:
+        session.rollback()
+        raise DashboardError(409, f"a study with slug '{body.slug}' exists already") from None
     return study_summary(session, study)
 
 
@@ -376,7 +446,7 @@ def default_config_toml() -> str:
 
 
 def _progress(p: Participant, runs: list[Run], current_iteration: int | None,
-              max_iterations: int) -> ParticipantProgress:
+              max_iterations: int, config_version: int) -> ParticipantProgress:
     cond_index: int | None = None
     if p.phase == "rating":
         cond_index = p.current_run
@@ -386,7 +456,10 @@ def _progress(p: Participant, runs: list[Run], current_iteration: int | None,
         cond_index = 0
     order = list(p.condition_order)
     return ParticipantProgress(
-        id=p.id, seq=p.seq, external_id=p.external_id, phase=p.phase, condition_order=order,
+        id=p.id, seq=p.seq, external_id=p.external_id, config_version=config_version,
+        is_test=p.is_test, excluded=p.excluded_at is not None,
+        exclusion_reason=p.exclusion_reason, dropped=p.dropped_at is not None,
+        withdrawn=p.withdrawn_at is not None, phase=p.phase, condition_order=order,
         condition=order[cond_index] if cond_index is not None and cond_index < len(order)
         else None,
         condition_index=cond_index,
@@ -400,9 +473,25 @@ def _progress(p: Participant, runs: list[Run], current_iteration: int | None,
     )
 
 
+def _mark_dropouts(session: Session, study: Study) -> None:
+    """Mark the study's idle participants dropped (a write only if there are any)."""
+    from server.participants import enrolment
+
+    params = _params(latest_config(session, study))
+    now = dt.datetime.now(dt.UTC)
+    if not enrolment.dropout_candidates(session, study.id, params, now):
+        return
+    session.rollback()
+    begin_write(session)
+    enrolment.mark_dropouts(session, study.id, params, now)
+    session.commit()
+
+
 def list_participants(session: Session, slug: str) -> ParticipantList:
-    """A study's participants with their progress, most recently active first."""
+    """A study's participants with their progress, most recently active first (idle ones are
+    marked dropped first: :mod:`server.participants.enrolment`)."""
     study = study_by_slug(session, slug)
+    _mark_dropouts(session, study)
     summary = study_summary(session, study)
     participants = list(session.scalars(
         select(Participant).where(Participant.study_id == study.id)
@@ -421,17 +510,17 @@ def list_participants(session: Session, slug: str) -> ParticipantList:
             current = dict(session.execute(
                 select(Throw.id, Throw.iteration).where(Throw.id.in_(throw_ids))
             ).all())
-    max_it: dict[int, int] = {}
+    max_it: dict[int, tuple[int, int]] = {}
     out = []
     for p in participants:
         if p.config_id not in max_it:
             config = session.get(StudyConfigVersion, p.config_id)
             assert config is not None
-            max_it[p.config_id] = int(_params(config).max_iterations)
+            max_it[p.config_id] = (int(_params(config).max_iterations), config.version)
         rs = runs[p.id]
         cur = next((r for r in rs if r.condition_index == p.current_run), None)
         it = current.get(cur.current_throw_id) if cur and cur.current_throw_id else None
-        out.append(_progress(p, rs, it, max_it[p.config_id]))
+        out.append(_progress(p, rs, it, *max_it[p.config_id]))
     return ParticipantList(study=summary, server_time=dt.datetime.now(dt.UTC), participants=out)
 
 
@@ -487,7 +576,7 @@ def participant_detail(session: Session, participant_id: int) -> ParticipantDeta
     return ParticipantDetail(
         study_slug=study.slug, study_title=study.title, config_version=config.version,
         target_radius=float(params.target_radius),
-        progress=_progress(p, runs, cur_it, int(params.max_iterations)),
+        progress=_progress(p, runs, cur_it, int(params.max_iterations), config.version),
         consent_at=p.consent_at, completion_code=p.completion_code,
         questionnaire=p.questionnaire, runs=details,
     )
@@ -507,11 +596,13 @@ __all__ = [
     "ParticipantList",
     "StudyCreate",
     "StudyDetail",
+    "StudyDuplicate",
     "StudyPatch",
     "StudySummary",
     "add_config",
     "create_study",
     "default_config_toml",
+    "duplicate_study",
     "list_participants",
     "list_studies",
     "participant_detail",

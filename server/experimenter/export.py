@@ -136,6 +136,19 @@ def _raw(column: Any) -> Any:
     return cast(column, Text)
 
 
+FLAG_COLUMNS: tuple[Column, ...] = (
+    Column("test", "bool", P.is_test),
+    Column("excluded", "bool", P.excluded_at.is_not(None)),
+    Column("exclusion_reason", "text", P.exclusion_reason),
+    Column("dropped", "bool", P.dropped_at.is_not(None)),
+    Column("withdrawn", "bool", P.withdrawn_at.is_not(None)),
+)
+"""The experimenter's flags of a participant (:mod:`server.experimenter.participants`): the
+last columns of ``participants.csv``; ``runs.csv`` and ``throws.csv`` end with them too (without
+the reason), so an analysis can filter any file on its own."""
+
+ROW_FLAG_COLUMNS = tuple(c for c in FLAG_COLUMNS if c.name != "exclusion_reason")
+
 PARTICIPANT_COLUMNS: tuple[Column, ...] = (
     Column("study_id", "int", S.id),
     Column("study_slug", "text", S.slug),
@@ -153,6 +166,7 @@ PARTICIPANT_COLUMNS: tuple[Column, ...] = (
     Column("completion_code", "text", P.completion_code),
     Column("last_activity_at", "datetime", P.last_activity_at),
     Column("questionnaire", "json", _raw(P.questionnaire)),
+    *FLAG_COLUMNS,
 )
 
 RUN_COLUMNS: tuple[Column, ...] = (
@@ -176,6 +190,7 @@ RUN_COLUMNS: tuple[Column, ...] = (
     Column("started_at", "datetime", R.started_at),
     Column("finished_at", "datetime", R.finished_at),
     Column("learner_state", "text", R.learner_state),
+    *ROW_FLAG_COLUMNS,
 )
 
 THROW_COLUMNS: tuple[Column, ...] = (
@@ -214,6 +229,7 @@ THROW_COLUMNS: tuple[Column, ...] = (
     Column("recording_bytes", "int", T.recording_bytes),
     Column("timings", "json", _raw(T.timings)),
     Column("theta", "json", _raw(T.theta)),
+    *ROW_FLAG_COLUMNS,
 )
 
 EVENT_COLUMNS: tuple[Column, ...] = (
@@ -237,8 +253,9 @@ TABLES: dict[str, tuple[Column, ...]] = {
 """The exported files (``<name>.csv``) and their columns, in order."""
 
 
-def _query(table: str, study_id: int | None) -> Any:
-    """The SELECT of ``table``'s columns, joined and ordered (one study or all)."""
+def _query(table: str, study_id: int | None, include_test: bool = False) -> Any:
+    """The SELECT of ``table``'s columns, joined and ordered (one study or all; test
+    participants only with ``include_test``)."""
     if table not in TABLES:
         raise KeyError(f"unknown table {table!r}; tables: {', '.join(TABLES)}")
     stmt = select(*(c.expr for c in TABLES[table])).select_from(S).join(P, P.study_id == S.id)
@@ -251,11 +268,15 @@ def _query(table: str, study_id: int | None) -> Any:
             S.id, P.id, R.condition_index, T.iteration, T.attempt, T.id)
     else:
         stmt = stmt.join(E, E.participant_id == P.id).order_by(S.id, P.id, E.id)
+    if not include_test:
+        stmt = stmt.where(P.is_test.is_(False))
     return stmt if study_id is None else stmt.where(S.id == study_id)
 
 
-def _rows(session: Session, table: str, study_id: int | None) -> Iterator[Sequence[Any]]:
-    result = session.execute(_query(table, study_id).execution_options(yield_per=1000))
+def _rows(session: Session, table: str, study_id: int | None, include_test: bool
+          ) -> Iterator[Sequence[Any]]:
+    result = session.execute(_query(table, study_id, include_test)
+                             .execution_options(yield_per=1000))
     yield from result
 
 
@@ -271,8 +292,10 @@ def header(table: str) -> list[str]:
 
 
 def iter_csv(session: Session, table: str, study_id: int | None = None,
-             chunk_rows: int = 200, counter: list[int] | None = None) -> Iterator[str]:
-    """``<table>.csv`` as text chunks (header first), all studies or one study.
+             chunk_rows: int = 200, counter: list[int] | None = None,
+             include_test: bool = False) -> Iterator[str]:
+    """``<table>.csv`` as text chunks (header first), all studies or one study; test
+    participants only with ``include_test``.
 
     ``counter`` (if given) gets the number of data rows appended once the last chunk is out.
     """
@@ -282,7 +305,7 @@ def iter_csv(session: Session, table: str, study_id: int | None = None,
     writer = csv.writer(buf, lineterminator="\r\n")
     n = 0
     fmts = [_FORMATTERS[c.kind] for c in columns]
-    for row in _rows(session, table, study_id):
+    for row in _rows(session, table, study_id, include_test):
         writer.writerow(["" if v is None else f(v) for f, v in zip(fmts, row, strict=True)])
         n += 1
         if n % chunk_rows == 0:
@@ -295,9 +318,10 @@ def iter_csv(session: Session, table: str, study_id: int | None = None,
         counter.append(n)
 
 
-def csv_text(session: Session, table: str, study_id: int | None = None) -> str:
+def csv_text(session: Session, table: str, study_id: int | None = None,
+             include_test: bool = False) -> str:
     """``<table>.csv`` as one string."""
-    return "".join(iter_csv(session, table, study_id))
+    return "".join(iter_csv(session, table, study_id, include_test=include_test))
 
 
 def _write_atomic(path: Path, chunks: Iterable[str]) -> None:
@@ -330,9 +354,10 @@ def study_id_for(session: Session, slug: str) -> int:
     return study_id
 
 
-def export_all(session: Session, out_dir: Path, study_slug: str | None = None
-               ) -> list[ExportResult]:
-    """Write the four CSV files into ``out_dir`` (created if missing); one study or all.
+def export_all(session: Session, out_dir: Path, study_slug: str | None = None,
+               include_test: bool = False) -> list[ExportResult]:
+    """Write the four CSV files into ``out_dir`` (created if missing); one study or all; test
+    participants only with ``include_test``.
 
     Everything is read in one transaction, so the files agree with each other.
     """
@@ -343,7 +368,8 @@ def export_all(session: Session, out_dir: Path, study_slug: str | None = None
         for table in TABLES:
             path = out_dir / f"{table}.csv"
             counter: list[int] = []
-            _write_atomic(path, iter_csv(session, table, study_id, counter=counter))
+            _write_atomic(path, iter_csv(session, table, study_id, counter=counter,
+                                         include_test=include_test))
             results.append(ExportResult(table, path, counter[0]))
     return results
 

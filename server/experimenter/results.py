@@ -55,7 +55,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from sqlalchemy import select
+from sqlalchemy import ColumnElement, select
 from sqlalchemy.orm import Session
 
 from server.core.models import Participant, Run, Study, StudyConfigVersion, Throw
@@ -210,12 +210,21 @@ def config_versions(session: Session, study: Study) -> list[StudyConfigVersion]:
     ))
 
 
-def load_runs(session: Session, config: StudyConfigVersion) -> list[RunData]:
-    """Every run of the participants on configuration version ``config``, with distances."""
+def in_results(include_test: bool = False) -> ColumnElement[bool]:
+    """The participants whose data the results use: never excluded or withdrawn ones, test
+    participants only if asked for (:mod:`server.experimenter.participants`)."""
+    counted = Participant.excluded_at.is_(None) & Participant.withdrawn_at.is_(None)
+    return counted if include_test else counted & Participant.is_test.is_(False)
+
+
+def load_runs(session: Session, config: StudyConfigVersion, include_test: bool = False
+              ) -> list[RunData]:
+    """Every run of the participants on configuration version ``config`` who count in the
+    results (:func:`in_results`), with distances."""
     rows = session.execute(
         select(Run, Participant.id)
         .join(Participant, Participant.id == Run.participant_id)
-        .where(Participant.config_id == config.id)
+        .where(Participant.config_id == config.id, in_results(include_test))
         .order_by(Participant.id, Run.condition_index)
     ).all()
     if not rows:
@@ -269,6 +278,12 @@ class StudyResults:
     paired: dict[str, Any]
     baseline: dict[str, Any] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    # Counted apart, never in the curves: dropouts (their runs are unfinished), and the
+    # participants left out (excluded; test ones unless included).
+    participants_dropped: int = 0
+    participants_excluded: int = 0
+    participants_test: int = 0
+    include_test: bool = False
 
 
 def summarise_study(
@@ -609,8 +624,10 @@ def baseline_summary(base: BaselineTrials, weights: list[float]) -> dict[str, An
 
 
 def study_results(session: Session, study: Study, cache: BaselineCache | None,
-                  config_version: int | None = None) -> StudyResults:
-    """The results of ``study`` for one configuration version (the newest with participants)."""
+                  config_version: int | None = None, include_test: bool = False
+                  ) -> StudyResults:
+    """The results of ``study`` for one configuration version (the newest with participants);
+    test participants only with ``include_test``, excluded and withdrawn ones never."""
     from server.core.studyconfig import study_params
     from study.rewards import HIT_LABELS
 
@@ -628,14 +645,25 @@ def study_results(session: Session, study: Study, cache: BaselineCache | None,
     else:
         raise LookupError(f"study '{study.slug}' has no configuration version {config_version}")
     params = study_params(config.id, config.toml)
-    runs = load_runs(session, config)
-    n_part, n_done = 0, 0
-    for phase in session.scalars(select(Participant.phase)
-                                 .where(Participant.config_id == config.id)):
+    runs = load_runs(session, config, include_test)
+    n_part, n_done, n_dropped, n_excluded, n_test = 0, 0, 0, 0, 0
+    for phase, is_test, excluded_at, dropped_at in session.execute(
+            select(Participant.phase, Participant.is_test, Participant.excluded_at,
+                   Participant.dropped_at)
+            .where(Participant.config_id == config.id, Participant.withdrawn_at.is_(None))):
+        n_test += is_test
+        if is_test and not include_test:
+            continue
+        if excluded_at is not None:
+            n_excluded += 1
+            continue
         n_part += 1
         n_done += phase == "done"
+        n_dropped += dropped_at is not None and phase != "done"
     res = summarise_study(study.slug, study.title, config.version, [v.version for v in versions],
                     params, runs, n_part, n_done)
+    res.participants_dropped, res.participants_excluded = n_dropped, n_excluded
+    res.participants_test, res.include_test = n_test, include_test
     res.notes = [
         "Curves: mean over finished runs; after a run's success rating its last distance is "
         "carried forward. Runs in progress are not included.",
@@ -666,6 +694,7 @@ __all__ = [
     "baseline_summary",
     "carry_forward",
     "compute_baseline",
+    "in_results",
     "load_runs",
     "study_results",
     "summarise_study",

@@ -133,8 +133,12 @@ class Bot:
         fetch_recordings: bool = True,
         max_errors: int = 5,
         deadline: float | None = None,
+        admin_token: str | None = None,
     ) -> None:
         self.client = client
+        # With the experimenter token the bot enrols as a test participant (the dashboard's
+        # Preview): it goes through the real protocol but stays out of the study's data.
+        self.admin_token = admin_token
         self.study = study
         self.result = BotResult(index=index)
         self.think_time = think_time
@@ -174,10 +178,16 @@ class Bot:
     async def run(self) -> BotResult:
         """Go through the whole protocol; errors are recorded and the bot re-reads its state."""
         try:
-            joined = await self._call(
-                "POST", f"/api/studies/{self.study}/participants",
-                json={"external_id": f"bot-{self.seed}-{self.result.index}"},
-            )
+            if self.admin_token is not None:
+                joined = await self._call(
+                    "POST", f"/api/admin/studies/{self.study}/preview",
+                    headers={"Authorization": f"Bearer {self.admin_token}"},
+                )
+            else:
+                joined = await self._call(
+                    "POST", f"/api/studies/{self.study}/participants",
+                    json={"external_id": f"bot-{self.seed}-{self.result.index}"},
+                )
         except (BotError, httpx.HTTPError) as exc:
             self.result.errors.append(str(exc))
             return self.result
@@ -288,11 +298,13 @@ async def run_bots(
     fetch_recordings: bool = True,
     timeout: float = 60.0,
     duration: float | None = None,
+    admin_token: str | None = None,
 ) -> BotsReport:
     """Run ``participants`` bots concurrently against the server at ``url``.
 
     With ``duration`` (s) the bots stop going on once that much time has passed (for load
-    measurements); otherwise each goes through the whole protocol.
+    measurements); otherwise each goes through the whole protocol. With ``admin_token`` (the
+    experimenter's) they enrol as test participants.
     """
     limits = httpx.Limits(max_connections=max(10, participants * 2))
     start = time.perf_counter()
@@ -303,7 +315,8 @@ async def run_bots(
         async def one(i: int) -> BotResult:
             await asyncio.sleep(stagger.uniform(0, think_time) if participants > 1 else 0)
             bot = Bot(client, study, i, think_time, make_rater, seed * 100_003 + i,
-                      fetch_recordings=fetch_recordings, deadline=deadline)
+                      fetch_recordings=fetch_recordings, deadline=deadline,
+                      admin_token=admin_token)
             return await bot.run()
 
         results = await asyncio.gather(*(one(i) for i in range(participants)))

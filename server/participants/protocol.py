@@ -14,8 +14,10 @@ events.
 Design decisions (also in the README's "Participant protocol" section):
 
 - **Counterbalancing.** The orders are the permutations of the study's rating conditions. A new
-  participant gets the order used least so far among *all* the study's participants (finished,
-  in progress or abandoned), ties going to the first order. The count is read in the same write
+  participant gets the order used least so far among the study's participants (finished,
+  in progress or abandoned; never test participants, and neither dropouts nor withdrawn ones
+  with ``enrolment.reuse_dropout_slots``: :mod:`server.participants.enrolment`), ties going to
+  the first order. The count is read in the same write
   transaction that inserts the participant, after that transaction has bumped the study's
   ``participant_seq``: on PostgreSQL that UPDATE row-locks the study, on SQLite the write
   transaction is ``BEGIN IMMEDIATE``; either way two joins of one study run one after the other
@@ -72,6 +74,7 @@ from server.core.schemas import (
     ThrowOut,
 )
 from server.core.studyconfig import StudyParams, study_params
+from server.participants import enrolment
 from server.participants.engine import Attempt, Iteration, LearningEngineProtocol
 from study.atomicfile import atomic_write_bytes
 
@@ -415,8 +418,13 @@ def check_join(session: Session, slug: str, external_id: str | None) -> str:
         session.rollback()
 
 
-def join(session: Session, slug: str, external_id: str | None, base_url: str) -> JoinOut:
-    """Enrol a participant in study ``slug`` (or find the one with this external id)."""
+def join(session: Session, slug: str, external_id: str | None, base_url: str, *,
+         is_test: bool = False) -> JoinOut:
+    """Enrol a participant in study ``slug`` (or find the one with this external id).
+
+    A test participant (``is_test``: the experimenter's Preview) may join a closed or full study
+    and does not count in counterbalancing or the quota (:mod:`server.participants.enrolment`).
+    """
     if has_control_chars(slug):
         raise not_found(f"unknown study {slug!r}")
     if external_id is not None and has_control_chars(external_id):
@@ -441,7 +449,9 @@ def join(session: Session, slug: str, external_id: str | None, base_url: str) ->
                 known = existing.token  # read before the rollback expires it
                 session.rollback()
                 return JoinOut(token=known, url=f"{base_url}p/{known}")
-        if not study.is_open:
+        if study.archived_at is not None:
+            raise ProtocolError(409, f"study '{slug}' is archived")
+        if not study.is_open and not is_test:
             raise ProtocolError(409, f"study '{slug}' is closed")
         config = session.scalars(
             select(StudyConfigVersion)
@@ -451,11 +461,18 @@ def join(session: Session, slug: str, external_id: str | None, base_url: str) ->
         if config is None:  # pragma: no cover - studies are made with a config
             raise ProtocolError(409, f"study '{slug}' has no configuration")
         params = study_params(config.id, config.toml)
+        enrolment.mark_dropouts(session, study.id, params, utcnow())
+        if not is_test and enrolment.close_when_full(session, study, params):
+            session.commit()
+            raise ProtocolError(409, f"study '{slug}' is full: it has the "
+                                     f"{params.config.enrolment.max_participants} participants "
+                                     "it was configured for")
         orders = [list(p) for p in permutations(params.conditions)]
+        balanced = enrolment.counted_in_balance(params.config.enrolment.reuse_dropout_slots)
         counts = dict(
             session.execute(
                 select(Participant.order_key, func.count())
-                .where(Participant.study_id == study.id)
+                .where(Participant.study_id == study.id, balanced)
                 .group_by(Participant.order_key)
             ).all()
         )
@@ -473,11 +490,13 @@ def join(session: Session, slug: str, external_id: str | None, base_url: str) ->
             order_key=",".join(order),
             target_index=used % len(params.targets),
             phase=Phase.consent.value,
+            is_test=is_test,
         )
         session.add(participant)
         session.flush()
         _event(session, participant, "joined", external_id=external_id, order=order,
-               target_index=participant.target_index, config_version=config.version)
+               target_index=participant.target_index, config_version=config.version,
+               test=is_test)
         session.commit()
     except BaseException:
         session.rollback()
@@ -598,6 +617,10 @@ def advance(session: Session, ctx: Context, token: str, body: NextRequest) -> Pa
                       completion_code=code, questionnaire=answers or None):
             _event(session, participant, "questionnaire", now=now, answers=answers)
             _event(session, participant, "completed", now=now)
+            study = session.get(Study, participant.study_id)
+            if study is not None and not participant.is_test:
+                session.flush()
+                enrolment.close_when_full(session, study, params)
         session.commit()
     elif phase == Phase.consent.value:
         session.rollback()

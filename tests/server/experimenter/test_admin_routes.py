@@ -60,6 +60,8 @@ def fill(path: str, values: dict[str, str]) -> str:
 BODIES = {
     "POST /api/admin/studies": {"config_toml": "", "slug": "x"},
     "PATCH /api/admin/studies/{slug}": {"is_open": True},
+    "POST /api/admin/studies/{slug}/duplicate": {"slug": "pilot-copy"},
+    "PUT /api/admin/participants/{participant_id}/exclusion": {"reason": "route check"},
     "POST /api/admin/studies/{slug}/configs": {"config_toml": ""},
 }
 
