@@ -29,7 +29,7 @@ import pytest
 from sqlalchemy import select
 
 from server.core.db import make_engine, make_sessionmaker
-from server.core.models import Participant, Run, Study, Throw
+from server.core.models import Event, Participant, Run, Study, Throw
 from server.core.studyconfig import default_config_toml, rater_factory
 from server.experimenter import export
 from server.loadtest.bots import BotsReport, run_bots
@@ -160,7 +160,7 @@ def test_dashboard(server: tuple[str, Path], browser: Any, tmp_path: Path) -> No
         row = page.wait_for_selector("tr[data-phase=rating]", timeout=TIMEOUT_MS)
         assert row is not None
         pid = row.get_attribute("data-participant")
-        cell = f"tr[data-participant='{pid}'] td:nth-child(7)"
+        cell = f"tr[data-participant='{pid}'] td:nth-child(8)"  # the iteration
         before = page.inner_text(cell)
         page.wait_for_function(
             "([sel, old]) => { const c = document.querySelector(sel);"
@@ -259,4 +259,107 @@ def test_dashboard(server: tuple[str, Path], browser: Any, tmp_path: Path) -> No
     hosts = {urlparse(u).netloc for u in requests if urlparse(u).scheme in ("http", "https",
                                                                            "ws", "wss")}
     assert hosts == {urlparse(url).netloc}, hosts  # nothing from any other host
+    context.close()
+
+
+MANAGED = "managed"
+
+
+def test_preview_exclusion_and_withdrawal(server: tuple[str, Path], browser: Any,
+                                          tmp_path: Path) -> None:
+    """The experimenter previews a study as a test participant, excludes a participant with a
+    reason and withdraws another (confirmed), all from the dashboard."""
+    url, data = server
+    auth = {"Authorization": f"Bearer {TOKEN}"}
+    toml = study_toml().replace(f"max_iterations = {ITERATIONS}", "max_iterations = 4")
+    r = httpx.post(f"{url}/api/admin/studies", headers=auth,
+                   json={"config_toml": toml, "slug": MANAGED, "title": "Managed study"})
+    assert r.status_code == 201, r.text
+    context = browser.new_context(viewport={"width": 1440, "height": 900})
+    errors: list[str] = []
+    page = context.new_page()
+    page.on("pageerror", lambda exc: errors.append(str(exc)))
+    page.goto(f"{url}/admin/login?next=/admin/studies/{MANAGED}")
+    page.fill("#token", TOKEN)
+    page.click("#login-button")
+    page.wait_for_url(f"{url}/admin/studies/{MANAGED}")
+
+    # -- Preview: a test participant in a new tab, listed apart, not among the participants
+    with context.expect_page() as popup_info:
+        page.click("#preview-button")
+    popup = popup_info.value
+    popup.wait_for_load_state()
+    assert "/p/" in popup.url
+    popup.wait_for_selector("#consent-button", timeout=TIMEOUT_MS)
+    popup.close()
+    page.wait_for_selector("#test-table tbody tr[data-participant]", timeout=TIMEOUT_MS)
+    assert page.is_visible("#test-table")
+    assert page.locator("#participants-table tbody tr[data-participant]").count() == 0
+
+    # -- two real participants finish
+    reports: list[BotsReport] = []  # on their own loop (Playwright's holds this thread's)
+    thread = threading.Thread(target=lambda: reports.append(asyncio.run(
+        run_bots(url, MANAGED, 2, 0.0, rater_factory(toml), seed=21))))
+    thread.start()
+    thread.join(timeout=600)
+    report = reports[0]
+    assert not report.errors and all(b.completed for b in report.results), report.errors
+    page.wait_for_function(
+        "() => document.querySelectorAll('#participants-table tr[data-phase=done]').length == 2",
+        timeout=TIMEOUT_MS)
+    ids = [page.locator("#participants-table tr[data-phase=done]").nth(i)
+           .get_attribute("data-participant") for i in range(2)]
+    excluded, withdrawn = sorted(int(i or 0) for i in ids)
+
+    # -- exclude one with a reason
+    page.goto(f"{url}/admin/participants/{excluded}")
+    page.wait_for_selector("section.run table.throws tbody tr")
+    page.click("#exclude-button")  # without a reason: refused with a message
+    page.wait_for_selector("#error:not([hidden])")
+    assert "reason" in page.inner_text("#error")
+    page.fill("#exclude-reason", "rated without watching")
+    page.click("#exclude-button")
+    page.wait_for_selector("#participant-sub .badge.flag:has-text('Excluded')")
+    assert page.is_hidden("#error")
+
+    # -- withdraw the other: a confirmation first, cancel once, then erase
+    page.goto(f"{url}/admin/participants/{withdrawn}")
+    page.wait_for_selector("section.run table.throws tbody tr")
+    page.click("#withdraw-button")
+    assert page.is_visible("#withdraw-confirm")
+    page.click("#withdraw-no")
+    assert page.is_hidden("#withdraw-confirm")
+    assert httpx.get(f"{url}/api/admin/participants/{withdrawn}", headers=auth).json()[
+        "runs"]  # still there
+    page.click("#withdraw-button")
+    page.click("#withdraw-yes")
+    page.wait_for_url(re.compile(rf".*/admin/studies/{MANAGED}\?withdrawn={withdrawn}$"))
+    page.wait_for_selector(f"#withdrawn-table tr[data-participant='{withdrawn}']",
+                           timeout=TIMEOUT_MS)
+    page.wait_for_selector(f"#participants-table tr[data-participant='{excluded}'] "
+                           ".badge.flag:has-text('Excluded')")
+    page.wait_for_timeout(300)
+    page.screenshot(path=str(shot_path("dashboard-manage.png", tmp_path)), full_page=True)
+
+    # -- what is left: the stub and its one event; no throws, runs or recordings
+    engine = make_engine(f"sqlite:///{data / 'throwlab.sqlite3'}")
+    try:
+        with make_sessionmaker(engine)() as s:
+            assert s.scalars(select(Run).where(Run.participant_id == withdrawn)).all() == []
+            kinds = s.scalars(select(Event.kind).where(Event.participant_id == withdrawn)).all()
+            stub = s.get(Participant, withdrawn)
+            assert stub is not None and stub.external_id is None
+            flagged = s.get(Participant, excluded)
+            assert flagged is not None and flagged.exclusion_reason == "rated without watching"
+    finally:
+        engine.dispose()
+    assert kinds == ["withdrawn"]
+    assert not (data / "recordings" / f"p{withdrawn}").exists()
+    assert (data / "recordings" / f"p{excluded}").is_dir()
+    rows = list(csv.DictReader(io.StringIO(httpx.get(
+        f"{url}/api/admin/export/participants.csv", headers=auth,
+        params={"study": MANAGED}).text)))
+    flags = {int(r["participant_id"]): (r["test"], r["excluded"], r["withdrawn"]) for r in rows}
+    assert flags == {excluded: ("0", "1", "0"), withdrawn: ("0", "0", "1")}  # no test one
+    assert not errors, errors
     context.close()

@@ -103,7 +103,11 @@
   const PHASES = {
     consent: ["Consent", ""], instructions: ["Instructions", "info"], rating: ["Rating", "info"],
     break: ["Break", "warn"], questionnaire: ["Questionnaire", "warn"], done: ["Done", "ok"],
+    withdrawn: ["Withdrawn", "bad"],
   };
+  // The experimenter's flags of a participant, as badges.
+  const flagBadges = (p) => [p.is_test && ["Test", "info"], p.excluded && ["Excluded", "bad"], p.dropped && ["Dropped", "warn"]]
+    .filter(Boolean).map(([t, c]) => h("span", { class: `badge ${c} flag`, title: t === "Excluded" ? p.exclusion_reason || "" : "" }, t));
   const phaseBadge = (p) => h("span", { class: `badge ${(PHASES[p] || ["", ""])[1]}` }, (PHASES[p] || [p])[0]);
 
   function endText(run) {
@@ -166,10 +170,50 @@
   async function studiesPage() {
     const body = $("studies-body");
 
+    async function act(button, fn) {
+      button.disabled = true;
+      try {
+        await fn();
+        await load();
+      } catch (err) {
+        flash(err.message, true);
+      } finally {
+        button.disabled = false;
+      }
+    }
+
     async function load() {
-      const studies = await api("GET", "/studies");
+      const archived = $("show-archived").checked;
+      const studies = await api("GET", `/studies${archived ? "?include_archived=true" : ""}`);
       const now = Date.now();
       body.replaceChildren(...(studies.length ? studies.map((s) => {
+        const path = `/studies/${encodeURIComponent(s.slug)}`;
+        const preview = h("button", {
+          type: "button", class: "preview", title: "Take part yourself as a test participant (not counted, left out of results and export)",
+          onclick: () => act(preview, async () => {
+            const joined = await api("POST", `${path}/preview`);
+            window.open(joined.url, "_blank", "noopener");
+            flash(`Test participant made: ${joined.url}`);
+          }),
+        }, "Preview");
+        const duplicate = h("button", {
+          type: "button", class: "duplicate",
+          onclick: () => {
+            const slug = window.prompt(`Link name (slug) of the copy of “${s.title}”:`, `${s.slug}-copy`);
+            if (!slug) return;
+            act(duplicate, async () => {
+              const copy = await api("POST", `${path}/duplicate`, { slug: slug.trim() });
+              flash(`Duplicated as “${copy.title}” (${copy.slug}).`);
+            });
+          },
+        }, "Duplicate");
+        const archive = h("button", {
+          type: "button", class: "archive",
+          onclick: () => {
+            if (!s.archived && !window.confirm(`Archive “${s.title}”? It is closed and hidden; its data are kept.`)) return;
+            act(archive, () => api("PATCH", path, { archived: !s.archived }));
+          },
+        }, s.archived ? "Unarchive" : "Archive");
         const toggle = h("button", {
           type: "button", class: "toggle", "data-slug": s.slug,
           onclick: async () => {
@@ -185,25 +229,33 @@
         const copy = h("button", { type: "button", class: "copy", onclick: () => copyText(joinUrl(s), copy) }, "Copy link");
         return h("tr", { "data-slug": s.slug },
           h("td", {}, h("a", { href: `/admin/studies/${encodeURIComponent(s.slug)}` }, s.title), h("div", { class: "small muted" }, s.slug)),
-          h("td", {}, h("span", { class: `badge ${s.is_open ? "ok" : "bad"}` }, s.is_open ? "Open" : "Closed")),
+          h("td", {}, s.archived ? h("span", { class: "badge warn" }, "Archived")
+            : h("span", { class: `badge ${s.is_open ? "ok" : "bad"}` }, s.is_open ? "Open" : "Closed"),
+          s.max_participants ? h("div", { class: "small muted" }, `quota ${s.max_participants}`) : null),
           h("td", {}, `v${s.config_version}`, h("div", { class: "small muted" }, `≤ ${s.max_iterations} throws/run`)),
           h("td", {}, s.conditions.map((c, i) => h("div", { class: "nowrap" }, condDot(c, i), condName(c)))),
-          h("td", { class: "num" }, s.participants),
+          h("td", { class: "num" }, s.participants,
+            [["dropped", s.dropped], ["excluded", s.excluded], ["withdrawn", s.withdrawn], ["test", s.tests]]
+              .filter(([, n]) => n).map(([k, n]) => h("div", { class: "small muted nowrap" }, `${n} ${k}`))),
           h("td", { class: "num" }, s.in_progress),
           h("td", { class: "num" }, s.done),
           h("td", { class: "nowrap" }, s.last_activity_at ? ago(s.last_activity_at, now) : "–"),
           h("td", {}, h("span", { class: "link-box" }, joinUrl(s))),
-          h("td", {}, h("div", { class: "actions" }, copy, toggle,
-            h("a", { class: "button", href: `/admin/studies/${encodeURIComponent(s.slug)}/results` }, "Results"))));
+          h("td", {}, h("div", { class: "actions" }, copy, s.archived ? null : toggle, preview,
+            h("a", { class: "button", href: `/admin/studies/${encodeURIComponent(s.slug)}/results` }, "Results"),
+            duplicate, archive)));
       }) : [h("tr", {}, h("td", { colspan: 10, class: "muted" }, "No studies yet."))]));
     }
 
     function flash(text, isError) {
       const box = isError ? $("create-error") : $("flash");
+      (isError ? $("flash") : $("create-error")).hidden = true; // one message at a time
       box.textContent = text;
       box.hidden = false;
       if (!isError) setTimeout(() => { box.hidden = true; }, 6000);
     }
+
+    $("show-archived").addEventListener("change", () => load().catch((e) => flash(e.message, true)));
 
     async function loadDefault() {
       const d = await api("GET", "/config/default");
@@ -222,11 +274,15 @@
       $("config-text").dataset.source = file.name;
       $("create-error").hidden = true;
     });
-    $("config-text").addEventListener("input", () => { $("config-text").dataset.source = ""; });
+    $("config-text").addEventListener("input", () => {
+      $("config-text").dataset.source = "";
+      $("create-error").hidden = true; // the message was about the old text
+    });
     $("default-button").addEventListener("click", () => loadDefault().catch((e) => flash(e.message, true)));
     $("create-form").addEventListener("submit", async (event) => {
       event.preventDefault();
       $("create-error").hidden = true;
+      $("flash").hidden = true;
       const payload = { config_toml: $("config-text").value };
       const slug = $("new-slug").value.trim();
       const title = $("new-title").value.trim();
@@ -257,9 +313,57 @@
     const slug = pathPart(3);
     setNav(slug);
     const downloads = $("downloads");
-    downloads.append("Download (this study): ", ...["participants", "runs", "throws", "events"].map((t) =>
-      h("a", { class: "button", href: `/api/admin/export/${t}.csv?study=${encodeURIComponent(slug)}`, download: `${t}.csv`, "data-table": t }, `${t}.csv`)));
+    const withTests = h("input", { type: "checkbox", id: "include-test" });
+    const links = ["participants", "runs", "throws", "events"].map((t) =>
+      h("a", { class: "button", download: `${t}.csv`, "data-table": t }, `${t}.csv`));
+    const setLinks = () => links.forEach((a) => {
+      a.href = `/api/admin/export/${a.dataset.table}.csv?study=${encodeURIComponent(slug)}${withTests.checked ? "&include_test=true" : ""}`;
+    });
+    withTests.addEventListener("change", setLinks);
+    setLinks();
+    downloads.append("Download (this study): ", ...links, h("label", { class: "check" }, withTests, " with test participants"));
+    $("preview-button").addEventListener("click", async () => {
+      $("preview-button").disabled = true;
+      try {
+        const joined = await api("POST", `/studies/${encodeURIComponent(slug)}/preview`);
+        window.open(joined.url, "_blank", "noopener");
+        await load();
+      } catch (err) {
+        showError(err);
+      } finally {
+        $("preview-button").disabled = false;
+      }
+    });
     let lastOk = 0;
+    let configShown = 0;
+
+    async function loadConfig(force) {
+      const d = await api("GET", `/studies/${encodeURIComponent(slug)}`);
+      const latest = d.configs[d.configs.length - 1];
+      if (!force && configShown === latest.version) return;
+      configShown = latest.version;
+      $("config-edit").value = latest.toml;
+      $("config-versions").replaceChildren(...d.configs.map((c) => h("li", {}, `v${c.version}: ${localTime(c.created_at)}, ${c.participants} participant${c.participants === 1 ? "" : "s"}`)));
+    }
+    $("config-edit").addEventListener("input", () => { $("config-error").hidden = true; $("config-ok").hidden = true; });
+    $("config-form").addEventListener("submit", async (event) => {
+      event.preventDefault();
+      $("config-error").hidden = true;
+      $("config-ok").hidden = true;
+      $("config-save").disabled = true;
+      try {
+        const d = await api("POST", `/studies/${encodeURIComponent(slug)}/configs`, { config_toml: $("config-edit").value });
+        $("config-ok").textContent = `Saved as version ${d.config_version}: participants who join from now on get it; those who started keep theirs.`;
+        $("config-ok").hidden = false;
+        await loadConfig(true);
+      } catch (err) {
+        $("config-error").textContent = err.message;
+        $("config-error").hidden = false;
+      } finally {
+        $("config-save").disabled = false;
+      }
+    });
+    loadConfig(true).catch(showError);
 
     async function load() {
       const data = await api("GET", `/studies/${encodeURIComponent(slug)}/participants`);
@@ -274,29 +378,46 @@
         h("span", { class: `badge ${s.is_open ? "ok" : "bad"}` }, s.is_open ? "Open" : "Closed"), " ",
         `config v${s.config_version} · `, h("span", { class: "link-box" }, joinUrl(s)), " ", copy);
       const serverNow = new Date(data.server_time).getTime();
-      const counts = { total: data.participants.length };
-      for (const p of data.participants) counts[p.phase] = (counts[p.phase] || 0) + 1;
-      const active = data.participants.filter((p) => p.phase !== "done" && serverNow - new Date(p.last_activity_at).getTime() < 120000).length;
+      // Listed apart: test participants, dropouts and withdrawn ones; the main list and its
+      // counts are the study's real participants.
+      const groups = { main: [], dropped: [], withdrawn: [], test: [] };
+      for (const p of data.participants) {
+        groups[p.withdrawn ? "withdrawn" : p.is_test ? "test" : p.dropped && p.phase !== "done" ? "dropped" : "main"].push(p);
+      }
+      const real = groups.main;
+      const counts = { total: real.length };
+      for (const p of real) counts[p.phase] = (counts[p.phase] || 0) + 1;
+      const active = real.filter((p) => p.phase !== "done" && serverNow - new Date(p.last_activity_at).getTime() < 120000).length;
       $("stats").replaceChildren(
         ...[["Participants", counts.total], ["Active now (≤ 2 min)", active], ["Rating", counts.rating || 0],
-          ["Break", counts.break || 0], ["Done", counts.done || 0]].map(([k, v]) => h("div", { class: "stat" }, h("b", {}, v), h("span", {}, k))));
-      const body = $("participants-body");
-      if (!data.participants.length) {
-        body.replaceChildren(h("tr", {}, h("td", { colspan: 10, class: "muted" }, "Nobody has joined yet. Share the participant link.")));
-        return;
+          ["Break", counts.break || 0], ["Done", counts.done || 0], ["Excluded", real.filter((p) => p.excluded).length],
+          ["Dropped out", groups.dropped.length], ["Withdrawn", groups.withdrawn.length], ["Test", groups.test.length]]
+          .map(([k, v]) => h("div", { class: "stat" }, h("b", {}, v), h("span", {}, k))));
+      for (const [name, list] of Object.entries(groups)) {
+        const body = $(`${name}-body`);
+        if (name !== "main") body.closest("section").hidden = list.length === 0;
+        if (!list.length) {
+          body.replaceChildren(h("tr", {}, h("td", { colspan: 11, class: "muted" }, "Nobody has joined yet. Share the participant link.")));
+          continue;
+        }
+        body.replaceChildren(...list.map(row));
       }
-      body.replaceChildren(...data.participants.map((p) => h("tr", { "data-participant": p.id, "data-phase": p.phase },
+
+      function row(p) {
+        return h("tr", { "data-participant": p.id, "data-phase": p.phase },
         h("td", { class: "num" }, p.seq + 1),
-        h("td", {}, h("a", { href: `/admin/participants/${p.id}` }, `P${p.id}`)),
+        h("td", {}, p.withdrawn ? `P${p.id}` : h("a", { href: `/admin/participants/${p.id}` }, `P${p.id}`)),
         h("td", { class: "nowrap" }, p.external_id || h("span", { class: "muted" }, "–")),
-        h("td", {}, phaseBadge(p.phase)),
+        h("td", {}, phaseBadge(p.phase), " ", flagBadges(p)),
+        h("td", { class: "num" }, `v${p.config_version}`),
         h("td", { class: "nowrap" }, p.condition_order.map((c, i) => h("span", {}, i ? " → " : "", condDot(c, s.conditions.indexOf(c)), condName(c)))),
         h("td", { class: "nowrap" }, p.phase === "rating" && p.condition ? [condDot(p.condition, s.conditions.indexOf(p.condition)), condName(p.condition), h("span", { class: "muted small" }, ` (part ${p.condition_index + 1})`)] : "–"),
         h("td", { class: "num" }, p.iteration ? [`${p.iteration} / ${p.max_iterations}`,
           h("span", { class: "bar", "aria-hidden": "true" }, h("span", { style: `width:${Math.round((100 * p.iteration) / p.max_iterations)}%` }))] : "–"),
         h("td", { class: "small" }, p.runs.length ? p.runs.map((r) => h("div", { class: "nowrap" }, condName(r.condition), ": ", endText(r))) : h("span", { class: "muted" }, "–")),
         h("td", { class: "nowrap", title: localTime(p.last_activity_at) }, ago(p.last_activity_at, serverNow)),
-        h("td", { class: "nowrap small", title: localTime(p.created_at) }, shortTime(p.created_at, serverNow)))));
+        h("td", { class: "nowrap small", title: localTime(p.created_at) }, shortTime(p.created_at, serverNow)));
+      }
     }
 
     setInterval(() => {
@@ -362,7 +483,10 @@
       setNav(d.study_slug);
       document.title = `P${p.id} · ${d.study_title} · ThrowLab`;
       $("participant-title").textContent = `Participant P${p.id}${p.external_id ? ` (${p.external_id})` : ""}`;
-      $("participant-sub").replaceChildren(phaseBadge(p.phase), ` ${d.study_title} · config v${d.config_version}`);
+      $("participant-sub").replaceChildren(phaseBadge(p.phase), " ", ...flagBadges(p), ` ${d.study_title} · config v${d.config_version}`);
+      $("exclude-button").textContent = p.excluded ? "Change the reason" : "Exclude";
+      $("include-button").hidden = !p.excluded;
+      if (p.excluded && document.activeElement !== $("exclude-reason")) $("exclude-reason").value = p.exclusion_reason || "";
       const rows = [
         ["Joined", localTime(p.created_at)], ["Consent", localTime(d.consent_at)],
         ["Condition order", p.condition_order.map(condName).join(" → ")],
@@ -422,6 +546,39 @@
       toggle.onchange = () => render(d);
     }
 
+    async function decide(fn) {
+      showError(null);
+      try {
+        await fn();
+        await load();
+      } catch (err) {
+        showError(err);
+      }
+    }
+    $("exclude-form").addEventListener("submit", (event) => {
+      event.preventDefault();
+      const reason = $("exclude-reason").value.trim();
+      if (!reason) {
+        showError(new Error("Give a reason for the exclusion (it is kept with the flag)."));
+        return;
+      }
+      decide(() => api("PUT", `/participants/${encodeURIComponent(pid)}/exclusion`, { reason }));
+    });
+    $("include-button").addEventListener("click", () => decide(() => api("DELETE", `/participants/${encodeURIComponent(pid)}/exclusion`)));
+    $("withdraw-button").addEventListener("click", () => { $("withdraw-confirm").hidden = false; $("withdraw-yes").focus(); });
+    $("withdraw-no").addEventListener("click", () => { $("withdraw-confirm").hidden = true; });
+    $("withdraw-yes").addEventListener("click", async () => {
+      $("withdraw-yes").disabled = true;
+      try {
+        const d = JSON.parse(lastJson || "{}");
+        await api("DELETE", `/participants/${encodeURIComponent(pid)}`);
+        location.assign(`/admin/studies/${encodeURIComponent(d.study_slug || "")}?withdrawn=${encodeURIComponent(pid)}`);
+      } catch (err) {
+        showError(err);
+        $("withdraw-yes").disabled = false;
+      }
+    });
+
     async function load() {
       const d = await api("GET", `/participants/${encodeURIComponent(pid)}`);
       showError(null);
@@ -453,9 +610,17 @@
       $("study-title").textContent = `Results: ${res.title}`;
       document.title = `Results · ${res.title} · ThrowLab`;
       $("results-sub").textContent = `Configuration v${res.config_version} · ${res.participants} participants (${res.participants_done} done) · `
-        + `${res.runs_finished} finished runs, ${res.runs_active} in progress · hit radius ${num(res.target_radius * 100, 1)} cm`;
+        + `${res.runs_finished} finished runs, ${res.runs_active} in progress · hit radius ${num(res.target_radius * 100, 1)} cm`
+        + ` · counted apart: ${res.participants_dropped} dropped out, ${res.participants_excluded} excluded (left out), `
+        + `${res.participants_test} test (${res.include_test ? "included" : "left out"})`;
+      const withTests = $("include-test");
+      withTests.checked = res.include_test;
+      withTests.onchange = () => {
+        if (withTests.checked) params.set("include_test", "true"); else params.delete("include_test");
+        location.search = params.toString();
+      };
       if (res.config_versions.length > 1) {
-        const sel = h("select", { id: "version-select", onchange: () => { location.search = `?config_version=${sel.value}`; } },
+        const sel = h("select", { id: "version-select", onchange: () => { params.set("config_version", sel.value); location.search = params.toString(); } },
           res.config_versions.map((v) => h("option", { value: v, selected: v === res.config_version }, `config v${v}`)));
         $("version-pick").replaceChildren("Version ", sel);
       }
@@ -546,7 +711,10 @@
 
     async function load() {
       clearTimeout(timer);
-      const q = params.get("config_version") ? `?config_version=${encodeURIComponent(params.get("config_version"))}` : "";
+      const query = new URLSearchParams();
+      if (params.get("config_version")) query.set("config_version", params.get("config_version"));
+      if (params.get("include_test") === "true") query.set("include_test", "true");
+      const q = query.toString() ? `?${query}` : "";
       const res = await api("GET", `/studies/${encodeURIComponent(slug)}/results${q}`);
       showError(null);
       render(res);
