@@ -451,8 +451,6 @@ def join(session: Session, slug: str, external_id: str | None, base_url: str, *,
                 return JoinOut(token=known, url=f"{base_url}p/{known}")
         if study.archived_at is not None:
             raise ProtocolError(409, f"study '{slug}' is archived")
-        if not study.is_open and not is_test:
-            raise ProtocolError(409, f"study '{slug}' is closed")
         config = session.scalars(
             select(StudyConfigVersion)
             .where(StudyConfigVersion.study_id == study.id)
@@ -467,6 +465,8 @@ def join(session: Session, slug: str, external_id: str | None, base_url: str, *,
             raise ProtocolError(409, f"study '{slug}' is full: it has the "
                                      f"{params.config.enrolment.max_participants} participants "
                                      "it was configured for")
+        if not study.is_open and not is_test:
+            raise ProtocolError(409, f"study '{slug}' is closed")
         orders = [list(p) for p in permutations(params.conditions)]
         balanced = enrolment.counted_in_balance(params.config.enrolment.reuse_dropout_slots)
         counts = dict(
