@@ -282,6 +282,7 @@ class ExportFile(StrEnum):
     participants = "participants.csv"
     runs = "runs.csv"
     throws = "throws.csv"
+    proposals = "proposals.csv"
     events = "events.csv"
 
 
@@ -295,8 +296,9 @@ def get_export(
                                        description="One study's slug.")] = None,
     include_test: IncludeTest = False,
 ) -> StreamingResponse:
-    """``participants.csv``, ``runs.csv``, ``throws.csv`` or ``events.csv`` (all studies or one);
-    the same bytes as ``throwlab export``. Columns: ``docs/data-dictionary.md``."""
+    """``participants.csv``, ``runs.csv``, ``throws.csv`` (shown and rated throws),
+    ``proposals.csv`` (rejected proposals) or ``events.csv`` (all studies or one); the same bytes
+    as ``throwlab export``. Columns: ``docs/data-dictionary.md``."""
     table = name.value.removesuffix(".csv")
     study_id = None
     if study is not None:

@@ -16,7 +16,8 @@ def export_command(
     include_test: Annotated[bool, typer.Option(
         "--include-test", help="Include test participants (Preview, bots --test).")] = False,
 ) -> None:
-    """Write participants.csv, runs.csv, throws.csv and events.csv (docs/data-dictionary.md)."""
+    """Write participants.csv, runs.csv, throws.csv, proposals.csv and events.csv
+    (docs/data-dictionary.md)."""
     from server.core.db import make_engine, make_sessionmaker
     from server.core.settings import Settings
     from server.experimenter.export import export_all

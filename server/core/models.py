@@ -179,6 +179,11 @@ class Run(Base):
     participant: Mapped[Participant] = relationship(back_populates="runs")
 
 
+SHOWN_KINDS = ("explore", "mean")
+"""Throw kinds that were shown to the participant (the others, ``infeasible`` and
+``no_landing``, are proposals rejected before one was shown: never executed or never landed)."""
+
+
 class Throw(Base):
     """One proposed throw of a run: parameters, simulated outcome, recording, rating."""
 
@@ -237,6 +242,7 @@ class Event(Base):
 
 
 __all__ = [
+    "SHOWN_KINDS",
     "Base",
     "Event",
     "Participant",

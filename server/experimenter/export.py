@@ -1,4 +1,5 @@
-"""CSV export of a study's data: ``participants.csv``, ``runs.csv``, ``throws.csv``, ``events.csv``.
+"""CSV export of a study's data: ``participants.csv``, ``runs.csv``, ``throws.csv`` (the throws
+shown and rated), ``proposals.csv`` (the proposals rejected before one was shown), ``events.csv``.
 
 Used by ``throwlab export --out DIR`` and by the dashboard's download buttons; both write the
 same bytes. Every column is described in ``docs/data-dictionary.md`` (a test checks that the
@@ -39,10 +40,18 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, BinaryIO
 
-from sqlalchemy import Text, cast, select
+from sqlalchemy import ColumnElement, Text, case, cast, literal, null, select
 from sqlalchemy.orm import Session
 
-from server.core.models import Event, Participant, Run, Study, StudyConfigVersion, Throw
+from server.core.models import (
+    SHOWN_KINDS,
+    Event,
+    Participant,
+    Run,
+    Study,
+    StudyConfigVersion,
+    Throw,
+)
 from study.atomicfile import atomic_write_bytes
 
 FORMULA_PREFIXES = ("=", "+", "-", "@", "\t", "\r", "'")
@@ -129,6 +138,10 @@ def parse_cell(kind: str, cell: str) -> Any:
 # objects: an export of tens of thousands of throws stays fast).
 
 S, P, R, T, E, C = Study, Participant, Run, Throw, Event, StudyConfigVersion
+
+TARGET_RADIUS = literal("target_radius")
+"""Stands for the hit radius of the participant's configuration version: a value of the TOML
+text, put into the query as a CASE over the configuration ids when it is run."""
 
 
 def _raw(column: Any) -> Any:
@@ -229,6 +242,33 @@ THROW_COLUMNS: tuple[Column, ...] = (
     Column("recording_bytes", "int", T.recording_bytes),
     Column("timings", "json", _raw(T.timings)),
     Column("theta", "json", _raw(T.theta)),
+    Column("target_radius", "float", TARGET_RADIUS),
+    Column("hit", "bool", TARGET_RADIUS),  # distance <= target_radius, made in _select
+    *ROW_FLAG_COLUMNS,
+)
+
+PROPOSAL_COLUMNS: tuple[Column, ...] = (
+    Column("study_slug", "text", S.slug),
+    Column("participant_id", "int", P.id),
+    Column("external_id", "text", P.external_id),
+    Column("run_id", "int", R.id),
+    Column("condition_index", "int", R.condition_index),
+    Column("condition", "text", R.condition),
+    Column("throw_id", "int", T.id),
+    Column("iteration", "int", T.iteration),
+    Column("attempt", "int", T.attempt),
+    Column("kind", "text", T.kind),
+    Column("feasible", "bool", T.feasible),
+    Column("violation", "text", T.violation),
+    Column("landing_x", "float", T.landing_x),
+    Column("landing_y", "float", T.landing_y),
+    Column("signed_error", "float", T.signed_error),
+    Column("lateral_error", "float", T.lateral_error),
+    Column("distance", "float", T.distance),
+    Column("flight_time", "float", T.flight_time),
+    Column("created_at", "datetime", T.created_at),
+    Column("timings", "json", _raw(T.timings)),
+    Column("theta", "json", _raw(T.theta)),
     *ROW_FLAG_COLUMNS,
 )
 
@@ -248,24 +288,50 @@ TABLES: dict[str, tuple[Column, ...]] = {
     "participants": PARTICIPANT_COLUMNS,
     "runs": RUN_COLUMNS,
     "throws": THROW_COLUMNS,
+    "proposals": PROPOSAL_COLUMNS,
     "events": EVENT_COLUMNS,
 }
 """The exported files (``<name>.csv``) and their columns, in order."""
 
 
-def _query(table: str, study_id: int | None, include_test: bool = False) -> Any:
+def target_radius(session: Session) -> ColumnElement[Any]:
+    """The hit radius (m) of each participant's configuration version, as an SQL expression."""
+    from server.core.studyconfig import study_params
+
+    radii = {cid: float(study_params(cid, text).target_radius)
+             for cid, text in session.execute(select(C.id, C.toml))}
+    if not radii:
+        return null()
+    return case(radii, value=P.config_id)
+
+
+def _select(table: str, radius: ColumnElement[Any]) -> list[Any]:
+    exprs = []
+    for c in TABLES[table]:
+        if c.expr is TARGET_RADIUS:
+            exprs.append(radius if c.name == "target_radius" else T.distance <= radius)
+        else:
+            exprs.append(c.expr)
+    return exprs
+
+
+def _query(table: str, study_id: int | None, include_test: bool = False,
+           radius: ColumnElement[Any] | None = None) -> Any:
     """The SELECT of ``table``'s columns, joined and ordered (one study or all; test
-    participants only with ``include_test``)."""
+    participants only with ``include_test``); ``radius`` from :func:`target_radius`."""
     if table not in TABLES:
         raise KeyError(f"unknown table {table!r}; tables: {', '.join(TABLES)}")
-    stmt = select(*(c.expr for c in TABLES[table])).select_from(S).join(P, P.study_id == S.id)
+    exprs = _select(table, radius if radius is not None else null())
+    stmt = select(*exprs).select_from(S).join(P, P.study_id == S.id)
     if table == "participants":
         stmt = stmt.join(C, C.id == P.config_id).order_by(S.id, P.id)
     elif table == "runs":
         stmt = stmt.join(R, R.participant_id == P.id).order_by(S.id, P.id, R.condition_index)
-    elif table == "throws":
+    elif table in ("throws", "proposals"):
         stmt = stmt.join(R, R.participant_id == P.id).join(T, T.run_id == R.id).order_by(
             S.id, P.id, R.condition_index, T.iteration, T.attempt, T.id)
+        stmt = (stmt.where(T.kind.in_(SHOWN_KINDS), T.rated_at.is_not(None))
+                if table == "throws" else stmt.where(T.kind.not_in(SHOWN_KINDS)))
     else:
         stmt = stmt.join(E, E.participant_id == P.id).order_by(S.id, P.id, E.id)
     if not include_test:
@@ -275,7 +341,8 @@ def _query(table: str, study_id: int | None, include_test: bool = False) -> Any:
 
 def _rows(session: Session, table: str, study_id: int | None, include_test: bool
           ) -> Iterator[Sequence[Any]]:
-    result = session.execute(_query(table, study_id, include_test)
+    radius = target_radius(session) if table == "throws" else None
+    result = session.execute(_query(table, study_id, include_test, radius)
                              .execution_options(yield_per=1000))
     yield from result
 
@@ -356,7 +423,7 @@ def study_id_for(session: Session, slug: str) -> int:
 
 def export_all(session: Session, out_dir: Path, study_slug: str | None = None,
                include_test: bool = False) -> list[ExportResult]:
-    """Write the four CSV files into ``out_dir`` (created if missing); one study or all; test
+    """Write the CSV files into ``out_dir`` (created if missing); one study or all; test
     participants only with ``include_test``.
 
     Everything is read in one transaction, so the files agree with each other.

@@ -58,7 +58,7 @@ import numpy as np
 from sqlalchemy import ColumnElement, select
 from sqlalchemy.orm import Session
 
-from server.core.models import Participant, Run, Study, StudyConfigVersion, Throw
+from server.core.models import SHOWN_KINDS, Participant, Run, Study, StudyConfigVersion, Throw
 from study.atomicfile import atomic_write_text
 
 if TYPE_CHECKING:
@@ -77,8 +77,6 @@ BASELINE_TRIALS = 40
 BASELINE_PHYSICS: PhysicsMode = "kinematic"
 """Physics mode of the baseline runs (see the module docstring)."""
 
-SHOWN_KINDS = ("explore", "mean")
-"""Throw kinds that were shown to the participant (the others were never executed)."""
 
 
 # ------------------------------------------------------------------------------ the curves

@@ -314,7 +314,7 @@
     setNav(slug);
     const downloads = $("downloads");
     const withTests = h("input", { type: "checkbox", id: "include-test" });
-    const links = ["participants", "runs", "throws", "events"].map((t) =>
+    const links = ["participants", "runs", "throws", "proposals", "events"].map((t) =>
       h("a", { class: "button", download: `${t}.csv`, "data-table": t }, `${t}.csv`));
     const setLinks = () => links.forEach((a) => {
       a.href = `/api/admin/export/${a.dataset.table}.csv?study=${encodeURIComponent(slug)}${withTests.checked ? "&include_test=true" : ""}`;

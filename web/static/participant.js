@@ -246,7 +246,8 @@
     $("target-info").textContent = `Target: ${distance.toFixed(2)} m from the robot`;
     if (!view || view.id !== t.id) startView(t);
     for (const b of box.querySelectorAll("button")) b.classList.remove("chosen");
-    setControls(t.shown || (view && view.reported));
+    // On once the throw has been shown in this page: after a reload, once it has played again.
+    setControls(view && view.id === t.id && view.shownAt !== null);
   }
 
   function setControls(enabled) {
@@ -258,7 +259,7 @@
 
   async function rate(value) {
     if (busy || !state || state.phase !== "rating" || !state.throw || !view) return;
-    if (!(state.throw.shown || view.reported)) return;
+    if (view.shownAt === null) return;
     const throwId = state.throw.id;
     const responseTime = view.shownAt === null ? null : Math.round(performance.now() - view.shownAt);
     const pending = { throwId, label: value, responseTime };
@@ -321,7 +322,9 @@
       id: t.id,
       url: t.recording_url,
       reported: t.shown,
-      shownAt: t.shown ? performance.now() : null,
+      // After a reload the response time runs from the moment the throw has been shown again
+      // (set in pollPlayback), not from the page load.
+      shownAt: null,
       lastTime: -1,
       staleDoc: null,
       poll: null,
@@ -419,7 +422,12 @@
     const landing = max > VIEW_HOLD_SECONDS ? max - VIEW_HOLD_SECONDS : max;
     const looped = v.lastTime > 0 && now + 0.5 < v.lastTime;
     v.lastTime = now;
-    if (!v.reported && (now >= landing + SHOWN_AFTER_LANDING_S || looped)) reportShown(v);
+    const shownNow = now >= landing + SHOWN_AFTER_LANDING_S || looped;
+    if (!v.reported && shownNow) reportShown(v);
+    else if (v.reported && v.shownAt === null && shownNow) {
+      v.shownAt = performance.now();
+      if (!busy) setControls(true);
+    }
   }
 
   async function reportShown(v) {

@@ -84,18 +84,26 @@ def test_every_rating_appears_exactly_once_with_the_same_values(
         tokens = _populate(c)
     engine = make_engine(settings.database_url)
     with make_sessionmaker(engine)() as session:
+        # the scripted engine never lands within the 5 cm hit radius: move one rated throw in,
+        # just inside it (the other one just outside), to see `hit` both ways
+        inside, outside = session.scalars(select(Throw).where(Throw.rated_at.is_not(None))
+                                          .order_by(Throw.id).limit(2)).all()
+        inside.distance, outside.distance = 0.0499, 0.0501
+        session.commit()
         written = export.export_all(session, tmp_path / "out")
     with make_sessionmaker(engine)() as session:
         throws = session.scalars(select(Throw)).all()
         rated = [t for t in throws if t.rated_at is not None]
-        n_runs = len(session.scalars(select(Run)).all())
+        runs = session.scalars(select(Run)).all()
+        n_runs = len(runs)
+        current = {r.current_throw_id for r in runs if r.current_throw_id is not None}
         n_events = len(session.scalars(select(Event)).all())
         participants = {p.id: p for p in session.scalars(select(Participant))}
     engine.dispose()
     assert len(rated) >= 15 and len(throws) > len(rated)  # some are infeasible or current
     by_table = {r.table: r for r in written}
     assert [r.path.name for r in written] == [
-        "participants.csv", "runs.csv", "throws.csv", "events.csv"]
+        "participants.csv", "runs.csv", "throws.csv", "proposals.csv", "events.csv"]
     raw = (tmp_path / "out" / "throws.csv").read_bytes()
     assert not raw.startswith(b"\xef\xbb\xbf") and b"\r\n" in raw  # UTF-8 without BOM, RFC 4180
     text = raw.decode("utf-8")
@@ -103,13 +111,32 @@ def test_every_rating_appears_exactly_once_with_the_same_values(
         assert token not in text
     cols, rows = read_csv(text)
     assert cols == export.header("throws")
-    assert by_table["throws"].rows == len(rows) == len(throws)
+    assert by_table["throws"].rows == len(rows) == len(rated)
     exported = {}
     for row in rows:
         t = typed("throws", row)
         assert t["throw_id"] not in exported, "a throw appears twice"
         exported[t["throw_id"]] = t
-    for t in throws:  # every throw (rated or not) exactly once, every stored field the same
+    pcols, prows = read_csv((tmp_path / "out" / "proposals.csv").read_text("utf-8"))
+    assert pcols == export.header("proposals") and by_table["proposals"].rows == len(prows)
+    proposals = {}
+    for row in prows:
+        t = typed("proposals", row)
+        assert t["throw_id"] not in proposals and t["throw_id"] not in exported
+        proposals[t["throw_id"]] = t
+    assert proposals and {p["kind"] for p in proposals.values()} == {"infeasible"}
+    # every stored throw exactly once: rated in throws.csv, rejected in proposals.csv, or the
+    # throw its run is waiting on (runs.csv's current_throw_id); every stored field the same
+    for t in throws:
+        if t.kind not in ("explore", "mean"):
+            e = proposals.pop(t.id)
+            for field in ("iteration", "attempt", "kind", "feasible", "violation", "landing_x",
+                          "distance", "created_at", "timings", "theta"):
+                assert e[field] == getattr(t, field), (t.id, field)
+            continue
+        if t.rated_at is None:
+            assert t.id in current and t.id not in exported, t.id
+            continue
         e = exported[t.id]
         for field in ("iteration", "attempt", "kind", "feasible", "violation", "landing_x",
                       "landing_y", "signed_error", "lateral_error", "distance", "flight_time",
@@ -119,14 +146,17 @@ def test_every_rating_appears_exactly_once_with_the_same_values(
                       "mean_landing_y", "mean_distance"):
             assert e[field] == getattr(t, field), (t.id, field, e[field], getattr(t, field))
         assert e["run_id"] == t.run_id
+        # the hit radius of the small configuration (10 cm target) and the true hit
+        assert e["target_radius"] == 0.05
+        assert e["hit"] is (t.distance is not None and t.distance <= 0.05)
         # the mean policy: the scripted engine's, for shown throws; empty for rejected ones
         if t.kind in ("explore", "mean"):
             off = ScriptedEngine.mean_offset(t.iteration - 1)
             assert e["mean_distance"] == pytest.approx(abs(off), abs=1e-12)
             assert e["mean_landing_x"] == pytest.approx(e["target_x"] + off, abs=1e-12)
             assert e["mean_landing_y"] == pytest.approx(e["target_y"], abs=1e-12)
-        else:
-            assert e["mean_landing_x"] is e["mean_landing_y"] is e["mean_distance"] is None
+    assert not proposals  # none left over
+    assert sum(e["hit"] for e in exported.values()) == 1  # the one moved within 5 cm
     rated_rows = [r for r in exported.values() if r["rated_at"] is not None]
     assert sorted(r["throw_id"] for r in rated_rows) == sorted(t.id for t in rated)
     # the other files: one row per stored row, text neutralised, values back as stored
