@@ -1,7 +1,8 @@
 """The ``throwlab`` command line: one module per command (:mod:`server.cli.serve`,
 :mod:`~server.cli.bots`, :mod:`~server.cli.export`, :mod:`~server.cli.reproduce`), the
 ``throwlab bench`` group (:mod:`server.cli.bench`) and ``throwlab participants``
-(:mod:`server.cli.participants`), all registered here, so ``throwlab --help``
+(:mod:`server.cli.participants`), ``throwlab backup`` and ``restore``
+(:mod:`server.cli.backup`), all registered here, so ``throwlab --help``
 lists the whole tool.
 """
 
@@ -9,7 +10,7 @@ from __future__ import annotations
 
 import typer
 
-from server.cli import bench, bots, export, participants, reproduce, serve
+from server.cli import backup, bench, bots, export, participants, reproduce, serve
 
 app = typer.Typer(
     name="throwlab",
@@ -30,3 +31,5 @@ app.command("serve")(serve.serve)
 app.command("bots")(bots.bots)
 app.command("export")(export.export_command)
 app.command("reproduce")(reproduce.reproduce)
+app.command("backup")(backup.backup_command)
+app.command("restore")(backup.restore_command)

@@ -49,6 +49,7 @@ class RatingAck:
     label: str
     phase: str  # the phase of the answer
     next_throw_id: int | None  # the throw the answer showed (None once the run is over)
+    acked_at: float = 0.0  # time.time() when the answer arrived
 
 
 @dataclass
@@ -267,7 +268,7 @@ class Bot:
         nxt = new_state.get("throw")
         self.result.acknowledged.append(RatingAck(
             throw_id=int(throw["id"]), label=label, phase=str(new_state["phase"]),
-            next_throw_id=int(nxt["id"]) if nxt else None))
+            next_throw_id=int(nxt["id"]) if nxt else None, acked_at=time.time()))
         timing = parse_server_timing(headers.get("server-timing", ""))
         if timing:
             self.result.server_timings.append(timing)
