@@ -20,6 +20,7 @@ from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 
 from server.api import admin, health, pages, participants, studies
+from server.core import unwritable
 from server.core.db import make_engine, make_sessionmaker
 from server.core.http import BodySizeLimit, RedactTokens, document_errors, install_error_handlers
 from server.core.settings import Settings, get_settings
@@ -125,6 +126,7 @@ def create_app(
         return JSONResponse({"detail": exc.detail}, status_code=exc.status)
 
     install_error_handlers(app)
+    unwritable.install(app)  # a full disk or read-only storage: 503, the client retries
 
     app.include_router(health.router)
     app.include_router(participants.router)

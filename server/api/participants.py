@@ -23,6 +23,9 @@ ERRORS: dict[int | str, dict[str, object]] = {
     404: {"model": ErrorOut, "description": "Unknown participant token, study or throw"},
     409: {"model": ErrorOut, "description": "Not possible in the participant's current state"},
     422: {"model": ErrorOut, "description": "Invalid request (names what is allowed)"},
+    503: {"model": ErrorOut, "description": "The server cannot save right now (disk full or "
+                                            "storage read-only): nothing changed, retry after "
+                                            "Retry-After seconds"},
 }
 
 router = APIRouter(prefix="/api", tags=["participants"], responses=ERRORS)

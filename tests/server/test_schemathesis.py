@@ -79,6 +79,9 @@ class World:
     tokens: list[str] = field(default_factory=list)
     throw_ids: list[int] = field(default_factory=list)
     participant_ids: list[int] = field(default_factory=list)
+    # participants of their own for the withdrawal (erasure) endpoint, so that the others and
+    # their throws stay for every other operation
+    withdrawable_ids: list[int] = field(default_factory=list)
     slugs: list[str] = field(default_factory=lambda: ["demo", "short", "closed"])
     seen: dict[str, Counter[int]] = field(default_factory=dict)  # operation -> status counts
 
@@ -90,6 +93,12 @@ class World:
         if case.meta is not None and case.meta.generation.mode != GenerationMode.POSITIVE:
             return
         path = case.path_parameters or {}
+        if case.path in ("/api/admin/studies", "/api/admin/studies/{slug}/configs") \
+                and isinstance(case.body, dict) \
+                and len(str(case.body.get("config_toml", ""))) % 2 == 0:
+            # half the generated texts (chosen without a draw, which would change the cases
+            # hypothesis generates) become a valid configuration, the others stay random text
+            case.body = {**case.body, "config_toml": _short_config(2)}
         if "token" in path and "throw_id" in path and data.draw(st.booleans(), label="current"):
             # a participant's current throw (and one of its labels for a rating)
             states = {t: client.get(f"/api/participants/{t}").json() for t in self.tokens}
@@ -103,8 +112,11 @@ class World:
                     case.body = {**case.body,
                                  "label": data.draw(st.sampled_from(labels), label="label")}
                 return
+        withdrawal = (case.method, case.path) == ("DELETE",
+                                                  "/api/admin/participants/{participant_id}")
         real = {"token": self.tokens, "throw_id": self.throw_ids,
-                "participant_id": self.participant_ids, "slug": self.slugs}
+                "participant_id": self.withdrawable_ids if withdrawal else self.participant_ids,
+                "slug": self.slugs}
         for name, values in real.items():
             if name in path and values and data.draw(st.booleans(), label=f"real {name}"):
                 path[name] = data.draw(st.sampled_from(values), label=name)
@@ -195,6 +207,12 @@ def live(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactor
             world.participant_ids = list(s.scalars(select(Participant.id)))
             world.throw_ids = list(s.scalars(select(Throw.id)))
         assert len(world.tokens) == 4 and len(world.throw_ids) >= 5
+        for _ in range(3):
+            _walk(c, "short", ratings=1)
+        with make_sessionmaker(engine)() as s:
+            world.withdrawable_ids = [i for i in s.scalars(select(Participant.id))
+                                      if i not in world.participant_ids]
+        assert len(world.withdrawable_ids) == 3
         try:
             yield Live(app=app, client=c, world=world)
             for op, counts in sorted(world.seen.items()):
