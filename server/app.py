@@ -22,7 +22,7 @@ from fastapi.staticfiles import StaticFiles
 from uvicorn.middleware.proxy_headers import ProxyHeadersMiddleware
 
 from server.api import admin, docs, health, pages, participants, studies
-from server.core import csp
+from server.core import csp, unwritable
 from server.core.db import make_engine, make_sessionmaker
 from server.core.http import (
     BodySizeLimit,
@@ -148,6 +148,7 @@ def create_app(
         return JSONResponse({"detail": exc.detail}, status_code=exc.status)
 
     install_error_handlers(app)
+    unwritable.install(app)  # a full disk or read-only storage: 503, the client retries
 
     app.include_router(health.router)
     app.include_router(participants.router)

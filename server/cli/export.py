@@ -13,8 +13,10 @@ def export_command(
     out: Annotated[Path, typer.Option("--out", help="Folder to write the CSV files into.",
                                       file_okay=False)],
     study: Annotated[str | None, typer.Option(help="Only this study (its slug).")] = None,
+    include_test: Annotated[bool, typer.Option(
+        "--include-test", help="Include test participants (Preview, bots --test).")] = False,
 ) -> None:
-    """Write participants.csv, runs.csv, throws.csv, events.csv and questionnaire.csv
+    """Write participants.csv, runs.csv, throws.csv, proposals.csv, events.csv and questionnaire.csv
     (docs/data-dictionary.md)."""
     from server.core.db import make_engine, make_sessionmaker
     from server.core.settings import Settings
@@ -26,7 +28,7 @@ def export_command(
     try:
         with make_sessionmaker(engine)() as session:
             try:
-                written = export_all(session, out, study)
+                written = export_all(session, out, study, include_test)
                 answers = export_answers(session, out, study)
             except KeyError as exc:
                 typer.echo(f"error: {exc.args[0]}", err=True)

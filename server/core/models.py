@@ -82,6 +82,8 @@ class Study(Base):
     # How many participants ever joined: the row every join updates first, which serialises
     # joins of one study (counterbalancing and target rotation read a consistent count).
     participant_seq: Mapped[int] = mapped_column(Integer, default=0)
+    # Archived: closed and hidden from the studies list; its data are kept.
+    archived_at: Mapped[dt.datetime | None] = mapped_column()
 
     configs: Mapped[list[StudyConfigVersion]] = relationship(
         back_populates="study", order_by="StudyConfigVersion.version"
@@ -137,6 +139,15 @@ class Participant(Base):
     viewport_height: Mapped[int | None] = mapped_column(Integer)
     device_pixel_ratio: Mapped[float | None] = mapped_column(Float)
     webgl_renderer: Mapped[str | None] = mapped_column(Text)
+    # The experimenter's flags (server.experimenter.participants): a test participant (Preview,
+    # ``throwlab bots --test``) is not counted in counterbalancing, quotas, results or export;
+    # an excluded one is kept but left out of results; a dropout was inactive for the study's
+    # ``enrolment.inactive_after_minutes``; a withdrawn one is an erased stub.
+    is_test: Mapped[bool] = mapped_column(Boolean, default=False, server_default="0")
+    excluded_at: Mapped[dt.datetime | None] = mapped_column()
+    exclusion_reason: Mapped[str | None] = mapped_column(Text)
+    dropped_at: Mapped[dt.datetime | None] = mapped_column()
+    withdrawn_at: Mapped[dt.datetime | None] = mapped_column()
 
     runs: Mapped[list[Run]] = relationship(
         back_populates="participant", order_by="Run.condition_index"
@@ -175,6 +186,11 @@ class Run(Base):
     finished_at: Mapped[dt.datetime | None] = mapped_column()
 
     participant: Mapped[Participant] = relationship(back_populates="runs")
+
+
+SHOWN_KINDS = ("explore", "mean")
+"""Throw kinds that were shown to the participant (the others, ``infeasible`` and
+``no_landing``, are proposals rejected before one was shown: never executed or never landed)."""
 
 
 class Throw(Base):
@@ -235,6 +251,7 @@ class Event(Base):
 
 
 __all__ = [
+    "SHOWN_KINDS",
     "Base",
     "Event",
     "Participant",

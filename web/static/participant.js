@@ -262,7 +262,8 @@
     $("target-info").textContent = t("rating.target", { distance: distance.toFixed(2) });
     if (!view || view.id !== current.id) startView(current);
     for (const b of box.querySelectorAll("button")) b.classList.remove("chosen");
-    setControls(current.shown || (view && view.reported));
+    // On once the throw has been shown in this page: after a reload, once it has played again.
+    setControls(view && view.id === current.id && view.shownAt !== null);
   }
 
   function setControls(enabled) {
@@ -274,7 +275,7 @@
 
   async function rate(value) {
     if (busy || !state || state.phase !== "rating" || !state.throw || !view) return;
-    if (!(state.throw.shown || view.reported)) return;
+    if (view.shownAt === null) return;
     const throwId = state.throw.id;
     const responseTime = view.shownAt === null ? null : Math.round(performance.now() - view.shownAt);
     const pending = { throwId, label: value, responseTime };
@@ -337,7 +338,9 @@
       id: thrown.id,
       url: thrown.recording_url,
       reported: thrown.shown,
-      shownAt: thrown.shown ? performance.now() : null,
+      // After a reload the response time runs from the moment the throw has been shown again
+      // (set in pollPlayback), not from the page load.
+      shownAt: null,
       lastTime: -1,
       staleDoc: null,
       poll: null,
@@ -435,7 +438,12 @@
     const landing = max > VIEW_HOLD_SECONDS ? max - VIEW_HOLD_SECONDS : max;
     const looped = v.lastTime > 0 && now + 0.5 < v.lastTime;
     v.lastTime = now;
-    if (!v.reported && (now >= landing + SHOWN_AFTER_LANDING_S || looped)) reportShown(v);
+    const shownNow = now >= landing + SHOWN_AFTER_LANDING_S || looped;
+    if (!v.reported && shownNow) reportShown(v);
+    else if (v.reported && v.shownAt === null && shownNow) {
+      v.shownAt = performance.now();
+      if (!busy) setControls(true);
+    }
   }
 
   async function reportShown(v) {
