@@ -1,7 +1,7 @@
 """study management: test participants, exclusion, dropouts, withdrawal; archived studies
 
 Revision ID: 0004
-Revises: 0002
+Revises: 0003
 Create Date: 2026-12-15 21:40:00.000000
 
 participants: ``is_test`` (not NULL, false for every existing participant), ``excluded_at`` with
