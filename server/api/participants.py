@@ -8,12 +8,15 @@ from typing import Annotated
 from fastapi import APIRouter, Body, Request, Response, status
 from fastapi.responses import FileResponse
 
-from server.api.deps import ContextDep, DbId, SessionDep, SettingsDep, Token
+from server.api.deps import ContextDep, DbId, EnrolmentLimit, SessionDep, SettingsDep, Token
+from server.core.http import RATE_LIMITED
 from server.core.schemas import (
+    ClientContext,
     ErrorOut,
     JoinOut,
     JoinRequest,
     NextRequest,
+    PageEventRequest,
     ParticipantState,
     RatingRequest,
 )
@@ -23,6 +26,9 @@ ERRORS: dict[int | str, dict[str, object]] = {
     404: {"model": ErrorOut, "description": "Unknown participant token, study or throw"},
     409: {"model": ErrorOut, "description": "Not possible in the participant's current state"},
     422: {"model": ErrorOut, "description": "Invalid request (names what is allowed)"},
+    503: {"model": ErrorOut, "description": "The server cannot save right now (disk full or "
+                                            "storage read-only): nothing changed, retry after "
+                                            "Retry-After seconds"},
 }
 
 router = APIRouter(prefix="/api", tags=["participants"], responses=ERRORS)
@@ -38,6 +44,8 @@ def base_url(request: Request) -> str:
     status_code=status.HTTP_201_CREATED,
     response_model=JoinOut,
     summary="Enrol a participant",
+    dependencies=[EnrolmentLimit],
+    responses={429: RATE_LIMITED},
 )
 def join_study(
     slug: str,
@@ -57,9 +65,27 @@ def get_state(token: Token, session: SessionDep) -> ParticipantState:
 
 
 @router.post("/participants/{token}/consent", response_model=ParticipantState)
-def give_consent(token: Token, session: SessionDep) -> ParticipantState:
-    """Record consent and move to the instructions (repeats change nothing)."""
-    return protocol.consent(session, token)
+def give_consent(
+    token: Token,
+    session: SessionDep,
+    body: Annotated[ClientContext | None, Body()] = None,
+) -> ParticipantState:
+    """Record consent (and the browser's context) and move to the instructions (repeats change
+    nothing)."""
+    return protocol.consent(session, token, body)
+
+
+@router.post("/participants/{token}/decline", response_model=ParticipantState)
+def decline_consent(token: Token, session: SessionDep) -> ParticipantState:
+    """Decline at the consent form: only a ``declined`` event is kept (repeats change nothing)."""
+    return protocol.decline(session, token)
+
+
+@router.post("/participants/{token}/page-events", status_code=status.HTTP_204_NO_CONTENT)
+def page_event(token: Token, body: PageEventRequest, session: SessionDep) -> Response:
+    """Log that the page lost or regained the focus (tab switches)."""
+    protocol.page_event(session, token, body)
+    return Response(status_code=status.HTTP_204_NO_CONTENT)
 
 
 @router.post("/participants/{token}/next", response_model=ParticipantState)
