@@ -147,20 +147,20 @@ class PowerSettings(_Section):
     The default σ come from the sweep of ``python -m study.batch.tune`` (report:
     ``study/batch/tuning.md``), run on the kinematic model over all three paper rewards with the
     shipped raters and the centred demonstration, one setting for all of them: only the joints
-    the demonstration moves (S2, E1, W1) explore, their weights with σ_w = 30 s and their goals
-    with σ_g = 0.1 s times each joint's speed limit; the starts do not explore (σ_y0 = 0: y0
-    does not move the landing, the spring forgets the start long before the release); L = 10.
+    the demonstration moves (S2, E1, W1) explore, their weights with σ_w = 40 s times each
+    joint's speed limit; goals and starts do not explore (σ_g = σ_y0 = 0: y0 does not move the
+    landing, the spring forgets the start long before the release); L = 5.
     Exploring S1, S3 and E2 only scatters throws sideways (none of the labelled rewards tells
     the side).
     """
 
-    sigma_w: Sigma = (0.0, 29.845, 0.0, 59.69, 0.0, 188.496, 0.0)
+    sigma_w: Sigma = (0.0, 39.794, 0.0, 79.587, 0.0, 251.327, 0.0)
     """Exploration standard deviation of the kernel weights: a number, or one per joint."""
-    sigma_g: Sigma = (0.0, 0.0995, 0.0, 0.199, 0.0, 0.6283, 0.0)
+    sigma_g: Sigma = 0.0
     """Exploration standard deviation of the goals (rad): a number, or one per joint."""
     sigma_y0: Sigma = 0.0
     """Exploration standard deviation of the starts (rad): a number, or one per joint."""
-    n_best: int = Field(default=10, ge=1)
+    n_best: int = Field(default=5, ge=1)
     """Size L of the importance sampler."""
     tie_break: TieBreak = "newest"
     """Which of equally rewarded rollouts ranks first: ``"newest"`` or ``"oldest"``."""

@@ -25,7 +25,7 @@ def test_default_file_is_the_papers_simulated_setup() -> None:
     assert config.targets.diameter == 0.10 and config.targets.radius == 0.05
     assert config.max_iterations == 120
     assert (config.dmp.n_kernels, config.dmp.alpha_z, config.dmp.alpha_x) == (25, 48.0, 2.0)
-    assert config.power.n_best == 10 and config.power.tie_break == "newest"
+    assert config.power.n_best == 5 and config.power.tie_break == "newest"
     assert config.conditions == ("unsigned", "signed")
     assert config.external_id_params == ("PROLIFIC_PID",)
     assert config.throw.release_time is None  # the demonstration's
