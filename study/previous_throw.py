@@ -1,0 +1,228 @@
+"""Does a rating depend on the previous throw? The paper's explanation of its human result, tested.
+
+The paper (§4.3) explains why people did better with the signed buttons than the simulated raters
+predicted: "people tend to rate the shots in comparison to the previous one and that way
+unintentionally form a gradient". If so, a rating carries information about the change against
+the previous throw beyond what the throw's own distance from the target explains.
+
+The model, per run (one participant in one condition)
+    The rating as an ordered grade ``y`` (stars 1–5; signed buttons by quality: too short / too
+    long 1, short / long 2, hit 3; :func:`grade`), for every rated throw that has a previous one,
+    explained by an **ordinal logit** (proportional odds)::
+
+        P(y ≥ k) = σ(β_d·d_t + β_Δ·Δ_t − τ_k),   Δ_t = d_t − d_{t−1}
+
+    with ``d_t`` the throw's distance from the target centre (m), both predictors standardised
+    within the run, thresholds ``τ`` for the grades the run used, fitted by maximum likelihood
+    (``scipy.optimize``). An ordinal model because a grade is ordered but not interval-scaled and
+    the simulated absolute raters are exactly that: a grade is the distance against a few noisy
+    borders, an ordered model of the distance alone. A tiny ridge term (:data:`RIDGE`, the same in
+    both models) keeps the slopes finite when a run's grades are perfectly ordered by distance.
+    Whether the change adds is the likelihood-ratio test of ``β_Δ = 0`` (the model with the
+    distance alone against the one with both; χ² with 1 degree of freedom).
+
+    Written on numpy/scipy rather than statsmodels' ``OrderedModel`` to keep the default install
+    lean: the likelihood is ten lines and the test is one χ² tail.
+
+Across participants
+    Per condition: the runs that could be fitted (at least :data:`MIN_THROWS` modelled throws and
+    two grades), Fisher's combination of their likelihood-ratio p-values
+    (``scipy.stats.combine_pvalues``: does the change add in these runs together?) and, for the
+    direction, a Wilcoxon signed-rank test of the runs' ``β_Δ`` against 0 (descriptive with few
+    participants). The verdict is "effect of the previous throw" when Fisher's p is below
+    :data:`ALPHA`.
+
+Calibration
+    :func:`rerate` rates a run's own throws again with a simulated rater (an absolute one of
+    :mod:`study.raters`, or :class:`study.raters.RelativeRater`), so the same analysis shows what
+    "no effect" and "a clear effect" look like on exactly these throws.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import optimize, stats
+
+from study.raters import Rater
+
+GRADES: dict[str, dict[str, int]] = {
+    "unsigned": {"1": 1, "2": 2, "3": 3, "4": 4, "5": 5},
+    "signed": {"too_short": 1, "too_long": 1, "short": 2, "long": 2, "hit": 3},
+}
+HIT_GRADE = {condition: max(labels.values()) for condition, labels in GRADES.items()}
+"""The grade of a hit (5★, hit) per condition."""
+"""The ordered grade of each label of a rating condition (signed: by quality, not by side)."""
+
+MIN_THROWS = 6
+"""A run needs at least this many throws with a previous one to be modelled."""
+
+RIDGE = 0.01
+"""Ridge penalty on the standardised slopes (½·RIDGE·|β|²), the same in both models."""
+
+ALPHA = 0.01
+"""Fisher's combined p below this: the previous throw adds to what the distance explains."""
+
+
+def grade(condition: str, label: str | None) -> int | None:
+    """The ordered grade of ``label`` in ``condition`` (None if it has none)."""
+    if label is None:
+        return None
+    return GRADES.get(condition, {}).get(str(label))
+
+
+@dataclass(frozen=True)
+class RunFit:
+    """The two ordinal models of one run and the likelihood-ratio test between them."""
+
+    n: int  # modelled throws (each with a previous one)
+    grades: int  # distinct grades used
+    beta_distance: float  # per standard deviation of the distance (model with both)
+    beta_change: float  # per standard deviation of the change
+    lr: float  # 2·(log L with both − log L with the distance alone)
+    p: float
+
+
+def _ordinal_nll(params: np.ndarray, x: np.ndarray, y: np.ndarray) -> float:
+    p = x.shape[1]
+    beta = params[:p]
+    # thresholds increasing: the first free, then positive steps
+    tau = np.cumsum(np.concatenate([params[p:p + 1], np.exp(params[p + 1:])]))
+    eta = x @ beta
+    upper = np.concatenate([[-np.inf], tau])[y]  # P(y ≥ its grade) uses τ_grade (−∞: the lowest)
+    lower = np.concatenate([tau, [np.inf]])[y]
+    p_at_least = _sigmoid(eta - upper)
+    p_above = _sigmoid(eta - lower)
+    prob = np.clip(p_at_least - p_above, 1e-300, None)
+    return float(-np.sum(np.log(prob)) + 0.5 * RIDGE * float(beta @ beta))
+
+
+def _sigmoid(z: np.ndarray) -> np.ndarray:
+    out: np.ndarray = 0.5 * (1.0 + np.tanh(0.5 * z))  # stable at ±inf
+    return out
+
+
+def fit_ordinal(x: np.ndarray, y: np.ndarray) -> tuple[float, np.ndarray]:
+    """Ordinal logit of grades ``y`` (0 … K−1, every one used) on columns ``x``: (log L, β).
+
+    ``log L`` includes the ridge term (see :data:`RIDGE`)."""
+    y = np.asarray(y, dtype=int)
+    k = int(y.max()) + 1
+    x = np.asarray(x, dtype=float).reshape(len(y), -1)
+    cum = np.array([(y < j).mean() for j in range(1, k)])
+    tau0 = np.log(np.clip(cum, 1e-3, 1 - 1e-3) / np.clip(1 - cum, 1e-3, 1))
+    steps = np.log(np.clip(np.diff(tau0), 1e-2, None))
+    start = np.concatenate([np.zeros(x.shape[1]), tau0[:1], steps])
+    res = optimize.minimize(_ordinal_nll, start, args=(x, y), method="BFGS")
+    return -float(res.fun), np.asarray(res.x[: x.shape[1]])
+
+
+def fit_run(distances: Sequence[float], grades: Sequence[int | None], hit_grade: int | None = None
+            ) -> RunFit | None:
+    """Both models for one run's throws in order (grade None where a throw was not rated);
+    ``None`` if the run is too short or used a single grade (nothing to explain).
+
+    Throws graded ``hit_grade`` (5★, hit) are previous throws but not modelled: every rater calls
+    a hit by the target's rim, without noise, so a hit is no judgement to explain (and, perfectly
+    separated by the distance, it would drive the slope to infinity)."""
+    d = np.asarray(distances, dtype=float)
+    g = np.asarray([np.nan if v is None else v for v in grades], dtype=float)
+    ok = np.isfinite(d) & np.isfinite(g)
+    d, g = d[ok], g[ok]
+    current, change, y_raw = d[1:], d[1:] - d[:-1], g[1:]
+    if hit_grade is not None:
+        judged = y_raw != hit_grade
+        current, change, y_raw = current[judged], change[judged], y_raw[judged]
+    if len(y_raw) < MIN_THROWS:
+        return None
+    used = np.unique(y_raw)
+    if used.size < 2:
+        return None
+    y = np.searchsorted(used, y_raw)
+    sd_d, sd_c = current.std(), change.std()
+    if sd_d == 0 or sd_c == 0:
+        return None
+    zd = (current - current.mean()) / sd_d
+    zc = (change - change.mean()) / sd_c
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        ll0, _ = fit_ordinal(zd[:, None], y)
+        ll1, beta = fit_ordinal(np.column_stack([zd, zc]), y)
+    lr = max(0.0, 2.0 * (ll1 - ll0))
+    return RunFit(n=len(y), grades=int(used.size), beta_distance=float(beta[0]),
+                  beta_change=float(beta[1]), lr=lr, p=float(stats.chi2.sf(lr, 1)))
+
+
+@dataclass(frozen=True)
+class PreviousThrowSummary:
+    """One condition's runs together (see the module docstring)."""
+
+    condition: str
+    runs: int  # runs offered
+    fitted: int  # runs that could be modelled
+    significant: int  # fitted runs with their own likelihood-ratio p < 0.05
+    median_beta_distance: float | None
+    median_beta_change: float | None
+    fisher_p: float | None
+    wilcoxon_p: float | None
+
+    @property
+    def effect(self) -> bool | None:
+        """Whether the previous throw adds (Fisher's p < :data:`ALPHA`); None without data."""
+        return None if self.fisher_p is None else self.fisher_p < ALPHA
+
+    def verdict(self) -> str:
+        """The finding in words."""
+        if self.effect is None:
+            return "too little data"
+        return "effect of the previous throw" if self.effect else "no effect of the previous throw"
+
+
+def summarise_fits(condition: str, fits: Sequence[RunFit | None]) -> PreviousThrowSummary:
+    """The runs of one condition together."""
+    good = [f for f in fits if f is not None]
+    fisher = wilcoxon = None
+    if good:
+        pvals = np.clip([f.p for f in good], 1e-300, 1.0)
+        fisher = float(stats.combine_pvalues(pvals, method="fisher").pvalue)
+    changes = [f.beta_change for f in good]
+    if len(changes) >= 2 and any(c != 0 for c in changes):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            w = float(stats.wilcoxon(changes).pvalue)
+        wilcoxon = w if math.isfinite(w) else None
+    return PreviousThrowSummary(
+        condition=condition, runs=len(fits), fitted=len(good),
+        significant=sum(f.p < 0.05 for f in good),
+        median_beta_distance=float(np.median([f.beta_distance for f in good])) if good else None,
+        median_beta_change=float(np.median(changes)) if good else None,
+        fisher_p=fisher, wilcoxon_p=wilcoxon)
+
+
+def rerate(rater: Rater, signed_errors: Sequence[float], lateral_errors: Sequence[float]
+           ) -> list[str | None]:
+    """The labels ``rater`` gives these throws in order (None where a throw has no landing)."""
+    out: list[str | None] = []
+    for s, lat in zip(signed_errors, lateral_errors, strict=True):
+        out.append(None if not (math.isfinite(s) and math.isfinite(lat))
+                   else str(rater.rate(s, lat)))
+    return out
+
+
+__all__ = [
+    "ALPHA",
+    "GRADES",
+    "HIT_GRADE",
+    "MIN_THROWS",
+    "PreviousThrowSummary",
+    "RunFit",
+    "fit_ordinal",
+    "fit_run",
+    "grade",
+    "rerate",
+    "summarise_fits",
+]
