@@ -121,8 +121,8 @@ def fit_ordinal(x: np.ndarray, y: np.ndarray) -> tuple[float, np.ndarray]:
     return -float(res.fun), np.asarray(res.x[: x.shape[1]])
 
 
-def fit_run(distances: Sequence[float], grades: Sequence[int | None], hit_grade: int | None = None
-            ) -> RunFit | None:
+def fit_run(distances: Sequence[float] | np.ndarray, grades: Sequence[int | None],
+            hit_grade: int | None = None) -> RunFit | None:
     """Both models for one run's throws in order (grade None where a throw was not rated);
     ``None`` if the run is too short or used a single grade (nothing to explain).
 
@@ -133,28 +133,30 @@ def fit_run(distances: Sequence[float], grades: Sequence[int | None], hit_grade:
     g = np.asarray([np.nan if v is None else v for v in grades], dtype=float)
     ok = np.isfinite(d) & np.isfinite(g)
     d, g = d[ok], g[ok]
-    current, change, y_raw = d[1:], d[1:] - d[:-1], g[1:]
+    current, change, before, y_raw = d[1:], d[1:] - d[:-1], g[:-1], g[1:]
     if hit_grade is not None:
         judged = y_raw != hit_grade
-        current, change, y_raw = current[judged], change[judged], y_raw[judged]
+        current, change, before, y_raw = (current[judged], change[judged], before[judged],
+                                          y_raw[judged])
     if len(y_raw) < MIN_THROWS:
         return None
     used = np.unique(y_raw)
-    if used.size < 2:
+    if used.size < 2 or current.std() == 0 or change.std() == 0:
         return None
     y = np.searchsorted(used, y_raw)
-    sd_d, sd_c = current.std(), change.std()
-    if sd_d == 0 or sd_c == 0:
-        return None
-    zd = (current - current.mean()) / sd_d
-    zc = (change - change.mean()) / sd_c
+    base = [_standardised(current)] + ([_standardised(before)] if before.std() > 0 else [])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        ll0, _ = fit_ordinal(zd[:, None], y)
-        ll1, beta = fit_ordinal(np.column_stack([zd, zc]), y)
+        ll0, _ = fit_ordinal(np.column_stack(base), y)
+        ll1, beta = fit_ordinal(np.column_stack([*base, _standardised(change)]), y)
     lr = max(0.0, 2.0 * (ll1 - ll0))
     return RunFit(n=len(y), grades=int(used.size), beta_distance=float(beta[0]),
-                  beta_change=float(beta[1]), lr=lr, p=float(stats.chi2.sf(lr, 1)))
+                  beta_change=float(beta[-1]), lr=lr, p=float(stats.chi2.sf(lr, 1)))
+
+
+def _standardised(x: np.ndarray) -> np.ndarray:
+    out: np.ndarray = (x - x.mean()) / x.std()
+    return out
 
 
 @dataclass(frozen=True)
@@ -203,8 +205,8 @@ def summarise_fits(condition: str, fits: Sequence[RunFit | None]) -> PreviousThr
         fisher_p=fisher, wilcoxon_p=wilcoxon)
 
 
-def rerate(rater: Rater, signed_errors: Sequence[float], lateral_errors: Sequence[float]
-           ) -> list[str | None]:
+def rerate(rater: Rater, signed_errors: Sequence[float] | np.ndarray,
+           lateral_errors: Sequence[float] | np.ndarray) -> list[str | None]:
     """The labels ``rater`` gives these throws in order (None where a throw has no landing)."""
     out: list[str | None] = []
     for s, lat in zip(signed_errors, lateral_errors, strict=True):

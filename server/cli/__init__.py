@@ -1,5 +1,6 @@
 """The ``throwlab`` command line: one module per command (:mod:`server.cli.serve`,
-:mod:`~server.cli.bots`, :mod:`~server.cli.export`, :mod:`~server.cli.reproduce`,
+:mod:`~server.cli.bots`, :mod:`~server.cli.export`, :mod:`~server.cli.report`,
+:mod:`~server.cli.reproduce`,
 :mod:`~server.cli.sensitivity`) and the
 ``throwlab bench`` group (:mod:`server.cli.bench`), all registered here, so ``throwlab --help``
 lists the whole tool.
@@ -9,7 +10,7 @@ from __future__ import annotations
 
 import typer
 
-from server.cli import bench, bots, export, reproduce, sensitivity, serve
+from server.cli import bench, bots, export, report, reproduce, sensitivity, serve
 
 app = typer.Typer(
     name="throwlab",
@@ -28,5 +29,6 @@ def main() -> None:
 app.command("serve")(serve.serve)
 app.command("bots")(bots.bots)
 app.command("export")(export.export_command)
+app.command("report")(report.report_command)
 app.command("reproduce")(reproduce.reproduce)
 app.command("sensitivity")(sensitivity.sensitivity)

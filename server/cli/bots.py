@@ -21,12 +21,20 @@ def bots(
                      "omitted."),
     ] = None,
     seed: Annotated[int, typer.Option(help="Seed of the bots' raters and timing.")] = 0,
+    rater: Annotated[
+        str, typer.Option(help="'absolute': the condition's simulated rater; 'relative': "
+                          "the same labels judged against the previous throw "
+                          "(study.raters.RelativeRater).")] = "absolute",
 ) -> None:
     """Simulated participants: go through the whole protocol, rating with simulated raters."""
     from server.core.studyconfig import rater_factory
     from server.loadtest.bots import run_bots
 
-    make_rater = rater_factory(config.read_text() if config is not None else None)
+    if rater not in ("absolute", "relative"):
+        typer.echo(f"error: --rater must be 'absolute' or 'relative', not {rater!r}", err=True)
+        raise typer.Exit(2)
+    make_rater = rater_factory(config.read_text() if config is not None else None,
+                               relative=rater == "relative")
     report = asyncio.run(run_bots(url, study, participants, think_time, make_rater, seed=seed))
     typer.echo(report.summary())
     for err in report.errors[:20]:

@@ -189,11 +189,12 @@ def open_study_configs(session: Session) -> list[StudyConfig]:
     return out
 
 
-def rater_factory(toml_text: str | None) -> Callable[[str, int], Any]:
-    """Simulated raters of a configuration (the default one if ``None``): (condition, seed)."""
+def rater_factory(toml_text: str | None, relative: bool = False) -> Callable[[str, int], Any]:
+    """Simulated raters of a configuration (the default one if ``None``): (condition, seed);
+    ``relative``: the condition's labels judged against the previous throw."""
     config = default_config() if toml_text is None else parse_config(toml_text)
 
     def make(condition: str, seed: int) -> Any:
-        return config.rater(condition, seed)
+        return config.rater(condition, seed, relative=relative)
 
     return make

@@ -393,6 +393,9 @@ class BaselineTrials:
     physics: str
     fingerprint: str
     seconds: float
+    rewards: dict[str, list[list[list[float]]]] = field(default_factory=dict)
+    """Like ``rows``, the reward of each iteration (|r| for signed labels), cut at the first
+    success and carried forward (empty in a baseline computed before it was kept)."""
 
 
 class BaselineCache:
@@ -553,8 +556,10 @@ def compute_baseline(settings: RunSettings, directory: Path, success_labels: dic
     rows: dict[str, list[list[list[float]]]] = {}
     first: dict[str, list[list[int | None]]] = {}
     true: dict[str, list[list[int | None]]] = {}
+    rewards: dict[str, list[list[list[float]]]] = {}
     for cond in grid.rewards:
         rows[cond] = [[] for _ in grid.targets]
+        rewards[cond] = [[] for _ in grid.targets]
         first[cond] = [[] for _ in grid.targets]
         true[cond] = [[] for _ in grid.targets]
     for res in results:
@@ -565,12 +570,16 @@ def compute_baseline(settings: RunSettings, directory: Path, success_labels: dic
         stop = next((i for i, lab in enumerate(labels) if lab == success), None)
         kept = dist if stop is None else dist[: stop + 1]
         rows[cond][ti].append([float(v) for v in carry_forward(kept, grid.iterations)])
+        quality = [abs(float(x)) for x in res.reward]
+        kept_r = quality if stop is None else quality[: stop + 1]
+        rewards[cond][ti].append([float(v) for v in carry_forward(kept_r, grid.iterations)])
         first[cond][ti].append(None if stop is None else stop + 1)
         true[cond][ti].append(res.first_hit())
     return BaselineTrials(
         conditions=list(grid.rewards), targets=list(grid.targets), iterations=grid.iterations,
         rows=rows, first_success=first, true_hit=true, trials_per_target=grid.trials,
         physics=settings.physics, fingerprint=settings.fingerprint(), seconds=0.0,
+        rewards=rewards,
     )
 
 

@@ -1,0 +1,424 @@
+"""A study's report: the paper's Figs. 2, 3 and 5 from the participants' data beside the
+simulated-rater baseline, one panel per participant, and ``report.md`` (``throwlab report``, the
+dashboard's report download).
+
+Who counts
+    :func:`counted_participants` is the one place that selects the participants of a report:
+    those on the configuration version reported, without test, excluded or withdrawn ones (where
+    the participant table has those flags). Their finished runs enter the curves and statistics,
+    as on the results page (:mod:`server.experimenter.results`, whose run reading, curves,
+    condition-order tests and baseline this module reuses).
+
+Figures (drawn by :mod:`study.batch.figures`, the code of ``throwlab reproduce``)
+    - ``fig2_distance``: mean distance to the target against iteration per condition, simulated
+      raters (left) and participants (right), each with a band of ± one standard error; after a
+      run's success rating its last distance is carried forward (as on the dashboard).
+    - ``fig3_reward``: mean reward of the rated throws (|r| for signed labels), carried forward
+      the same way.
+    - ``fig5_first_success``: per condition the mean first-success iteration (the rating 5★ /
+      hit) with the standard deviation of a Nakagami fit, and the worst case; simulated bars
+      shaded, participants' white; runs without a success count as maximum + 1 (censored).
+    - ``participants``: one small panel per participant.
+
+Statistics in ``report.md``
+    First success per condition (mean ± sd, median, worst, share of runs with a success within
+    the maximum; censored at maximum + 1); within participants who finished both conditions the
+    Wilcoxon signed-rank test (``scipy.stats.wilcoxon``) of the difference in first-success
+    iteration, the matched-pairs rank-biserial correlation as its effect size
+    (``(W⁺ − W⁻) / (W⁺ + W⁻)``, zero differences dropped as the test drops them) and a 95 %
+    bootstrap percentile interval of the mean difference (``scipy.stats.bootstrap``, seeded);
+    condition order; the questionnaire item by item; and the previous-throw analysis
+    (:mod:`study.previous_throw`) on the participants' ratings and, for calibration, on the same
+    throws re-rated by the configuration's simulated absolute raters and relative rater.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import zipfile
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from server.core.models import Participant, Study, StudyConfigVersion, Throw
+from server.experimenter import results
+from study import previous_throw
+from study.atomicfile import atomic_write_text
+
+if TYPE_CHECKING:
+    from server.core.studyconfig import StudyParams
+
+BOOTSTRAP_RESAMPLES = 9999
+BOOTSTRAP_SEED = 0
+CALIBRATION_SEED = 0
+"""Seeds of the bootstrap interval and of the simulated raters that re-rate the throws."""
+
+FIGURE_NAMES = ("fig2_distance", "fig3_reward", "fig5_first_success", "participants")
+
+
+# ------------------------------------------------------------------------------- reading
+
+
+def counted_participants(session: Session, config: StudyConfigVersion) -> list[Participant]:
+    """The participants a report counts: on ``config``, neither test, excluded nor withdrawn.
+
+    The flags are read where the participant table has them (``is_test``, ``excluded_at``,
+    ``withdrawn_at``); this is the one function to change when what counts changes."""
+    query = select(Participant).where(Participant.config_id == config.id)
+    for flag in ("excluded_at", "withdrawn_at"):
+        column = getattr(Participant, flag, None)
+        if column is not None:
+            query = query.where(column.is_(None))
+    is_test = getattr(Participant, "is_test", None)
+    if is_test is not None:
+        query = query.where(is_test.is_(False))
+    return list(session.scalars(query.order_by(Participant.id)))
+
+
+@dataclass
+class RatedThrow:
+    """One rated throw of a run, as the report needs it."""
+
+    iteration: int
+    distance: float
+    signed_error: float
+    lateral_error: float
+    label: str | None
+    reward: float  # |r| (NaN if not rated)
+
+
+@dataclass
+class ReportRun:
+    """A run with its rated throws in order."""
+
+    run: results.RunData
+    throws: list[RatedThrow]
+
+    def series(self, name: str) -> np.ndarray:
+        return np.asarray([getattr(t, name) for t in self.throws], dtype=float)
+
+
+def load_report_runs(session: Session, config: StudyConfigVersion, counted: set[int]
+                     ) -> list[ReportRun]:
+    """The runs of the ``counted`` participants (ids) with their rated throws."""
+    runs = [r for r in results.load_runs(session, config) if r.participant_id in counted]
+    if not runs:
+        return []
+    by_run: dict[int, dict[int, RatedThrow]] = {r.run_id: {} for r in runs}
+    for row in session.execute(
+        select(Throw.run_id, Throw.iteration, Throw.distance, Throw.signed_error,
+               Throw.lateral_error, Throw.label, Throw.reward)
+        .where(Throw.run_id.in_(list(by_run)), Throw.kind.in_(results.SHOWN_KINDS),
+               Throw.rated_at.is_not(None))
+        .order_by(Throw.run_id, Throw.iteration, Throw.attempt)
+    ):
+        by_run[row.run_id][row.iteration] = RatedThrow(
+            iteration=row.iteration, distance=_num(row.distance),
+            signed_error=_num(row.signed_error), lateral_error=_num(row.lateral_error),
+            label=row.label, reward=abs(_num(row.reward)))
+    return [ReportRun(r, [by_run[r.run_id][i] for i in sorted(by_run[r.run_id])]) for r in runs]
+
+
+def _num(value: float | None) -> float:
+    return math.nan if value is None else float(value)
+
+
+# --------------------------------------------------------------------------- statistics
+
+
+@dataclass
+class FirstSuccess:
+    """One condition's first-success iterations (censored at ``max_iterations + 1``)."""
+
+    condition: str
+    iterations: list[int]
+    max_iterations: int
+
+    @property
+    def n(self) -> int:
+        return len(self.iterations)
+
+    @property
+    def censored(self) -> int:
+        return sum(i > self.max_iterations for i in self.iterations)
+
+    @property
+    def mean(self) -> float:
+        return float(np.mean(self.iterations)) if self.iterations else math.nan
+
+    @property
+    def sd(self) -> float:
+        return float(np.std(self.iterations, ddof=1)) if self.n > 1 else math.nan
+
+    @property
+    def median(self) -> float:
+        return float(np.median(self.iterations)) if self.iterations else math.nan
+
+    @property
+    def worst(self) -> int:
+        return max(self.iterations, default=0)
+
+    @property
+    def share_within_max(self) -> float:
+        return (self.n - self.censored) / self.n if self.n else math.nan
+
+    def worst_text(self) -> str:
+        if not self.iterations:
+            return "–"
+        return f"none within {self.max_iterations}" if self.censored else str(self.worst)
+
+
+def first_success(condition: str, runs: Sequence[results.RunData], max_iterations: int
+                  ) -> FirstSuccess:
+    """First-success iterations of a condition's finished runs (no success: maximum + 1)."""
+    return FirstSuccess(condition, [r.first_success_iteration or max_iterations + 1
+                                    for r in runs if r.status == "finished"
+                                    and r.condition == condition], max_iterations)
+
+
+@dataclass
+class PairedComparison:
+    """Within participants: first-success iteration of condition ``a`` minus ``b``."""
+
+    a: str
+    b: str
+    differences: list[float]
+    wilcoxon_statistic: float | None = None
+    p: float | None = None
+    rank_biserial: float | None = None
+    ci_low: float | None = None
+    ci_high: float | None = None
+
+    @property
+    def n(self) -> int:
+        return len(self.differences)
+
+    @property
+    def mean(self) -> float:
+        return float(np.mean(self.differences)) if self.differences else math.nan
+
+    @property
+    def median(self) -> float:
+        return float(np.median(self.differences)) if self.differences else math.nan
+
+
+def paired_comparison(a: str, b: str, pairs: Sequence[tuple[float, float]]) -> PairedComparison:
+    """Wilcoxon signed-rank test, rank-biserial effect size and a bootstrap interval of the
+    mean difference of ``(a, b)`` pairs (see the module docstring); ``None`` where a statistic
+    cannot be computed (fewer than two pairs, or every difference zero)."""
+    from scipy import stats
+
+    diffs = [float(x - y) for x, y in pairs]
+    out = PairedComparison(a, b, diffs)
+    nonzero = np.asarray([d for d in diffs if d != 0])
+    if len(diffs) < 2 or nonzero.size == 0:
+        return out
+    ranks = stats.rankdata(np.abs(nonzero))
+    plus, minus = float(ranks[nonzero > 0].sum()), float(ranks[nonzero < 0].sum())
+    out.rank_biserial = (plus - minus) / (plus + minus)
+    test = stats.wilcoxon(diffs)
+    out.wilcoxon_statistic = float(test.statistic)
+    out.p = float(test.pvalue) if math.isfinite(float(test.pvalue)) else None
+    if len(set(diffs)) > 1:
+        boot = stats.bootstrap((np.asarray(diffs),), np.mean, n_resamples=BOOTSTRAP_RESAMPLES,
+                               confidence_level=0.95, method="percentile",
+                               random_state=np.random.default_rng(BOOTSTRAP_SEED))
+        out.ci_low = float(boot.confidence_interval.low)
+        out.ci_high = float(boot.confidence_interval.high)
+    return out
+
+
+def questionnaire_summary(questions: Sequence[Any], answers: Sequence[dict[str, Any] | None]
+                          ) -> list[dict[str, Any]]:
+    """Per question: how many answered and, by kind, the mean / median and counts (scale), the
+    counts (choice) or the distinct answers (text)."""
+    out = []
+    for q in questions:
+        given = [a[q.id] for a in answers if a and a.get(q.id) not in (None, "")]
+        item: dict[str, Any] = {"id": q.id, "text": q.text, "kind": q.kind, "n": len(given)}
+        if q.kind == "scale":
+            values = [float(v) for v in given if _is_number(v)]
+            item["mean"] = float(np.mean(values)) if values else None
+            item["median"] = float(np.median(values)) if values else None
+            item["counts"] = dict(sorted(Counter(int(v) for v in values).items()))
+        elif q.kind == "choice":
+            item["counts"] = dict(Counter(str(v) for v in given).most_common())
+        else:
+            item["counts"] = dict(Counter(str(v).strip() for v in given).most_common())
+        out.append(item)
+    return out
+
+
+def _is_number(value: Any) -> bool:
+    try:
+        return math.isfinite(float(value))
+    except (TypeError, ValueError):
+        return False
+
+
+# ---------------------------------------------------------------- the previous throw
+
+
+@dataclass
+class PreviousThrowResult:
+    """The previous-throw analysis of one condition: the participants' ratings, and the same
+    throws re-rated by the simulated absolute rater and by the relative rater."""
+
+    condition: str
+    participants: previous_throw.PreviousThrowSummary
+    absolute: previous_throw.PreviousThrowSummary
+    relative: previous_throw.PreviousThrowSummary
+
+
+def run_fit(run: ReportRun, labels: Sequence[str | None] | None = None
+            ) -> previous_throw.RunFit | None:
+    """The previous-throw model of one run, on its own labels or on ``labels``."""
+    cond = run.run.condition
+    given = labels if labels is not None else [t.label for t in run.throws]
+    return previous_throw.fit_run(run.series("distance"),
+                                  [previous_throw.grade(cond, lab) for lab in given],
+                                  previous_throw.HIT_GRADE.get(cond))
+
+
+def previous_throw_analysis(runs: Sequence[ReportRun], conditions: Sequence[str],
+                            params: StudyParams) -> list[PreviousThrowResult]:
+    """Per condition with grades (unsigned, signed): see :class:`PreviousThrowResult`."""
+    out = []
+    for cond in conditions:
+        if cond not in previous_throw.GRADES:
+            continue
+        mine = [r for r in runs if r.run.condition == cond and r.run.status == "finished"]
+        own: list[previous_throw.RunFit | None] = []
+        absolute: list[previous_throw.RunFit | None] = []
+        relative: list[previous_throw.RunFit | None] = []
+        for k, r in enumerate(mine):
+            own.append(run_fit(r))
+            signed, lateral = r.series("signed_error"), r.series("lateral_error")
+            seed = CALIBRATION_SEED * 1_000_003 + k
+            for fits, rater in (
+                    (absolute, params.config.rater(cond, seed)),
+                    (relative, params.config.rater(cond, seed, relative=True))):
+                fits.append(run_fit(r, previous_throw.rerate(rater, signed, lateral)))
+        out.append(PreviousThrowResult(
+            cond, previous_throw.summarise_fits(cond, own),
+            previous_throw.summarise_fits(cond, absolute),
+            previous_throw.summarise_fits(cond, relative)))
+    return out
+
+
+# ----------------------------------------------------------------------------- the report
+
+
+@dataclass
+class Report:
+    """Everything ``report.md`` and the figures show."""
+
+    study: results.StudyResults
+    params: Any
+    runs: list[ReportRun]
+    participants: list[Participant]
+    first_success: list[FirstSuccess]
+    paired: PairedComparison | None
+    questionnaire: list[dict[str, Any]]
+    previous: list[PreviousThrowResult]
+    baseline: results.BaselineTrials | None
+    baseline_status: str
+    dropped: int = 0
+    notes: list[str] = field(default_factory=list)
+
+
+def build_report(session: Session, study: Study, cache: results.BaselineCache | None, *,
+                 config_version: int | None = None, wait_for_baseline: float | None = None
+                 ) -> Report:
+    """Read and analyse a study (``wait_for_baseline``: seconds to wait for the baseline to be
+    computed; ``None`` takes it only if it is ready)."""
+    from server.core.studyconfig import study_params
+    from study.rewards import HIT_LABELS
+
+    res = results.study_results(session, study, None, config_version)
+    config = next(v for v in results.config_versions(session, study)
+                  if v.version == res.config_version)
+    params = study_params(config.id, config.toml)
+    people = counted_participants(session, config)
+    ids = {p.id for p in people}
+    runs = load_report_runs(session, config, ids)
+    plain = [r.run for r in runs]
+    res = results.summarise_study(
+        study.slug, study.title, config.version, res.config_versions, params, plain,
+        len(people), sum(p.phase == "done" for p in people))
+    conditions = list(params.conditions)
+    firsts = [first_success(c, plain, int(params.max_iterations)) for c in conditions]
+    paired = None
+    if len(conditions) == 2:
+        a, b = conditions
+        by_p: dict[int, dict[str, results.RunData]] = {}
+        for r in plain:
+            if r.status == "finished":
+                by_p.setdefault(r.participant_id, {})[r.condition] = r
+        cap = int(params.max_iterations) + 1
+        pairs = [(float(d[a].first_success_iteration or cap),
+                  float(d[b].first_success_iteration or cap))
+                 for d in by_p.values() if a in d and b in d]
+        paired = paired_comparison(a, b, pairs)
+    baseline, status = None, "off"
+    if cache is not None:
+        labels = {c: HIT_LABELS[c] for c in conditions if c in HIT_LABELS}
+        if wait_for_baseline is not None:
+            baseline, status = cache.wait(params.config, labels, wait_for_baseline), "ready"
+        else:
+            status, baseline = cache.get(params.config, labels)
+    return Report(
+        study=res, params=params, runs=runs, participants=people, first_success=firsts,
+        paired=paired,
+        questionnaire=questionnaire_summary(params.questions, [p.questionnaire for p in people]),
+        previous=previous_throw_analysis(runs, conditions, params),
+        baseline=baseline, baseline_status=status,
+        dropped=sum(getattr(p, "dropped_at", None) is not None for p in people),
+    )
+
+
+def write_report(report: Report, out_dir: Path) -> list[Path]:
+    """Write the figures (PNG and SVG) and ``report.md`` into ``out_dir``; returns the paths."""
+    from server.experimenter.report_figures import write_report_figures
+    from server.experimenter.report_text import render_report
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = write_report_figures(report, out_dir)
+    md = out_dir / "report.md"
+    atomic_write_text(md, render_report(report))
+    return [*paths, md]
+
+
+def zip_folder(folder: Path) -> bytes:
+    """The files of ``folder`` (not recursive) as a zip, names sorted."""
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
+        for path in sorted(folder.iterdir()):
+            if path.is_file() and not path.name.startswith("."):
+                z.write(path, path.name)
+    return buf.getvalue()
+
+
+__all__ = [
+    "FIGURE_NAMES",
+    "FirstSuccess",
+    "PairedComparison",
+    "PreviousThrowResult",
+    "Report",
+    "ReportRun",
+    "build_report",
+    "counted_participants",
+    "first_success",
+    "paired_comparison",
+    "previous_throw_analysis",
+    "questionnaire_summary",
+    "write_report",
+    "zip_folder",
+]
