@@ -10,10 +10,11 @@ The model, per run (one participant in one condition)
     long 1, short / long 2, hit 3; :func:`grade`), for every rated throw that has a previous one,
     explained by an **ordinal logit** (proportional odds)::
 
-        P(y ≥ k) = σ(β_d·d_t + β_Δ·Δ_t − τ_k),   Δ_t = d_t − d_{t−1}
+        P(y ≥ k) = σ(β_d·d_t + β_y·y_{t−1} + β_Δ·Δ_t − τ_k),   Δ_t = d_t − d_{t−1}
 
-    with ``d_t`` the throw's distance from the target centre (m), both predictors standardised
-    within the run, thresholds ``τ`` for the grades the run used, fitted by maximum likelihood
+    with ``d_t`` the throw's distance from the target centre (m), and in both models the previous
+    throw's grade ``y_{t−1}`` (a rater who anchors on the last rating without looking at the
+    change is no gradient), all predictors standardised within the run, thresholds ``τ`` for the grades the run used, fitted by maximum likelihood
     (``scipy.optimize``). An ordinal model because a grade is ordered but not interval-scaled and
     the simulated absolute raters are exactly that: a grade is the distance against a few noisy
     borders, an ordered model of the distance alone. A tiny ridge term (:data:`RIDGE`, the same in
@@ -26,11 +27,13 @@ The model, per run (one participant in one condition)
 
 Across participants
     Per condition: the runs that could be fitted (at least :data:`MIN_THROWS` modelled throws and
-    two grades), Fisher's combination of their likelihood-ratio p-values
-    (``scipy.stats.combine_pvalues``: does the change add in these runs together?) and, for the
-    direction, a Wilcoxon signed-rank test of the runs' ``β_Δ`` against 0 (descriptive with few
-    participants). The verdict is "effect of the previous throw" when Fisher's p is below
-    :data:`ALPHA`.
+    two grades), Fisher's combination (``scipy.stats.combine_pvalues``) of their one-sided
+    likelihood-ratio p-values in the direction the paper's explanation predicts, ``β_Δ < 0``:
+    a throw that got worse than the one before is rated lower than its distance alone predicts
+    (:attr:`RunFit.p_directed`; a change that pushed ratings the other way would be no gradient
+    and no support for the explanation), and a Wilcoxon signed-rank test of the runs' ``β_Δ``
+    against 0 (descriptive with few participants). The verdict is "effect of the previous
+    throw" when Fisher's p is below :data:`ALPHA`.
 
 Calibration
     :func:`rerate` rates a run's own throws again with a simulated rater (an absolute one of
@@ -84,7 +87,14 @@ class RunFit:
     beta_distance: float  # per standard deviation of the distance (model with both)
     beta_change: float  # per standard deviation of the change
     lr: float  # 2·(log L with both − log L with the distance alone)
-    p: float
+    p: float  # two-sided: does the change add at all?
+
+    @property
+    def p_directed(self) -> float:
+        """One-sided p of the paper's direction, ``β_Δ < 0`` (a throw worse than the one
+        before is rated lower than its distance alone predicts): half the two-sided p if the
+        slope points that way, else one minus that."""
+        return self.p / 2 if self.beta_change < 0 else 1 - self.p / 2
 
 
 def _ordinal_nll(params: np.ndarray, x: np.ndarray, y: np.ndarray) -> float:
@@ -166,7 +176,7 @@ class PreviousThrowSummary:
     condition: str
     runs: int  # runs offered
     fitted: int  # runs that could be modelled
-    significant: int  # fitted runs with their own likelihood-ratio p < 0.05
+    significant: int  # fitted runs with their own one-sided p < 0.05 (:attr:`RunFit.p_directed`)
     median_beta_distance: float | None
     median_beta_change: float | None
     fisher_p: float | None
@@ -189,7 +199,7 @@ def summarise_fits(condition: str, fits: Sequence[RunFit | None]) -> PreviousThr
     good = [f for f in fits if f is not None]
     fisher = wilcoxon = None
     if good:
-        pvals = np.clip([f.p for f in good], 1e-300, 1.0)
+        pvals = np.clip([f.p_directed for f in good], 1e-300, 1.0)
         fisher = float(stats.combine_pvalues(pvals, method="fisher").pvalue)
     changes = [f.beta_change for f in good]
     if len(changes) >= 2 and any(c != 0 for c in changes):
@@ -199,7 +209,7 @@ def summarise_fits(condition: str, fits: Sequence[RunFit | None]) -> PreviousThr
         wilcoxon = w if math.isfinite(w) else None
     return PreviousThrowSummary(
         condition=condition, runs=len(fits), fitted=len(good),
-        significant=sum(f.p < 0.05 for f in good),
+        significant=sum(f.p_directed < 0.05 for f in good),
         median_beta_distance=float(np.median([f.beta_distance for f in good])) if good else None,
         median_beta_change=float(np.median(changes)) if good else None,
         fisher_p=fisher, wilcoxon_p=wilcoxon)

@@ -1,6 +1,7 @@
 """The experimenter's routes: the API under ``/api/admin/...`` and the dashboard pages under
 ``/admin/...``. Thin wrappers over :mod:`server.experimenter.dashboard`,
-:mod:`server.experimenter.results`, :mod:`server.experimenter.export` and
+:mod:`server.experimenter.results`, :mod:`server.experimenter.report`,
+:mod:`server.experimenter.export` and
 :mod:`server.experimenter.auth`.
 
 Every route here except the login page requires the experimenter token (``Authorization:
@@ -31,7 +32,7 @@ from pydantic import BaseModel
 from server.api.deps import SessionDep, SettingsDep
 from server.core.schemas import ErrorOut
 from server.core.settings import Settings
-from server.experimenter import auth, dashboard, export, results
+from server.experimenter import auth, dashboard, export, report, results
 from server.experimenter.dashboard import (
     ConfigCreate,
     DashboardError,
@@ -198,6 +199,77 @@ def get_results(
         session.rollback()
     response.headers["Cache-Control"] = "no-store"
     return res
+
+
+class ReportFile(StrEnum):
+    """The files of a study's report."""
+
+    markdown = "report.md"
+    fig2_png = "fig2_distance.png"
+    fig2_svg = "fig2_distance.svg"
+    fig3_png = "fig3_reward.png"
+    fig3_svg = "fig3_reward.svg"
+    fig5_png = "fig5_first_success.png"
+    fig5_svg = "fig5_first_success.svg"
+    participants_png = "participants.png"
+    participants_svg = "participants.svg"
+
+
+REPORT_TYPES = {".md": "text/markdown; charset=utf-8", ".png": "image/png",
+                ".svg": "image/svg+xml"}
+
+
+def _make_report(slug: str, request: Request, session: SessionDep, settings: Settings
+                 ) -> report.ReportFiles:
+    try:
+        study = dashboard.study_by_slug(session, slug)
+        return report.make_study_report(session, study, request.app.state.baseline_cache,
+                                        settings.data_dir)
+    except DashboardError as exc:
+        raise _fail(exc) from None
+    except LookupError as exc:
+        raise HTTPException(404, str(exc)) from None
+    finally:
+        session.rollback()
+
+
+@router.get("/studies/{slug}/report", response_model=report.ReportFiles,
+            summary="Make the study's report (figures and report.md)")
+def get_report(slug: StudySlug, request: Request, response: Response, session: SessionDep,
+               settings: SettingsDep) -> report.ReportFiles:
+    """Draw the paper's Figs. 2, 3, 5 from the study beside the simulated-rater baseline (if it
+    is ready), one panel per participant, and write ``report.md`` (as ``throwlab report``); the
+    files are then served by ``/report/{name}``. Takes a few seconds."""
+    response.headers["Cache-Control"] = "no-store"
+    return _make_report(slug, request, session, settings)
+
+
+@router.get("/studies/{slug}/report.zip", response_class=Response,
+            responses={200: {"content": {"application/zip": {}}, "description": "A zip"}},
+            summary="Download the study's report as a zip")
+def get_report_zip(slug: StudySlug, request: Request, session: SessionDep,
+                   settings: SettingsDep) -> Response:
+    """Make the report afresh and answer its folder as a zip (figures as PNG and SVG,
+    ``report.md``)."""
+    _make_report(slug, request, session, settings)
+    stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%SZ")
+    body = report.zip_folder(report.report_folder(settings.data_dir, slug))
+    return Response(body, media_type="application/zip", headers={
+        "Content-Disposition": f'attachment; filename="{slug}-report-{stamp}.zip"',
+        "Cache-Control": "no-store"})
+
+
+@router.get("/studies/{slug}/report/{name}", response_class=FileResponse,
+            responses={200: {"content": {t: {} for t in REPORT_TYPES.values()},
+                             "description": "A figure or report.md"}},
+            summary="One file of the study's latest report")
+def get_report_file(slug: StudySlug, name: ReportFile, settings: SettingsDep) -> FileResponse:
+    """A file of the report last made by ``GET /studies/{slug}/report`` (404 before that)."""
+    path = report.report_folder(settings.data_dir, slug) / name.value
+    if not path.is_file():
+        raise HTTPException(404, f"no report of study '{slug}' yet: make it first")
+    return FileResponse(path, media_type=REPORT_TYPES[path.suffix],
+                        headers={"Cache-Control": "private, no-store"})
 
 
 class ExportFile(StrEnum):

@@ -44,6 +44,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from pydantic import BaseModel
+from pydantic import Field as PydanticField
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
@@ -396,6 +398,32 @@ def write_report(report: Report, out_dir: Path) -> list[Path]:
     return [*paths, md]
 
 
+class ReportFiles(BaseModel):
+    """What the dashboard's report holds: the files written and the baseline used."""
+
+    slug: str
+    files: list[str]
+    figures: list[str] = PydanticField(description="The PNG figures, in the report's order.")
+    baseline_status: str
+
+
+def report_folder(data_dir: Path, slug: str) -> Path:
+    """Where the dashboard keeps a study's latest report."""
+    return data_dir / "reports" / slug
+
+
+def make_study_report(session: Session, study: Study, cache: results.BaselineCache | None,
+                      data_dir: Path) -> ReportFiles:
+    """The dashboard's report: built with the baseline if it is ready (never waiting for it),
+    written to :func:`report_folder`."""
+    report = build_report(session, study, cache)
+    folder = report_folder(data_dir, study.slug)
+    paths = write_report(report, folder)
+    return ReportFiles(slug=study.slug, files=sorted(p.name for p in paths),
+                       figures=[f"{n}.png" for n in FIGURE_NAMES],
+                       baseline_status=report.baseline_status)
+
+
 def zip_folder(folder: Path) -> bytes:
     """The files of ``folder`` (not recursive) as a zip, names sorted."""
     buf = io.BytesIO()
@@ -412,13 +440,16 @@ __all__ = [
     "PairedComparison",
     "PreviousThrowResult",
     "Report",
+    "ReportFiles",
     "ReportRun",
     "build_report",
     "counted_participants",
     "first_success",
     "paired_comparison",
     "previous_throw_analysis",
+    "make_study_report",
     "questionnaire_summary",
+    "report_folder",
     "write_report",
     "zip_folder",
 ]

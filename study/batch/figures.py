@@ -101,7 +101,8 @@ class FirstHitBar:
     shaded: bool = True
 
 
-def draw_first_hit(top: Axes, bottom: Axes, bars: Sequence[FirstHitBar]) -> None:
+def draw_first_hit(top: Axes, bottom: Axes, bars: Sequence[FirstHitBar],
+                   missing: str = "never hit") -> None:
     """Top the mean ± Nakagami sd, bottom the worst case, one bar per :class:`FirstHitBar`."""
     x = np.arange(len(bars))
     colors = [_style(b.key)[1] for b in bars]
@@ -133,7 +134,7 @@ def draw_first_hit(top: Axes, bottom: Axes, bars: Sequence[FirstHitBar]) -> None
     for xi, b in zip(x, bars, strict=True):
         text = str(b.worst)
         if b.censored:
-            text = f"> {b.iterations}\n({b.censored} never hit)"
+            text = f"> {b.iterations}\n({b.censored} {missing})"
         bottom.text(float(xi), b.worst + 0.01 * max(worst, default=1), text, ha="center",
                     va="bottom", fontsize=9)
     bottom.set_ylabel("first-hit iteration")
@@ -276,7 +277,7 @@ def first_hit_comparison(bars: Sequence[FirstHitBar], *, what: str = "first succ
     """The paper's Fig. 5: per condition the simulated (shaded) and human (white) bars."""
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(1.6 * len(bars) + 3.5, 6.5),
                                       layout="constrained", sharex=True)
-    draw_first_hit(top, bottom, bars)
+    draw_first_hit(top, bottom, bars, missing="without")
     top.set_title(f"Average {what} ± standard deviation of a Nakagami fit "
                   f"(≥: some runs had none)", fontsize=11)
     bottom.set_title(f"Worst case (latest {what} over all runs)")

@@ -554,6 +554,30 @@
       timer = setTimeout(() => load().catch(showError), res.baseline && res.baseline.status === "computing" ? POLL_MS : 15000);
     }
 
+    const reportBase = `/api/admin/studies/${encodeURIComponent(slug)}/report`;
+    $("report-zip").href = `${reportBase}.zip`;
+    $("report-make").addEventListener("click", async () => {
+      const button = $("report-make");
+      button.disabled = true;
+      $("report-status").textContent = "Drawing the figures …";
+      try {
+        const made = await api("GET", `/studies/${encodeURIComponent(slug)}/report`);
+        const stamp = Date.now();
+        $("report-figures").replaceChildren(...made.figures.map((name) => h("figure", {},
+          h("a", { href: `${reportBase}/${name.replace(".png", ".svg")}`, target: "_blank", rel: "noopener" },
+            h("img", { src: `${reportBase}/${name}?v=${stamp}`, alt: name, loading: "lazy" })),
+          h("figcaption", {}, name.replace(".png", "")))));
+        $("report-status").textContent = made.baseline_status === "ready"
+          ? "Figures of the data as of now, beside the simulated raters. Click a figure for its SVG."
+          : `Figures of the data as of now; the simulated-rater baseline is ${made.baseline_status}, draw again once it is ready.`;
+      } catch (err) {
+        $("report-status").textContent = "";
+        showError(err);
+      } finally {
+        button.disabled = false;
+      }
+    });
+
     load().catch(showError);
   }
 

@@ -1,0 +1,86 @@
+"""study.previous_throw: the ordinal logit, the likelihood-ratio test per run and the verdict
+across runs: simulated absolute raters come out as no effect of the previous throw, the relative
+rater as a clear effect."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import optimize
+
+from study import previous_throw as pt
+from study.raters import RaterModel
+
+MODEL = RaterModel(target_radius=0.05, star_borders=(0.25, 0.5, 1.0), star_noise=0.05,
+                   signed_short_border=0.4, signed_long_border=0.4, signed_noise=0.05,
+                   relative_jnd=0.1, relative_noise=0.05, exact_noise=0.0)
+
+
+def test_grades_order_the_labels_by_quality() -> None:
+    assert [pt.grade("unsigned", str(k)) for k in range(1, 6)] == [1, 2, 3, 4, 5]
+    assert pt.grade("signed", "too_short") == pt.grade("signed", "too_long") == 1
+    assert pt.grade("signed", "short") == pt.grade("signed", "long") == 2
+    assert pt.grade("signed", "hit") == pt.HIT_GRADE["signed"] == 3
+    assert pt.grade("signed", None) is None and pt.grade("exact", "1") is None
+
+
+def test_two_grades_is_a_logistic_regression() -> None:
+    """With two grades the ordinal logit is the logistic regression P(y = 1) = σ(βx − τ); the
+    same ridge-penalised likelihood maximised independently gives the same fit."""
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=80)
+    y = (rng.random(80) < 1 / (1 + np.exp(-(1.5 * x - 0.4)))).astype(int)
+    ll, beta = pt.fit_ordinal(x[:, None], y)
+
+    def nll(p: np.ndarray) -> float:
+        z = p[0] * x - p[1]
+        return float(np.sum(np.logaddexp(0, z) - y * z) + 0.5 * pt.RIDGE * p[0] ** 2)
+
+    ref = optimize.minimize(nll, np.zeros(2), method="Nelder-Mead",
+                            options={"xatol": 1e-9, "fatol": 1e-12, "maxiter": 10_000})
+    assert beta[0] == pytest.approx(ref.x[0], abs=1e-4)
+    assert ll == pytest.approx(-ref.fun, abs=1e-6)
+    assert 1.0 < beta[0] < 2.2  # near the true slope 1.5
+
+
+def _throws(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """A learning-like run: the error shrinks towards the target, with exploration noise."""
+    mean = 0.8 * np.exp(-np.arange(n) / 15) * rng.choice([-1, 1])
+    return mean + rng.normal(0, 0.15, n), rng.normal(0, 0.03, n)
+
+
+@pytest.mark.parametrize("condition", ["unsigned", "signed"])
+def test_absolute_raters_no_effect_relative_rater_an_effect(condition: str) -> None:
+    rng = np.random.default_rng(11)
+    fits: dict[str, list[pt.RunFit | None]] = {"absolute": [], "relative": []}
+    for k in range(6):
+        signed, lateral = _throws(rng, 40)
+        distance = np.hypot(signed, lateral)
+        for kind, rater in (("absolute", MODEL.rater(condition, k)),  # type: ignore[arg-type]
+                            ("relative", MODEL.rater("relative", k,
+                                                     relative_labels=condition))):  # type: ignore[arg-type]
+            labels = pt.rerate(rater, signed, lateral)
+            fits[kind].append(pt.fit_run(distance, [pt.grade(condition, lab) for lab in labels],
+                                         pt.HIT_GRADE[condition]))
+    absolute = pt.summarise_fits(condition, fits["absolute"])
+    relative = pt.summarise_fits(condition, fits["relative"])
+    assert absolute.fitted == relative.fitted == 6
+    assert absolute.effect is False and absolute.fisher_p is not None and absolute.fisher_p > 0.05
+    assert relative.effect is True and relative.fisher_p is not None and relative.fisher_p < 1e-6
+    # a throw worse than the one before is rated lower than its distance alone predicts
+    assert relative.median_beta_change is not None and relative.median_beta_change < -1
+    assert relative.significant >= 4 and absolute.significant <= 1
+    assert relative.verdict() == "effect of the previous throw"
+    assert absolute.verdict() == "no effect of the previous throw"
+
+
+def test_short_or_single_grade_runs_are_not_modelled() -> None:
+    d = np.linspace(1.0, 0.1, 20)
+    assert pt.fit_run(d[:pt.MIN_THROWS], [1] * pt.MIN_THROWS) is None  # too short
+    assert pt.fit_run(d, [2] * 20) is None  # one grade: nothing to explain
+    # hits are previous throws but not modelled: 20 throws, 10 of them hits, leave 9 (< 10?)
+    grades = [1, 3] * 10
+    fit = pt.fit_run(d, grades, hit_grade=3)
+    assert fit is None  # every modelled throw has grade 1
+    empty = pt.summarise_fits("unsigned", [None, None])
+    assert empty.runs == 2 and empty.fitted == 0 and empty.verdict() == "too little data"
