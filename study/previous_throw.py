@@ -14,13 +14,14 @@ The model, per run (one participant in one condition)
 
     with ``d_t`` the throw's distance from the target centre (m), and in both models the previous
     throw's grade ``y_{t−1}`` (a rater who anchors on the last rating without looking at the
-    change is no gradient), all predictors standardised within the run, thresholds ``τ`` for the grades the run used, fitted by maximum likelihood
+    change is no gradient), all predictors standardised within the run, thresholds ``τ`` for
+    the grades the run used, fitted by maximum likelihood
     (``scipy.optimize``). An ordinal model because a grade is ordered but not interval-scaled and
     the simulated absolute raters are exactly that: a grade is the distance against a few noisy
     borders, an ordered model of the distance alone. A tiny ridge term (:data:`RIDGE`, the same in
     both models) keeps the slopes finite when a run's grades are perfectly ordered by distance.
-    Whether the change adds is the likelihood-ratio test of ``β_Δ = 0`` (the model with the
-    distance alone against the one with both; χ² with 1 degree of freedom).
+    Whether the change adds is the likelihood-ratio test of ``β_Δ = 0`` (the model without the
+    change against the one with it; χ² with 1 degree of freedom).
 
     Written on numpy/scipy rather than statsmodels' ``OrderedModel`` to keep the default install
     lean: the likelihood is ten lines and the test is one χ² tail.

@@ -97,8 +97,8 @@ def _summary_row(who: str, s: previous_throw.PreviousThrowSummary) -> str:
 
 
 def previous_md(report: Report) -> str:
-    rows = ["| condition | ratings by | runs modelled | runs with one-sided p < 0.05 | median β distance | "
-            "median β change | Fisher p | Wilcoxon p (β change) | verdict |",
+    rows = ["| condition | ratings by | runs modelled | runs with one-sided p < 0.05 | "
+            "median β distance | median β change | Fisher p | Wilcoxon p (β change) | verdict |",
             "|---|---|---|---|---|---|---|---|---|"]
     for r in report.previous:
         rows.append(_summary_row("**participants**", r.participants))
@@ -114,16 +114,17 @@ def previous_md(report: Report) -> str:
         "The paper explains its human result by people rating each throw against the previous "
         "one. Model, per run: an ordinal logit (proportional odds) of the rating's grade (stars "
         "1–5; signed buttons by quality: too short / too long 1, short / long 2) on the throw's "
-        "distance d_t, against the same model with the change Δ_t = d_t − d_{t−1} added; both "
-        "predictors standardised within the run, a ridge of "
+        "distance d_t and the previous throw's grade (a rater who merely anchors on the last "
+        "rating is no gradient), against the same model with the change Δ_t = d_t − d_{t−1} "
+        "added; predictors standardised within the run, a ridge of "
         f"{previous_throw.RIDGE:g} on the slopes; hits are not modelled (every rater calls a hit "
-        "by the target's rim, without noise), the previous throw's grade in both models (a rater "
-        "who anchors on the last rating). Does the change add? A likelihood-ratio test per run "
-        f"(χ², 1 df; runs with at least {previous_throw.MIN_THROWS} modelled throws and two "
+        "by the target's rim, without noise). Does the change add? A likelihood-ratio test per "
+        f"run (χ², 1 df; runs with at least {previous_throw.MIN_THROWS} modelled throws and two "
         "grades), one-sided in the direction the explanation predicts (β change < 0: a throw "
         "that got worse than the previous one is rated lower than its distance alone "
         "predicts), combined over runs by Fisher's method; the verdict is \"effect\" when "
-        f"Fisher's p < {previous_throw.ALPHA:g}. β are per standard deviation. The calibration rows rate the very same throws again with the "
+        f"Fisher's p < {previous_throw.ALPHA:g}. β are per standard deviation. The calibration "
+        "rows rate the very same throws again with the "
         "configuration's simulated raters: what no effect (absolute rater) and an effect "
         "(relative rater) look like here.",
         "",
