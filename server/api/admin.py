@@ -249,8 +249,8 @@ def get_report(slug: StudySlug, request: Request, response: Response, session: S
             summary="Download the study's report as a zip")
 def get_report_zip(slug: StudySlug, request: Request, session: SessionDep,
                    settings: SettingsDep) -> Response:
-    """Make the report afresh and answer its folder as a zip (figures as PNG and SVG,
-    ``report.md``)."""
+    """Make the report of the data as they are now (redrawn only if they changed) and answer
+    its folder as a zip (figures as PNG and SVG, ``report.md``)."""
     _make_report(slug, request, session, settings)
     stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%SZ")
     body = report.zip_folder(report.report_folder(settings.data_dir, slug))

@@ -46,7 +46,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from pydantic import BaseModel
 from pydantic import Field as PydanticField
-from sqlalchemy import select
+from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from server.core.models import Participant, Study, StudyConfigVersion, Throw
@@ -418,10 +418,30 @@ def make_study_report(session: Session, study: Study, cache: results.BaselineCac
     written to :func:`report_folder`."""
     report = build_report(session, study, cache)
     folder = report_folder(data_dir, study.slug)
-    paths = write_report(report, folder)
-    return ReportFiles(slug=study.slug, files=sorted(p.name for p in paths),
+    stamp_path = folder / ".data-stamp"
+    stamp = _data_stamp(session, study, report)
+    names = [f"{n}.{x}" for n in FIGURE_NAMES for x in ("png", "svg")] + ["report.md"]
+    unchanged = (stamp_path.is_file() and stamp_path.read_text() == stamp
+                 and all((folder / n).is_file() for n in names))
+    if not unchanged:  # the same data draw the same figures: keep the ones drawn
+        write_report(report, folder)
+        atomic_write_text(stamp_path, stamp)
+    return ReportFiles(slug=study.slug, files=sorted(names),
                        figures=[f"{n}.png" for n in FIGURE_NAMES],
                        baseline_status=report.baseline_status)
+
+
+def _data_stamp(session: Session, study: Study, report: Report) -> str:
+    """What the report depends on: the participants counted, their rated throws, the
+    configuration version and the baseline."""
+    ids = sorted(p.id for p in report.participants)
+    rated = session.execute(
+        select(func.count(Throw.id), func.max(Throw.id))
+        .where(Throw.run_id.in_([r.run.run_id for r in report.runs] or [-1]),
+               Throw.rated_at.is_not(None))).one()
+    phases = sorted((p.id, p.phase, str(p.questionnaire)) for p in report.participants)
+    base = report.baseline.fingerprint if report.baseline is not None else report.baseline_status
+    return repr((study.id, report.study.config_version, ids, tuple(rated), phases, base))
 
 
 def zip_folder(folder: Path) -> bytes:
