@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import io
 import math
+import threading
 import zipfile
 from collections import Counter
 from collections.abc import Sequence
@@ -63,6 +64,8 @@ CALIBRATION_SEED = 0
 """Seeds of the bootstrap interval and of the simulated raters that re-rate the throws."""
 
 FIGURE_NAMES = ("fig2_distance", "fig3_reward", "fig5_first_success", "participants")
+
+_DRAWING = threading.Lock()
 
 
 # ------------------------------------------------------------------------------- reading
@@ -424,8 +427,9 @@ def make_study_report(session: Session, study: Study, cache: results.BaselineCac
     unchanged = (stamp_path.is_file() and stamp_path.read_text() == stamp
                  and all((folder / n).is_file() for n in names))
     if not unchanged:  # the same data draw the same figures: keep the ones drawn
-        write_report(report, folder)
-        atomic_write_text(stamp_path, stamp)
+        with _DRAWING:  # matplotlib's pyplot is not thread-safe; routes run in a thread pool
+            write_report(report, folder)
+            atomic_write_text(stamp_path, stamp)
     return ReportFiles(slug=study.slug, files=sorted(names),
                        figures=[f"{n}.png" for n in FIGURE_NAMES],
                        baseline_status=report.baseline_status)
