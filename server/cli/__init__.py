@@ -1,8 +1,9 @@
 """The ``throwlab`` command line: one module per command (:mod:`server.cli.serve`,
-:mod:`~server.cli.bots`, :mod:`~server.cli.export`, :mod:`~server.cli.reproduce`,
-:mod:`~server.cli.sensitivity`), the ``throwlab bench`` group (:mod:`server.cli.bench`) and
-``throwlab participants`` (:mod:`server.cli.participants`), ``throwlab backup`` and ``restore``
-(:mod:`server.cli.backup`), all registered here, so ``throwlab --help``
+:mod:`~server.cli.bots`, :mod:`~server.cli.export`, :mod:`~server.cli.report`,
+:mod:`~server.cli.reproduce`, :mod:`~server.cli.sensitivity`), the ``throwlab bench`` group
+(:mod:`server.cli.bench`) and ``throwlab participants`` (:mod:`server.cli.participants`),
+``throwlab backup`` and ``restore`` (:mod:`server.cli.backup`), all registered here, so
+``throwlab --help``
 lists the whole tool.
 """
 
@@ -10,7 +11,17 @@ from __future__ import annotations
 
 import typer
 
-from server.cli import backup, bench, bots, export, participants, reproduce, sensitivity, serve
+from server.cli import (
+    backup,
+    bench,
+    bots,
+    export,
+    participants,
+    report,
+    reproduce,
+    sensitivity,
+    serve,
+)
 
 app = typer.Typer(
     name="throwlab",
@@ -30,6 +41,7 @@ def main() -> None:
 app.command("serve")(serve.serve)
 app.command("bots")(bots.bots)
 app.command("export")(export.export_command)
+app.command("report")(report.report_command)
 app.command("reproduce")(reproduce.reproduce)
 app.command("sensitivity")(sensitivity.sensitivity)
 app.command("backup")(backup.backup_command)

@@ -27,6 +27,10 @@ def bots(
     admin_token: Annotated[str | None, typer.Option(
         envvar="THROWLAB_ADMIN_TOKEN", show_default=False,
         help="The experimenter token (for --test).")] = None,
+    rater: Annotated[
+        str, typer.Option(help="'absolute': the condition's simulated rater; 'relative': "
+                          "the same labels judged against the previous throw "
+                          "(study.raters.RelativeRater).")] = "absolute",
 ) -> None:
     """Simulated participants: go through the whole protocol, rating with simulated raters."""
     from server.core.studyconfig import rater_factory
@@ -36,7 +40,11 @@ def bots(
         typer.echo("error: --test needs the experimenter token (--admin-token or "
                    "THROWLAB_ADMIN_TOKEN)", err=True)
         raise typer.Exit(2)
-    make_rater = rater_factory(config.read_text() if config is not None else None)
+    if rater not in ("absolute", "relative"):
+        typer.echo(f"error: --rater must be 'absolute' or 'relative', not {rater!r}", err=True)
+        raise typer.Exit(2)
+    make_rater = rater_factory(config.read_text() if config is not None else None,
+                               relative=rater == "relative")
     report = asyncio.run(run_bots(url, study, participants, think_time, make_rater, seed=seed,
                                   admin_token=admin_token if test else None))
     typer.echo(report.summary())
