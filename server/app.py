@@ -19,7 +19,7 @@ from fastapi import FastAPI, Request
 from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 
-from server.api import admin, health, pages, participants, studies
+from server.api import admin, health, pages, participants, robot, studies
 from server.core.db import make_engine, make_sessionmaker
 from server.core.http import BodySizeLimit, RedactTokens, document_errors, install_error_handlers
 from server.core.settings import Settings, get_settings
@@ -129,6 +129,7 @@ def create_app(
     app.include_router(health.router)
     app.include_router(participants.router)
     app.include_router(studies.router)
+    app.include_router(robot.router)
     app.include_router(pages.router)
     admin.install(app, settings)  # experimenter API and dashboard
     app.mount("/static", StaticFiles(directory=WEB_DIR / "static", check_dir=False), "static")

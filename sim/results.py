@@ -16,10 +16,11 @@ class Violation:
     Attributes:
         joint: joint name, ``"S1"`` ... ``"W2"``.
         joint_index: its index 0..6 in the (T, 7) trajectory.
-        kind: ``"position"`` (joint range) or ``"velocity"`` (joint speed limit).
+        kind: ``"position"`` (joint range), ``"velocity"`` (joint speed limit) or
+            ``"acceleration"`` (the robot limits of :mod:`sim.limits` only).
         time: trajectory time (s) of the first offending sample.
         value: the offending joint angle (rad) or velocity (rad/s).
-        limit: the limit it exceeds in magnitude (rad or rad/s).
+        limit: the limit it exceeds in magnitude (rad, rad/s or rad/s²).
     """
 
     joint: str
@@ -30,7 +31,7 @@ class Violation:
     limit: float
 
     def __str__(self) -> str:
-        unit = "rad" if self.kind == "position" else "rad/s"
+        unit = {"position": "rad", "velocity": "rad/s"}.get(self.kind, "rad/s²")
         return (f"joint {self.joint} {self.kind} {self.value:+.4f} {unit} beyond ±{self.limit:.4f}"
                 f" {unit} at t = {self.time:.4f} s")
 

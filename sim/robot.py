@@ -93,6 +93,12 @@ VELOCITY_LIMITS: Final = tuple(d * _DEG for d in (57.0, 57.0, 114.0, 114.0, 360.
 TORQUE_LIMITS: Final = (158.0, 158.0, 68.0, 68.0, 17.0, 17.0, 17.0)
 """Peak joint torque (N·m) used as the motors' torque limit."""
 
+ACCELERATION_LIMITS: Final = tuple(10.0 * v for v in VELOCITY_LIMITS)
+"""Maximum joint acceleration (rad/s²) handed to a real robot: not on the PA-10-7C data sheet,
+so an assumption, stated: each joint reaches its top speed from rest in 0.1 s (ten times its
+speed limit per second; the centred demonstration peaks at 54 % of it, on W1). A lab that knows
+its controller's values sets ``[robot] acceleration_limits``."""
+
 BASE_MASS: Final = 3.04
 LINK_MASSES: Final = (9.78, 8.41, 3.52, 4.31, 3.45, 1.46, 0.24)
 """Mass (kg) of the link each joint moves (Choreonoid / OpenHRP PA10 model)."""

@@ -27,6 +27,7 @@ from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationEr
 from pydantic_core import ErrorDetails
 
 from sim.demonstration import Demonstration, choose_demonstration
+from sim.limits import JointLimits
 from sim.modes import PhysicsMode
 from study.dmp import ALPHA_X, ALPHA_Z, N_KERNELS, ParameterLayout
 from study.power import PoWER, TieBreak
@@ -190,6 +191,30 @@ class ThrowSettings(_Section):
     at most 75 % of any joint's speed limit), ``"short"`` (the former 1.99 m throw, short of
     every target, kept for comparison) or the path of a lab's own recording (CSV or NPZ: time,
     the seven joint angles and the release time; see :mod:`sim.demonstration`)."""
+    executor: Literal["pybullet", "external"] = "pybullet"
+    """Who executes a participant's throw: ``"pybullet"`` (the headless scene; the participant
+    watches its 3D recording) or ``"external"`` (a robot bridge fetches the planned trajectory,
+    at ``dt``, held to the ``[robot]`` limits, executes it on a real robot and reports back;
+    the participant watches the robot in the room)."""
+
+
+class RobotSettings(_Section):
+    """``[robot]``: the real robot behind the ``external`` executor (:mod:`sim.limits`)."""
+
+    speed_margin: float = Field(default=0.9, gt=0, le=1, allow_inf_nan=False)
+    """Fraction of every joint position, speed and acceleration limit a trajectory handed to the
+    robot may use (0.9: 90 %)."""
+    acceleration_limits: tuple[Annotated[float, Field(gt=0, allow_inf_nan=False)], ...] | None \
+        = Field(default=None, min_length=7, max_length=7)
+    """Joint acceleration limits (rad/s², S1 … W2) before the margin; omitted:
+    :data:`sim.robot.ACCELERATION_LIMITS` (an assumption: top speed from rest in 0.1 s)."""
+    lease_seconds: float = Field(default=30.0, gt=0, le=3600, allow_inf_nan=False)
+    """How long a bridge holds a handed-out throw; a throw not reported within it is handed out
+    again (to a bridge that replaced one that disappeared)."""
+
+    def limits(self) -> JointLimits:
+        """The limits a trajectory handed to the robot must keep."""
+        return JointLimits.pa10(self.speed_margin, self.acceleration_limits)
 
 
 class RewardSettings(_Section):
@@ -265,6 +290,7 @@ class StudyConfig(_Section):
     dmp: DMPSettings = DMPSettings()
     power: PowerSettings = PowerSettings()
     throw: ThrowSettings = ThrowSettings()
+    robot: RobotSettings = RobotSettings()
     rewards: RewardSettings = RewardSettings()
     raters: RaterSettings = RaterSettings()
 

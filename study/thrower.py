@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 
 if TYPE_CHECKING:
     from sim import PhysicsMode, ThrowResult, ThrowScene
+    from sim.limits import JointLimits
     from study.config import StudyConfig
     from study.dmp import DMP, RolloutOperator, Trajectory
     from study.power import PoWER
@@ -119,6 +120,10 @@ class ThrowerSettings:
     (:func:`sim.demonstration.choose_demonstration`)."""
     demonstration_landing: float | None = None
     """Where a ``"centre"`` demonstration lands (m): the centre of the target range."""
+    robot_limits: JointLimits | None = None
+    """With the ``external`` executor, the limits a throw for the real robot must keep
+    (``[robot]``: the data-sheet limits times the margin, and accelerations); a proposal that
+    leaves them is rejected like one outside the scene's limits. ``None``: the scene's limits."""
 
     @classmethod
     def from_config(cls, config: StudyConfig, mode: PhysicsMode | None = None) -> ThrowerSettings:
@@ -136,6 +141,7 @@ class ThrowerSettings:
             mode=throw.mode if mode is None else mode,
             demonstration=throw.demonstration,
             demonstration_landing=(min(targets.distances) + max(targets.distances)) / 2,
+            robot_limits=config.robot.limits() if throw.executor == "external" else None,
         )
 
 
@@ -292,11 +298,16 @@ class Thrower:
         """
         n = trials.size
         t0 = time.perf_counter()
-        traj = self.operator(candidates, accelerations=False)
-        if self.mode == "kinematic" and not (keep_rejected or with_frames):
+        robot_limits = self.settings.robot_limits
+        traj = self.operator(candidates, accelerations=robot_limits is not None)
+        if self.mode == "kinematic" and not (keep_rejected or with_frames) \
+                and robot_limits is None:
             return self._first_landing_kinematic(candidates, traj, targets, trials, size, kind,
                                                  selection, timings, t0)
-        if keep_rejected:
+        if robot_limits is not None:  # within the margins, so within the scene's limits too
+            violations = robot_limits.violations(traj.t, traj.q, traj.qd, traj.qdd)
+            ok = np.array([v is None for v in violations]).reshape(n, size)
+        elif keep_rejected:
             violations = self.scene.violations(traj.t, traj.q, traj.qd)
             ok = np.array([v is None for v in violations]).reshape(n, size)
         else:

@@ -43,6 +43,7 @@ from server.experimenter.dashboard import (
     StudyPatch,
     StudySummary,
 )
+from server.participants import robot
 
 WEB_ADMIN = FilePath(__file__).resolve().parent.parent.parent / "web" / "admin"
 
@@ -154,6 +155,43 @@ def get_participant(participant_id: RowId, session: SessionDep) -> ParticipantDe
         return dashboard.participant_detail(session, participant_id)
     except DashboardError as exc:
         raise _fail(exc) from None
+
+
+class PausedRunOut(BaseModel):
+    """A run whose robot throw was aborted: it waits for the experimenter to resume it."""
+
+    run_id: int
+    throw_id: int
+    iteration: int
+    abort_reason: str | None
+    participant_id: int
+    external_id: str | None
+    study_id: int
+
+
+class ResumedOut(BaseModel):
+    """A resumed run: its aborted throw is queued for the robot again."""
+
+    run_id: int
+    throw_id: int
+
+
+@router.get("/robot/paused", response_model=list[PausedRunOut],
+            summary="Runs paused by an aborted robot throw")
+def get_paused_runs(session: SessionDep) -> list[PausedRunOut]:
+    """Every run waiting for the experimenter, with the robot's reason."""
+    try:
+        return [PausedRunOut(**row) for row in robot.paused_runs(session)]
+    finally:
+        session.rollback()
+
+
+@router.post("/runs/{run_id}/resume", response_model=ResumedOut,
+             responses={409: {"model": ErrorOut, "description": "The run is not paused"}},
+             summary="Resume a run paused by an aborted robot throw")
+def resume_run(run_id: RowId, session: SessionDep) -> ResumedOut:
+    """Queue the paused run's aborted throw for the robot again (the same throw and θ)."""
+    return ResumedOut(run_id=run_id, throw_id=robot.resume(session, run_id))
 
 
 @router.get("/throws/{throw_id}/recording", response_class=FileResponse,

@@ -209,6 +209,33 @@ class Throw(Base):
     timings: Mapped[dict[str, Any] | None] = mapped_column()
 
 
+class RobotThrow(Base):
+    """A shown throw of an ``external``-executor study, queued for the robot bridge.
+
+    ``status``: ``queued`` (waiting for a bridge) → ``leased`` (handed out with ``lease``, until
+    ``lease_expires_at``; an expired lease is handed out again under a new one) → ``executed``
+    (the bridge reported it; the throw's ``shown_at`` is set then, which opens its rating) or
+    ``aborted`` (the run is paused until the experimenter resumes it: back to ``queued``).
+    """
+
+    __tablename__ = "robot_throws"
+
+    throw_id: Mapped[int] = mapped_column(
+        ForeignKey("throws.id", ondelete="CASCADE"), primary_key=True
+    )
+    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"), index=True)
+    status: Mapped[str] = mapped_column(String(20), default="queued", index=True)
+    lease: Mapped[str | None] = mapped_column(String(64))
+    lease_expires_at: Mapped[dt.datetime | None] = mapped_column()
+    handed_out: Mapped[int] = mapped_column(Integer, default=0)  # leases given so far
+    created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
+    executed_at: Mapped[dt.datetime | None] = mapped_column()
+    # Where the robot's ball landed, as the bridge measured it (m); NULL if it sent none.
+    measured_landing_x: Mapped[float | None] = mapped_column(Float)
+    measured_landing_y: Mapped[float | None] = mapped_column(Float)
+    abort_reason: Mapped[str | None] = mapped_column(Text)  # the latest abort's reason
+
+
 class Event(Base):
     """Append-only log: every thing a participant or the server did, with server time."""
 
@@ -229,6 +256,7 @@ __all__ = [
     "Base",
     "Event",
     "Participant",
+    "RobotThrow",
     "Run",
     "Study",
     "StudyConfigVersion",

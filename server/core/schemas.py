@@ -8,7 +8,7 @@ from __future__ import annotations
 from enum import StrEnum
 from typing import Annotated, Any
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 
 class Phase(StrEnum):
@@ -57,6 +57,15 @@ class LabelOut(BaseModel):
     key: str = Field(description="Keyboard shortcut.")
 
 
+class RobotStatus(StrEnum):
+    """Where a throw of the ``external`` executor is, as the participant page shows it."""
+
+    waiting = "waiting"  # queued: no bridge has taken it yet
+    executing = "executing"  # handed out to a bridge
+    executed = "executed"  # the bridge reported it thrown: rating is open
+    paused = "paused"  # the bridge aborted it: the run waits for the experimenter
+
+
 class ThrowOut(BaseModel):
     """The throw waiting for a rating."""
 
@@ -67,6 +76,10 @@ class ThrowOut(BaseModel):
     target: tuple[float, float] = Field(description="Target centre (x, y), m.")
     target_radius: float
     shown: bool = Field(description="The client reported the throw as shown: rating is enabled.")
+    robot: RobotStatus | None = Field(
+        default=None,
+        description="With the external executor (a real robot), where the throw is; the rating "
+        "opens once it is 'executed' (then `shown` is true). None: watch the recording.")
 
 
 class RunSummary(BaseModel):
@@ -152,3 +165,69 @@ class StudyInfo(BaseModel):
     is_open: bool
     config_version: int
     conditions: list[str]
+
+
+# ------------------------------------------------------------------------------- robot bridge
+
+
+class TrajectoryPoint(BaseModel):
+    """One sample, as ``trajectory_msgs/msg/JointTrajectoryPoint`` (seven joints, S1 … W2)."""
+
+    positions: list[float] = Field(description="Joint angles (rad).")
+    velocities: list[float] = Field(description="Joint velocities (rad/s).")
+    accelerations: list[float] = Field(description="Joint accelerations (rad/s²).")
+    time_from_start: float = Field(description="Seconds from the start of the throw.")
+
+
+class JointTrajectoryOut(BaseModel):
+    """A throw's joint trajectory in the shape of ROS 2 ``trajectory_msgs/msg/JointTrajectory``,
+    plus the release time; within the robot's limits with the configured margin."""
+
+    joint_names: list[str] = Field(description="S1, S2, S3, E1, E2, W1, W2.")
+    points: list[TrajectoryPoint]
+    release_time: float = Field(description="When the hand lets the ball go (s from the start).")
+
+
+class RobotThrowOut(BaseModel):
+    """A throw handed to the robot bridge (``GET /api/robot/next``)."""
+
+    throw_id: int
+    run_id: int
+    iteration: int = Field(description="The learner's iteration (1-based) of this throw.")
+    lease: str = Field(description="Send it back with the report; valid until lease_expires_at, "
+                       "after which the throw may be handed out again under a new lease.")
+    lease_expires_at: str = Field(description="ISO 8601, UTC.")
+    lease_seconds: float
+    theta: list[float] = Field(description="The DMP parameters θ the trajectory is rolled out of.")
+    target: tuple[float, float] = Field(description="Target centre (x, y), m.")
+    scene: str = Field(description="'sim' or 'real': the scene preset (sizes of target, ball).")
+    trajectory: JointTrajectoryOut
+
+
+class RobotReportRequest(BaseModel):
+    """Body of ``POST /api/robot/throws/{throw_id}/executed``: executed (with or without a
+    measured landing) or aborted, never both."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    lease: Annotated[str, Field(min_length=1, max_length=64)] = Field(
+        description="The lease the throw was handed out with.")
+    landing: tuple[Annotated[float, Field(allow_inf_nan=False)],
+                   Annotated[float, Field(allow_inf_nan=False)]] | None = Field(
+        default=None, description="Where the ball landed (x, y) in m, if measured.")
+    aborted: Annotated[str, Field(min_length=1, max_length=500)] | None = Field(
+        default=None, description="Why the robot did not throw; pauses the run until the "
+        "experimenter resumes it.")
+
+    @model_validator(mode="after")
+    def _one_outcome(self) -> RobotReportRequest:
+        if self.aborted is not None and self.landing is not None:
+            raise ValueError("an aborted throw has no landing: send either landing or aborted")
+        return self
+
+
+class RobotReportOut(BaseModel):
+    """What the server made of a bridge's report."""
+
+    throw_id: int
+    status: str = Field(description="'executed' or 'aborted'.")

@@ -7,6 +7,7 @@
 | ``THROWLAB_HOST`` | ``127.0.0.1`` | interface ``throwlab serve`` listens on |
 | ``THROWLAB_PORT`` | ``8000`` | port ``throwlab serve`` listens on |
 | ``THROWLAB_ADMIN_TOKEN`` | unset | the experimenter token (dashboard) |
+| ``THROWLAB_ROBOT_TOKEN`` | unset | the robot bridge's token (``/api/robot``); unset: no bridge |
 | ``THROWLAB_MAX_BODY_BYTES`` | ``65536`` | largest accepted request body |
 | ``THROWLAB_SQLITE_SYNCHRONOUS`` | ``FULL`` | ``NORMAL``: faster commits, still safe |
 |  |  | against a killed server, not a power cut |
@@ -36,6 +37,9 @@ class Settings(BaseSettings):
     host: str = "127.0.0.1"
     port: int = Field(default=8000, ge=0, le=65535)
     admin_token: SecretStr | None = None
+    robot_token: SecretStr | None = Field(
+        default=None, description="The robot bridge's token (only /api/robot/ takes it); at "
+        "least 16 characters and not the experimenter token.")
     max_body_bytes: int = Field(default=64 * 1024, ge=1024)
     sqlite_synchronous: Literal["FULL", "NORMAL"] = Field(
         default="FULL",
@@ -53,6 +57,12 @@ class Settings(BaseSettings):
 
     @model_validator(mode="after")
     def _defaults(self) -> Settings:
+        if self.robot_token is not None:
+            robot = self.robot_token.get_secret_value()
+            if len(robot) < 16:
+                raise ValueError("THROWLAB_ROBOT_TOKEN must have at least 16 characters")
+            if self.admin_token is not None and robot == self.admin_token.get_secret_value():
+                raise ValueError("THROWLAB_ROBOT_TOKEN must differ from THROWLAB_ADMIN_TOKEN")
         self.data_dir = self.data_dir.expanduser().resolve()
         if not self.database_url:
             self.database_url = f"sqlite:///{self.data_dir / 'throwlab.sqlite3'}"

@@ -55,6 +55,7 @@ from server.core.models import (
     Base,
     Event,
     Participant,
+    RobotThrow,
     Run,
     Study,
     StudyConfigVersion,
@@ -67,6 +68,7 @@ from server.core.schemas import (
     ParticipantState,
     Phase,
     QuestionOut,
+    RobotStatus,
     RunSummary,
     StudyOut,
     ThrowOut,
@@ -76,6 +78,14 @@ from server.participants.engine import Attempt, Iteration, LearningEngineProtoco
 from study.atomicfile import atomic_write_bytes
 
 log = logging.getLogger(__name__)
+
+ROBOT_STATUS = {
+    "queued": RobotStatus.waiting,
+    "leased": RobotStatus.executing,
+    "executed": RobotStatus.executed,
+    "aborted": RobotStatus.paused,
+}
+"""What the participant page is told of each status of a throw queued for the robot."""
 
 # Core inserts of the throws and events a run's start and a rating make (the ones of
 # :mod:`server.participants.throws`' statements are there).
@@ -196,6 +206,7 @@ def compose_throw(
     landing: tuple[float | None, float | None],
     target: tuple[float, float],
     shown: bool,
+    robot: RobotStatus | None = None,
 ) -> ThrowOut:
     x, y = landing
     return ThrowOut(
@@ -206,6 +217,7 @@ def compose_throw(
         target=target,
         target_radius=params.target_radius,
         shown=shown,
+        robot=robot,
     )
 
 
@@ -254,9 +266,12 @@ def build_state(session: Session, participant: Participant) -> ParticipantState:
         run = next((r for r in runs if r.condition_index == participant.current_run), None)
         throw = session.get(Throw, run.current_throw_id) if run and run.current_throw_id else None
         if run is not None and throw is not None:
-            throw_out = compose_throw(params, participant.token, throw.id, throw.iteration,
-                                      (throw.landing_x, throw.landing_y),
-                                      (run.target_x, run.target_y), throw.shown_at is not None)
+            robot = session.get(RobotThrow, throw.id)
+            throw_out = compose_throw(
+                params, participant.token, throw.id, throw.iteration,
+                (throw.landing_x, throw.landing_y), (run.target_x, run.target_y),
+                throw.shown_at is not None,
+                None if robot is None else ROBOT_STATUS[robot.status])
     return compose_state(
         params,
         phase,
@@ -561,6 +576,11 @@ def _start_run(
         events: list[dict[str, Any]] = []
         shown_id = insert_throws(session.connection(), events, participant_id, run.id, it, rows,
                                  now)
+        if shown_id is not None and params.config.throw.executor == "external":
+            # imported here: the robot queue builds on this module's helpers
+            from server.participants.robot import queue
+
+            queue(session.connection(), events, participant_id, run.id, shown_id, now)
         if events:
             session.connection().execute(INSERT_EVENTS, events)
         if shown_id is None:

@@ -53,11 +53,13 @@ from server.core.schemas import (
     ParticipantState,
     Phase,
     RatingRequest,
+    RobotStatus,
     RunSummary,
     StudyOut,
     ThrowOut,
 )
 from server.core.studyconfig import StudyParams
+from server.participants import robot
 from server.participants.protocol import (
     INSERT_EVENTS,
     Context,
@@ -293,6 +295,13 @@ def shown(session: Session, token: str, throw_id: int) -> ParticipantState:
     cur = _current(session, token, throw_id)
     cur.require_current()
     params = _params(session, cur.config_id, cur.config_sha256)
+    if robot.is_external(params.config):  # the robot, not the page, says when it was shown
+        status = robot.participant_status(session, cur.throw_id)
+        session.rollback()
+        if status is not RobotStatus.executed:
+            raise ProtocolError(409, f"throw {cur.throw_id} is with the robot ({status}); its "
+                                "rating opens when the robot bridge reports it executed")
+        return refetch(session, token)
     earlier = _earlier_runs(session, cur)
     session.rollback()
     begin_write(session)
@@ -384,6 +393,7 @@ def rate(
     success = params.ends_run(cur.condition, body.label)
     last = iteration >= cur.max_iterations
     assert cur.learner_state is not None
+    external = robot.is_external(params.config)
     timings["db_read"] = elapsed_ms(t0)
 
     it = ctx.engine.step(params.config, (cur.target_x, cur.target_y), cur.learner_state,
@@ -428,6 +438,8 @@ def rate(
             next_id = insert_throws(conn, events, pid, run_id, it, rows, now)
             if next_id is None:
                 reason = "infeasible"
+            elif external:
+                robot.queue(conn, events, pid, run_id, next_id, now)
         run_values: dict[str, Any] = {
             "b_run": run_id,
             "b_version": cur.version,
@@ -470,7 +482,8 @@ def rate(
         shown_row = rows[-1]
         throw_out = compose_throw(params, token, next_id, iteration + 1,
                                   (shown_row["landing_x"], shown_row["landing_y"]),
-                                  (cur.target_x, cur.target_y), shown=False)
+                                  (cur.target_x, cur.target_y), shown=False,
+                                  robot=RobotStatus.waiting if external else None)
     run = RunSummary(condition=cur.condition, iterations=iteration,
                      status="finished" if reason is not None else cur.status,
                      end_reason=reason if reason is not None else cur.end_reason)
