@@ -1,6 +1,6 @@
 """The ``throwlab`` command line: one module per command (:mod:`server.cli.serve`,
 :mod:`~server.cli.bots`, :mod:`~server.cli.export`, :mod:`~server.cli.reproduce`,
-:mod:`~server.cli.sensitivity`) and the
+:mod:`~server.cli.sensitivity`, :mod:`~server.cli.robot`, :mod:`~server.cli.trajectory`) and the
 ``throwlab bench`` group (:mod:`server.cli.bench`), all registered here, so ``throwlab --help``
 lists the whole tool.
 """
@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import typer
 
-from server.cli import bench, bots, export, reproduce, sensitivity, serve
+from server.cli import bench, bots, export, reproduce, robot, sensitivity, serve, trajectory
 
 app = typer.Typer(
     name="throwlab",
@@ -30,3 +30,5 @@ app.command("bots")(bots.bots)
 app.command("export")(export.export_command)
 app.command("reproduce")(reproduce.reproduce)
 app.command("sensitivity")(sensitivity.sensitivity)
+app.command("robot")(robot.robot)
+app.command("trajectory")(trajectory.trajectory)

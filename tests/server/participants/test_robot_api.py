@@ -19,7 +19,9 @@ from robot_helpers import (
     start,
 )
 from sqlalchemy import select
+from typer.testing import CliRunner
 
+from server.cli import app as cli
 from server.core.db import make_engine, make_sessionmaker
 from server.core.models import Event, RobotThrow, Throw
 from server.core.settings import Settings
@@ -277,6 +279,19 @@ def test_an_unsafe_trajectory_never_leaves_the_server(robot_settings_db: Setting
         assert client.get("/api/robot/next?wait=0", headers=ROBOT).status_code == 204
     kinds = [e.kind for e in _rows(settings, Event)]
     assert kinds.count("robot_refused") == 2 and "robot_handed_out" not in kinds
+    # nor does `throwlab trajectory`
+    runner = CliRunner()
+    env = {"THROWLAB_DATABASE_URL": settings.database_url,
+           "THROWLAB_DATA_DIR": str(settings.data_dir)}
+    done = runner.invoke(cli, ["trajectory", "--throw", str(state["throw"]["id"])], env=env)
+    assert done.exit_code == 3
+    assert "outside the robot's limits: joint" in done.output and "nothing written" in done.output
+    assert "points" not in done.output
+    run_id = entry["run_id"]
+    done = runner.invoke(cli, ["trajectory", "--run", str(run_id), "--mean", "--format", "csv"],
+                         env=env)
+    # the scripted engine's learner state is no PoWER state: a clear error, nothing written
+    assert done.exit_code == 2 and "not a PoWER state" in done.output
 
 
 def test_the_openapi_document_describes_the_robot_api(robot_settings_db: Settings) -> None:
