@@ -119,7 +119,10 @@
     } else {
       progress.textContent = "";
     }
-    if (next.phase !== "rating") stopView();
+    if (next.phase !== "rating") {
+      stopView();
+      stopRobot();
+    }
     switch (next.phase) {
       case "consent":
         break;
@@ -244,8 +247,13 @@
     }
     const distance = Math.hypot(t.target[0], t.target[1]);
     $("target-info").textContent = `Target: ${distance.toFixed(2)} m from the robot`;
-    if (!view || view.id !== t.id) startView(t);
     for (const b of box.querySelectorAll("button")) b.classList.remove("chosen");
+    if (t.robot) {
+      renderRobot(t);
+      return;
+    }
+    stopRobot();
+    if (!view || view.id !== t.id) startView(t);
     setControls(t.shown || (view && view.reported));
   }
 
@@ -257,10 +265,12 @@
   }
 
   async function rate(value) {
-    if (busy || !state || state.phase !== "rating" || !state.throw || !view) return;
-    if (!(state.throw.shown || view.reported)) return;
+    const watched = view || robotWait; // the 3D view, or the real robot
+    if (busy || !state || state.phase !== "rating" || !state.throw || !watched) return;
+    if (!(state.throw.shown || (view && view.reported))) return;
     const throwId = state.throw.id;
-    const responseTime = view.shownAt === null ? null : Math.round(performance.now() - view.shownAt);
+    const responseTime =
+      watched.shownAt === null ? null : Math.round(performance.now() - watched.shownAt);
     const pending = { throwId, label: value, responseTime };
     localStorage.setItem(pendingKey, JSON.stringify(pending));
     busy = true;
@@ -299,6 +309,66 @@
     } catch (err) {
       return null;
     }
+  }
+
+  // ---- a real robot (executor "external") -------------------------------------------------
+  // The participant watches the robot in the room, so there is no 3D view: the page says that
+  // the robot is about to throw (or is paused) and asks the server every ROBOT_POLL_MS until the
+  // robot bridge has reported the throw executed (the server then marks it shown); then the
+  // rating opens.
+
+  const ROBOT_POLL_MS = 100;
+  let robotWait = null; // the robot's throw being waited for: {id, shownAt, timer}
+
+  function renderRobot(t) {
+    stopView();
+    if (!robotWait || robotWait.id !== t.id) {
+      stopRobot();
+      robotWait = { id: t.id, shownAt: null, timer: null };
+    }
+    const w = robotWait;
+    const panel = $("robot-status");
+    panel.hidden = false;
+    panel.dataset.robot = t.robot;
+    $("viewer-status").hidden = true;
+    $("replay-button").hidden = true;
+    if (t.shown) {
+      if (w.shownAt === null) w.shownAt = performance.now();
+      panel.textContent = "The robot has thrown.";
+      setControls(true);
+      return;
+    }
+    const paused = t.robot === "paused";
+    panel.textContent = paused
+      ? "The robot is paused. Please wait: the experimenter will start it again."
+      : "The robot is about to throw. Please watch it.";
+    setControls(false);
+    $("rating-status").textContent = paused ? "The robot is paused…" : "Watch the robot…";
+    clearTimeout(w.timer);
+    w.timer = setTimeout(() => pollRobot(w), ROBOT_POLL_MS);
+  }
+
+  async function pollRobot(w) {
+    if (robotWait !== w) return;
+    if (busy) {
+      w.timer = setTimeout(() => pollRobot(w), ROBOT_POLL_MS);
+      return;
+    }
+    try {
+      const next = await request("GET", "");
+      if (robotWait === w && !busy) render(next);
+      else if (robotWait === w) w.timer = setTimeout(() => pollRobot(w), ROBOT_POLL_MS);
+    } catch (err) {
+      await recover(err);
+    }
+  }
+
+  function stopRobot() {
+    if (!robotWait) return;
+    clearTimeout(robotWait.timer);
+    robotWait = null;
+    $("robot-status").hidden = true;
+    $("replay-button").hidden = false;
   }
 
   // ---- the 3D view -----------------------------------------------------------------------
@@ -604,6 +674,7 @@
   window.throwlab = {
     get state() { return state; },
     get view() { return view; },
+    get robot() { return robotWait; },
   };
 
   start();

@@ -1,0 +1,181 @@
+"""The participant page with a real robot (executor = "external"), in headless Chromium.
+
+A real server (the real engine) with a robot token; the test plays the robot bridge over the
+API. The page says the robot is about to throw, keeps the rating closed until the bridge reports
+the throw executed, says the robot is paused after an abort until the experimenter resumes the
+run, and stores every rating once. It measures the latency from the bridge's "executed" report to
+the rating buttons enabled (printed; the figure is in the README's "Running with a real robot").
+Screenshots go to the test's temporary directory.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import statistics
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+from sqlalchemy import select
+from test_participant_session import CHROMIUM, CHROMIUM_ARGS, LiveServer, _free_port
+
+from server.cli.serve import prepare_database
+from server.core.db import make_engine, make_sessionmaker
+from server.core.models import Event, RobotThrow, Throw
+from server.core.settings import Settings
+from server.core.studyconfig import default_config_toml
+from server.experimenter.studies import create_study
+
+pytestmark = [pytest.mark.browser, pytest.mark.slow]
+
+SLUG = "robot-page"
+ITERATIONS = 4
+ROBOT = {"Authorization": "Bearer browser-robot-token-0b8f27d1"}
+ADMIN = {"Authorization": "Bearer browser-robot-admin-token-55a1"}
+TIMEOUT_MS = 60_000
+
+# Records, in the page, when the first rating button is next enabled (Date.now(), ms).
+ARM = """() => {
+  window.__enabledAt = null;
+  const box = document.getElementById('label-buttons');
+  const check = () => {
+    if (window.__enabledAt === null && box.querySelector('button:not([disabled])')) {
+      window.__enabledAt = Date.now();
+    }
+  };
+  if (window.__observer) window.__observer.disconnect();
+  window.__observer = new MutationObserver(check);
+  window.__observer.observe(box, {subtree: true, attributes: true, childList: true});
+}"""
+
+
+def _toml() -> str:
+    toml = default_config_toml()
+    toml, n = re.subn(r"(?m)^max_iterations\s*=\s*\d+", f"max_iterations = {ITERATIONS}", toml)
+    assert n == 1
+    toml, n = re.subn(r'(?m)^executor = "pybullet"', 'executor = "external"', toml)
+    assert n == 1
+    return toml
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
+    data = tmp_path_factory.mktemp("data")
+    settings = Settings(data_dir=data, database_url=f"sqlite:///{data / 'throwlab.sqlite3'}")
+    prepare_database(settings)
+    engine = make_engine(settings.database_url)
+    try:
+        with make_sessionmaker(engine)() as session:
+            create_study(session, SLUG, "Robot page study", _toml())
+    finally:
+        engine.dispose()
+    env = {k: v for k, v in os.environ.items() if not k.startswith("THROWLAB_")}
+    env.update(THROWLAB_DATA_DIR=str(data), THROWLAB_DATABASE_URL=settings.database_url,
+               THROWLAB_ROBOT_TOKEN=ROBOT["Authorization"].split()[1],
+               THROWLAB_ADMIN_TOKEN=ADMIN["Authorization"].split()[1])
+    live = LiveServer(settings=settings, port=_free_port(), log=data / "server.log", env=env)
+    live.start()
+    try:
+        yield live
+    finally:
+        live.stop()
+
+
+def _claim(c: httpx.Client) -> dict[str, Any]:
+    r = c.get("/api/robot/next", params={"wait": 30}, headers=ROBOT)
+    assert r.status_code == 200, r.text
+    job: dict[str, Any] = r.json()
+    return job
+
+
+def test_the_page_waits_for_the_robot(server: LiveServer, tmp_path: Path) -> None:
+    from playwright.sync_api import sync_playwright
+
+    latencies: list[float] = []
+    rated: list[int] = []
+    with httpx.Client(base_url=server.url, timeout=60) as c, sync_playwright() as pw:
+        token = c.post(f"/api/studies/{SLUG}/participants").json()["token"]
+        browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
+        try:
+            page = browser.new_page(viewport={"width": 1280, "height": 800})
+            page.goto(f"{server.url}/p/{token}")
+            page.click("#consent-button")
+            page.click("#instructions-button")
+            aborted_once = False
+            while True:
+                page.wait_for_selector("#robot-status:not([hidden])", timeout=TIMEOUT_MS)
+                page.wait_for_function("() => window.throwlab.state.throw.robot !== null")
+                assert "about to throw" in page.inner_text("#robot-status")
+                assert page.is_disabled("#label-buttons button >> nth=0")
+                assert page.is_hidden("#replay-button")
+                state = page.evaluate("() => window.throwlab.state")
+                job = _claim(c)
+                assert job["throw_id"] == state["throw"]["id"]
+                if not rated:
+                    page.screenshot(path=str(tmp_path / "robot-about-to-throw.png"))
+                if len(rated) == 1 and not aborted_once:  # the robot stops: the run pauses
+                    aborted_once = True
+                    r = c.post(f"/api/robot/throws/{job['throw_id']}/executed", headers=ROBOT,
+                               json={"lease": job["lease"], "aborted": "light curtain"})
+                    assert r.status_code == 200
+                    page.wait_for_function(
+                        "() => document.getElementById('robot-status').dataset.robot"
+                        " === 'paused'", timeout=TIMEOUT_MS)
+                    assert "paused" in page.inner_text("#robot-status")
+                    assert page.is_disabled("#label-buttons button >> nth=0")
+                    page.screenshot(path=str(tmp_path / "robot-paused.png"))
+                    (paused,) = c.get("/api/admin/robot/paused", headers=ADMIN).json()
+                    assert c.post(f"/api/admin/runs/{paused['run_id']}/resume",
+                                  headers=ADMIN).status_code == 200
+                    page.wait_for_function(
+                        "() => document.getElementById('robot-status').dataset.robot"
+                        " === 'waiting'", timeout=TIMEOUT_MS)
+                    job = _claim(c)
+                page.evaluate(ARM)
+                sent = time.time()
+                r = c.post(f"/api/robot/throws/{job['throw_id']}/executed", headers=ROBOT,
+                           json={"lease": job["lease"], "landing": [3.0, 0.05]})
+                assert r.status_code == 200
+                page.wait_for_function("() => window.__enabledAt !== null", timeout=TIMEOUT_MS)
+                latencies.append(page.evaluate("() => window.__enabledAt") / 1000.0 - sent)
+                assert "has thrown" in page.inner_text("#robot-status")
+                if len(rated) == 0:
+                    page.screenshot(path=str(tmp_path / "robot-thrown.png"))
+                rated.append(job["throw_id"])
+                page.click("#label-buttons button >> nth=1")  # "2" or "short": never ends a run
+                page.wait_for_function(
+                    "(id) => { const s = window.throwlab.state;"
+                    " return s.phase !== 'rating' || s.throw.id !== id; }",
+                    arg=job["throw_id"], timeout=TIMEOUT_MS)
+                phase = page.evaluate("() => window.throwlab.state.phase")
+                if phase == "break":
+                    page.click("#break-button")
+                elif phase != "rating":
+                    break
+            assert page.evaluate("() => window.throwlab.state.phase") == "questionnaire"
+        finally:
+            browser.close()
+
+    assert len(rated) == 2 * ITERATIONS
+    ms = sorted(1000 * x for x in latencies)
+    print(f"\nexecuted → rating buttons enabled: median {statistics.median(ms):.0f} ms, "
+          f"min {ms[0]:.0f}, max {ms[-1]:.0f} ms over {len(ms)} throws")
+    assert statistics.median(ms) < 1000
+    engine = make_engine(server.settings.database_url)
+    try:
+        with make_sessionmaker(engine)() as s:
+            for throw_id in rated:
+                t = s.get(Throw, throw_id)
+                assert t is not None and t.label is not None and t.response_time_ms is not None
+                robot = s.get(RobotThrow, throw_id)
+                assert robot is not None and robot.status == "executed"
+                assert robot.measured_landing_x == 3.0
+                n = s.scalars(select(Event).where(Event.throw_id == throw_id,
+                                                  Event.kind == "rated")).all()
+                assert len(n) == 1
+    finally:
+        engine.dispose()
