@@ -166,7 +166,7 @@ class PausedRunOut(BaseModel):
     abort_reason: str | None
     participant_id: int
     external_id: str | None
-    study_id: int
+    study_slug: str
 
 
 class ResumedOut(BaseModel):
@@ -178,10 +178,14 @@ class ResumedOut(BaseModel):
 
 @router.get("/robot/paused", response_model=list[PausedRunOut],
             summary="Runs paused by an aborted robot throw")
-def get_paused_runs(session: SessionDep) -> list[PausedRunOut]:
+def get_paused_runs(
+    session: SessionDep,
+    study: Annotated[str | None, Query(max_length=64, description="Only this study (slug).")]
+    = None,
+) -> list[PausedRunOut]:
     """Every run waiting for the experimenter, with the robot's reason."""
     try:
-        return [PausedRunOut(**row) for row in robot.paused_runs(session)]
+        return [PausedRunOut(**row) for row in robot.paused_runs(session, study)]
     finally:
         session.rollback()
 

@@ -57,6 +57,7 @@ _RT = Base.metadata.tables["robot_throws"]
 _T = Base.metadata.tables["throws"]
 _R = Base.metadata.tables["runs"]
 _P = Base.metadata.tables["participants"]
+_S = Base.metadata.tables["studies"]
 
 CLAIM_BATCH = 8
 """Candidates read per hand-out attempt (more than one: another bridge may win the first)."""
@@ -263,18 +264,20 @@ def participant_status(session: Session, throw_id: int) -> RobotStatus | None:
     return None if status is None else ROBOT_STATUS[status]
 
 
-def paused_runs(session: Session, study_id: int | None = None) -> list[dict[str, Any]]:
-    """The runs waiting for the experimenter: their aborted throw and its reason."""
+def paused_runs(session: Session, study_slug: str | None = None) -> list[dict[str, Any]]:
+    """The runs waiting for the experimenter (of one study, or all): their aborted throw and
+    its reason."""
     query = (select(_R.c.id.label("run_id"), _RT.c.throw_id, _T.c.iteration,
                     _RT.c.abort_reason, _P.c.id.label("participant_id"),
-                    _P.c.external_id, _P.c.study_id)
+                    _P.c.external_id, _S.c.slug.label("study_slug"))
              .select_from(_RT.join(_R, _R.c.id == _RT.c.run_id)
                           .join(_T, _T.c.id == _RT.c.throw_id)
-                          .join(_P, _P.c.id == _R.c.participant_id))
+                          .join(_P, _P.c.id == _R.c.participant_id)
+                          .join(_S, _S.c.id == _P.c.study_id))
              .where(_RT.c.status == "aborted", _R.c.current_throw_id == _RT.c.throw_id)
              .order_by(_R.c.id))
-    if study_id is not None:
-        query = query.where(_P.c.study_id == study_id)
+    if study_slug is not None:
+        query = query.where(_S.c.slug == study_slug)
     return [dict(r._mapping) for r in session.execute(query)]
 
 

@@ -92,6 +92,26 @@ def _claim(c: httpx.Client) -> dict[str, Any]:
     return job
 
 
+def _resume_from_the_dashboard(browser: Any, server: LiveServer, tmp_path: Path) -> None:
+    """The experimenter logs in, sees the paused run with the robot's reason, resumes it."""
+    admin = browser.new_page(viewport={"width": 1280, "height": 900})
+    errors: list[str] = []
+    admin.on("pageerror", lambda exc: errors.append(str(exc)))
+    try:
+        admin.goto(f"{server.url}/admin/studies/{SLUG}")
+        admin.fill("#token", ADMIN["Authorization"].split()[1])
+        admin.click("#login-button")
+        admin.wait_for_selector("#robot-paused:not([hidden]) li button", timeout=TIMEOUT_MS)
+        assert "light curtain" in admin.inner_text("#robot-paused")
+        admin.wait_for_selector("tr[data-participant]", timeout=TIMEOUT_MS)
+        admin.screenshot(path=str(tmp_path / "dashboard-paused.png"))
+        admin.click("#robot-paused li button")
+        admin.wait_for_selector("#robot-paused[hidden]", state="attached", timeout=TIMEOUT_MS)
+        assert errors == []
+    finally:
+        admin.close()
+
+
 def test_the_page_waits_for_the_robot(server: LiveServer, tmp_path: Path) -> None:
     from playwright.sync_api import sync_playwright
 
@@ -128,9 +148,7 @@ def test_the_page_waits_for_the_robot(server: LiveServer, tmp_path: Path) -> Non
                     assert "paused" in page.inner_text("#robot-status")
                     assert page.is_disabled("#label-buttons button >> nth=0")
                     page.screenshot(path=str(tmp_path / "robot-paused.png"))
-                    (paused,) = c.get("/api/admin/robot/paused", headers=ADMIN).json()
-                    assert c.post(f"/api/admin/runs/{paused['run_id']}/resume",
-                                  headers=ADMIN).status_code == 200
+                    _resume_from_the_dashboard(browser, server, tmp_path)
                     page.wait_for_function(
                         "() => document.getElementById('robot-status').dataset.robot"
                         " === 'waiting'", timeout=TIMEOUT_MS)

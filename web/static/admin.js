@@ -299,13 +299,34 @@
         h("td", { class: "nowrap small", title: localTime(p.created_at) }, shortTime(p.created_at, serverNow)))));
     }
 
+    // Runs paused by an aborted robot throw (executor "external"), each with a Resume button.
+    async function loadPaused() {
+      const paused = await api("GET", `/robot/paused?study=${encodeURIComponent(slug)}`);
+      $("robot-paused").hidden = paused.length === 0;
+      $("robot-paused-list").replaceChildren(...paused.map((r) => {
+        const button = h("button", { type: "button", class: "primary", "data-run": r.run_id,
+          onclick: async () => {
+            button.disabled = true;
+            try {
+              await api("POST", `/runs/${r.run_id}/resume`);
+            } catch (err) {
+              showError(err);
+            }
+            await loadPaused().catch(showError);
+          } }, "Resume");
+        return h("li", { "data-run": r.run_id },
+          h("a", { href: `/admin/participants/${r.participant_id}` }, `P${r.participant_id}`),
+          ` throw ${r.iteration}: `, h("span", { class: "muted" }, r.abort_reason || "aborted"), " ", button);
+      }));
+    }
+
     setInterval(() => {
       const live = $("live");
       const age = (Date.now() - lastOk) / 1000;
       live.classList.toggle("stale", age > 6);
       live.textContent = lastOk ? (age > 6 ? `Not updated for ${Math.round(age)} s` : "Live") : "Loading…";
     }, 1000);
-    poll(() => load().catch(showError), POLL_MS);
+    poll(() => Promise.all([load(), loadPaused()]).catch(showError), POLL_MS);
   }
 
   // ---- one participant ---------------------------------------------------------------------
