@@ -42,7 +42,15 @@ from typing import Any, BinaryIO
 from sqlalchemy import Text, cast, select
 from sqlalchemy.orm import Session
 
-from server.core.models import Event, Participant, Run, Study, StudyConfigVersion, Throw
+from server.core.models import (
+    Event,
+    Participant,
+    RobotThrow,
+    Run,
+    Study,
+    StudyConfigVersion,
+    Throw,
+)
 from study.atomicfile import atomic_write_bytes
 
 FORMULA_PREFIXES = ("=", "+", "-", "@", "\t", "\r", "'")
@@ -128,7 +136,7 @@ def parse_cell(kind: str, cell: str) -> Any:
 # Each column reads one SQL expression; a table's rows are one SELECT of its columns (no ORM
 # objects: an export of tens of thousands of throws stays fast).
 
-S, P, R, T, E, C = Study, Participant, Run, Throw, Event, StudyConfigVersion
+S, P, R, T, E, C, RT = Study, Participant, Run, Throw, Event, StudyConfigVersion, RobotThrow
 
 
 def _raw(column: Any) -> Any:
@@ -214,6 +222,13 @@ THROW_COLUMNS: tuple[Column, ...] = (
     Column("recording_bytes", "int", T.recording_bytes),
     Column("timings", "json", _raw(T.timings)),
     Column("theta", "json", _raw(T.theta)),
+    # executor = "external" only (empty otherwise): the robot bridge's side of the throw
+    Column("robot_status", "text", RT.status),
+    Column("robot_handed_out", "int", RT.handed_out),
+    Column("robot_executed_at", "datetime", RT.executed_at),
+    Column("measured_landing_x", "float", RT.measured_landing_x),
+    Column("measured_landing_y", "float", RT.measured_landing_y),
+    Column("robot_abort_reason", "text", RT.abort_reason),
 )
 
 EVENT_COLUMNS: tuple[Column, ...] = (
@@ -247,7 +262,8 @@ def _query(table: str, study_id: int | None) -> Any:
     elif table == "runs":
         stmt = stmt.join(R, R.participant_id == P.id).order_by(S.id, P.id, R.condition_index)
     elif table == "throws":
-        stmt = stmt.join(R, R.participant_id == P.id).join(T, T.run_id == R.id).order_by(
+        stmt = stmt.join(R, R.participant_id == P.id).join(T, T.run_id == R.id).outerjoin(
+            RT, RT.throw_id == T.id).order_by(
             S.id, P.id, R.condition_index, T.iteration, T.attempt, T.id)
     else:
         stmt = stmt.join(E, E.participant_id == P.id).order_by(S.id, P.id, E.id)

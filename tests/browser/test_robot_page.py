@@ -175,13 +175,20 @@ def test_the_page_waits_for_the_robot(server: LiveServer, tmp_path: Path) -> Non
                 elif phase != "rating":
                     break
             assert page.evaluate("() => window.throwlab.state.phase") == "questionnaire"
+            # baseline in the same run: one state request, the page's poll (from the browser)
+            rtt = page.evaluate("""async (url) => { const out = [];
+                for (let i = 0; i < 20; i++) { const t0 = performance.now();
+                  await (await fetch(url, {cache: 'no-store'})).json();
+                  out.push(performance.now() - t0); } return out; }""",
+                                f"/api/participants/{token}")
         finally:
             browser.close()
 
     assert len(rated) == 2 * ITERATIONS
     ms = sorted(1000 * x for x in latencies)
     print(f"\nexecuted → rating buttons enabled: median {statistics.median(ms):.0f} ms, "
-          f"min {ms[0]:.0f}, max {ms[-1]:.0f} ms over {len(ms)} throws")
+          f"min {ms[0]:.0f}, max {ms[-1]:.0f} ms over {len(ms)} throws; one state request "
+          f"(baseline): median {statistics.median(rtt):.1f} ms; the page polls every 100 ms")
     assert statistics.median(ms) < 1000
     engine = make_engine(server.settings.database_url)
     try:

@@ -3,6 +3,8 @@ pause and resume; on SQLite and PostgreSQL."""
 
 from __future__ import annotations
 
+import csv
+import io
 import time
 from typing import Any
 
@@ -25,6 +27,7 @@ from server.cli import app as cli
 from server.core.db import make_engine, make_sessionmaker
 from server.core.models import Event, RobotThrow, Throw
 from server.core.settings import Settings
+from server.experimenter import export
 from study.config import parse_config
 
 RATING = {"label": "3", "response_time_ms": 800.0}
@@ -134,6 +137,17 @@ def test_a_throw_goes_to_the_robot_and_its_rating_opens_when_executed(
     kinds = [e.kind for e in _rows(settings, Event) if e.throw_id == throw["id"]]
     assert kinds[:3] == ["throw_created", "robot_queued", "robot_handed_out"]
     assert "robot_executed" in kinds and "rated" in kinds
+    # throws.csv carries the robot's side beside each throw
+    engine = make_engine(settings.database_url)
+    try:
+        with make_sessionmaker(engine)() as s:
+            table = list(csv.DictReader(io.StringIO(export.csv_text(s, "throws"))))
+    finally:
+        engine.dispose()
+    by_id = {int(r["throw_id"]): r for r in table}
+    assert (by_id[throw["id"]]["robot_status"], by_id[throw["id"]]["measured_landing_x"],
+            by_id[throw["id"]]["robot_handed_out"]) == ("executed", "3.05", "1")
+    assert by_id[nxt["id"]]["measured_landing_x"] == ""
 
 
 def test_a_pybullet_study_queues_nothing_and_its_page_opens_the_rating(
