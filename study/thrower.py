@@ -10,7 +10,9 @@ A throw is θ → DMP rollout q(t), q̇(t) at the configuration's ``dt`` (:meth:
 
 Re-proposals (:meth:`Thrower.select`). PoWER's exploration can leave the PA-10's joint or speed
 limits; such a throw is never executed, never rated, and never enters the learner's history
-(the paper warns that large exploration makes trajectories that could damage a robot). A throw
+(the paper warns that large exploration makes trajectories that could damage a robot). For a
+real robot (``[throw] executor = "external"``) the limits are stricter: the ``[robot]`` margin on
+positions and speeds, and accelerations too (:attr:`ThrowerSettings.robot_limits`). A throw
 whose ball never comes down through the target plane is treated alike. The learner then
 proposes again, up to :data:`MAX_PROPOSALS` times per iteration; if every proposal is rejected
 the iteration throws the current mean θ_m; only if that too is rejected can nothing be thrown.

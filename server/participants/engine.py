@@ -16,7 +16,10 @@ sees the throws a participant would): a proposal outside the PA-10's joint or ve
 never executed, nor one whose ball never comes down through the target plane (kind
 ``"no_landing"``); the learner proposes again, up to :data:`study.thrower.MAX_PROPOSALS` times
 per iteration, and then throws the current mean θ_m (kind ``"mean"``); only if that too is
-rejected does the run end (``end_reason = "infeasible"``). Every rejected proposal is kept
+rejected does the run end (``end_reason = "infeasible"``). With ``[throw] executor = "external"``
+the limits are the real robot's (``[robot]``: position, speed and acceleration, times the margin;
+:class:`sim.limits.JointLimits`), and the shown throw is queued for the robot bridge by the caller
+(:mod:`server.participants.robot`). Every rejected proposal is kept
 (returned as an :class:`Attempt` of kind ``"infeasible"`` or ``"no_landing"`` and stored, never
 shown and never given a reward, so it does not enter PoWER's update). The PoWER generator
 advances with every proposal, so the sequence stays a pure function of the learner state.

@@ -50,7 +50,7 @@ from sqlalchemy import select
 
 from server.app import create_app
 from server.core.db import make_engine, make_sessionmaker
-from server.core.models import Participant, Throw
+from server.core.models import Participant, RobotThrow, Throw
 from server.core.studyconfig import default_config_toml
 from server.experimenter.studies import create_study
 from server.loadtest.pgtemp import temporary_database
@@ -59,6 +59,10 @@ pytestmark = pytest.mark.slow
 
 ADMIN_TOKEN = "schemathesis-experimenter-token-42abc"
 BEARER = {"Authorization": f"Bearer {ADMIN_TOKEN}"}
+ROBOT_TOKEN = "schemathesis-robot-token-77e1"
+ROBOT_BEARER = {"Authorization": f"Bearer {ROBOT_TOKEN}"}
+ROBOT_WAIT = 0.2
+"""The longest long-poll of ``GET /api/robot/next`` here (its default is 20 s)."""
 MAX_EXAMPLES = 100
 """Generated requests per operation in the fuzzing phase (besides the coverage phase's)."""
 
@@ -79,7 +83,8 @@ class World:
     tokens: list[str] = field(default_factory=list)
     throw_ids: list[int] = field(default_factory=list)
     participant_ids: list[int] = field(default_factory=list)
-    slugs: list[str] = field(default_factory=lambda: ["demo", "short", "closed"])
+    run_ids: list[int] = field(default_factory=list)  # robot study runs, some paused
+    slugs: list[str] = field(default_factory=lambda: ["demo", "short", "closed", "robot"])
     seen: dict[str, Counter[int]] = field(default_factory=dict)  # operation -> status counts
 
     def inject(self, case: Any, data: st.DataObject, client: TestClient) -> None:
@@ -87,9 +92,29 @@ class World:
         if case.path.startswith("/api/admin") and data.draw(
                 st.sampled_from([True, True, True, False]), label="admin"):
             case.headers = {**(case.headers or {}), **BEARER}  # not a declared parameter
+        if case.path.startswith("/api/robot") and data.draw(
+                st.sampled_from([True, True, True, False]), label="robot"):
+            case.headers = {**(case.headers or {}), **ROBOT_BEARER}
+        if case.path == "/api/robot/next":  # keep the long-poll short (valid values only)
+            query = case.query if isinstance(case.query, dict) else {}
+            wait = query.get("wait")
+            number = isinstance(wait, int | float) and not isinstance(wait, bool)
+            if wait is None or (number and wait > ROBOT_WAIT):
+                case.query = {**query, "wait": ROBOT_WAIT}
         if case.meta is not None and case.meta.generation.mode != GenerationMode.POSITIVE:
             return
         path = case.path_parameters or {}
+        if case.path == "/api/robot/throws/{throw_id}/executed" and isinstance(case.body, dict) \
+                and data.draw(st.booleans(), label="handed-out throw"):
+            # a throw really handed out (leases expire in 0.5 s: unreported ones come back)
+            r = client.get("/api/robot/next", params={"wait": 0.6}, headers=ROBOT_BEARER)
+            if r.status_code == 200:
+                path["throw_id"] = r.json()["throw_id"]
+                case.body = {**case.body, "lease": r.json()["lease"]}
+                return
+        if "run_id" in path and self.run_ids and data.draw(st.booleans(), label="real run"):
+            path["run_id"] = data.draw(st.sampled_from(self.run_ids), label="run_id")
+            return
         if "token" in path and "throw_id" in path and data.draw(st.booleans(), label="current"):
             # a participant's current throw (and one of its labels for a rating)
             states = {t: client.get(f"/api/participants/{t}").json() for t in self.tokens}
@@ -114,6 +139,13 @@ def _short_config(max_iterations: int) -> str:
     text = re.sub(r"(?m)^max_iterations = \d+", f"max_iterations = {max_iterations}",
                   default_config_toml())
     assert f"max_iterations = {max_iterations}" in text
+    return text
+
+
+def _robot_config() -> str:
+    text = re.sub(r'(?m)^executor = "pybullet"', 'executor = "external"', _short_config(2))
+    text = re.sub(r"(?m)^lease_seconds = [0-9.]+", "lease_seconds = 0.5", text)
+    assert 'executor = "external"' in text and "lease_seconds = 0.5" in text
     return text
 
 
@@ -173,10 +205,12 @@ def live(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactor
         urls = temporary_database(request.getfixturevalue("postgres_server_url"))
     with urls as database_url:
         settings_ = prepare(database_url, data_dir).model_copy(
-            update={"admin_token": SecretStr(ADMIN_TOKEN)})
+            update={"admin_token": SecretStr(ADMIN_TOKEN),
+                    "robot_token": SecretStr(ROBOT_TOKEN)})
         engine = make_engine(database_url)
         with make_sessionmaker(engine)() as s:
             create_study(s, "short", "Short runs", _short_config(2))
+            create_study(s, "robot", "A real robot", _robot_config())
             closed = create_study(s, "closed", "Closed", _short_config(2))
             closed.is_open = False
             s.add(closed)
@@ -190,11 +224,24 @@ def live(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactor
         c.post(f"/api/participants/{joined}/consent")  # in instructions
         _walk(c, "demo", ratings=2)  # rating: a shown throw, two rated ones
         _walk(c, "short", ratings=None)  # done
+        for n in range(7):  # robot throws queued, three of them paused by an abort
+            robot_token = c.post("/api/studies/robot/participants", json={}).json()["token"]
+            c.post(f"/api/participants/{robot_token}/consent")
+            c.post(f"/api/participants/{robot_token}/next", json={"from_phase": "instructions"})
+            if n < 3:
+                job = c.get("/api/robot/next", params={"wait": 1}, headers=ROBOT_BEARER).json()
+                c.post(f"/api/robot/throws/{job['throw_id']}/executed", headers=ROBOT_BEARER,
+                       json={"lease": job["lease"], "aborted": "e-stop"})
         with make_sessionmaker(engine)() as s:
             world.tokens = list(s.scalars(select(Participant.token)))
             world.participant_ids = list(s.scalars(select(Participant.id)))
-            world.throw_ids = list(s.scalars(select(Throw.id)))
-        assert len(world.tokens) == 4 and len(world.throw_ids) >= 5
+            world.run_ids = list(s.scalars(select(RobotThrow.run_id)))
+            # the robot study's throws are reached through the robot API (many of them are
+            # proposals rejected by the robot's limits, without recordings)
+            world.throw_ids = list(s.scalars(select(Throw.id)
+                                             .where(Throw.run_id.not_in(world.run_ids))))
+        assert len(world.tokens) == 11 and len(world.throw_ids) >= 5
+        assert len(world.run_ids) == 7
         try:
             yield Live(app=app, client=c, world=world)
             for op, counts in sorted(world.seen.items()):

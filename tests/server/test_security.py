@@ -192,12 +192,18 @@ def test_a_token_reaches_only_its_own_participants_throws_and_recordings(
 
 
 def test_every_route_is_public_a_participants_or_the_experimenters(client: TestClient) -> None:
-    """A new route must be put in one of three groups on purpose (this test lists it)."""
+    """A new route must be put in one of four groups on purpose (this test lists it)."""
     unclassified = []
     for method, path in routes(client.app):
         participant = "{token}" in path
         experimenter = path.startswith("/api/admin/") or path.startswith("/admin/")
+        robot = path.startswith("/api/robot/")
         if (method, path) in PUBLIC:
+            continue
+        if robot:  # the robot bridge's: test_robot_api.py (this app has no robot token: 503)
+            probe = path.replace("{throw_id}", "1")
+            r = client.request(method, probe, json={"lease": "x"} if method == "POST" else None)
+            assert r.status_code == 503, (method, path, r.status_code)
             continue
         if participant:
             # an unknown token is refused before anything is read
@@ -208,7 +214,7 @@ def test_every_route_is_public_a_participants_or_the_experimenters(client: TestC
             continue  # test_admin_routes.py and the live test below: 401 without the token
         else:
             unclassified.append((method, path))
-    assert not unclassified, f"routes neither public, participant nor experimenter: " \
+    assert not unclassified, f"routes neither public, participant, experimenter nor robot: " \
                              f"{unclassified}"
 
 

@@ -79,7 +79,7 @@ def test_every_experimenter_endpoint_refuses_without_the_token(settings: Setting
         d = c.get(f"/api/admin/participants/{p['id']}", headers=BEARER).json()
         throw_id = d["runs"][0]["throws"][0]["id"]
         values = {"slug": "pilot", "participant_id": str(p["id"]), "throw_id": str(throw_id),
-                  "name": "throws.csv"}
+                  "name": "throws.csv", "run_id": str(d["runs"][0]["id"])}
         routes = experimenter_routes(c.app)
         assert len(routes) >= 14, routes  # the API and the pages are all there
         assert {m for m, _ in routes} >= {"GET", "POST", "PATCH"}
