@@ -17,16 +17,14 @@ import httpx
 import numpy as np
 import pytest
 from live_helpers import THROWLAB, LiveServer
+from robot_helpers import ROBOT_TOKEN, SLUG, add_robot_study
 from server_helpers import prepare
 from sqlalchemy import select
 
-sys.path.insert(0, str(Path(__file__).parent / "participants"))
-from robot_helpers import ROBOT_TOKEN, SLUG, add_robot_study  # noqa: E402
-
-from server.core.db import make_engine, make_sessionmaker  # noqa: E402
-from server.core.models import Event, RobotThrow, Run, Throw  # noqa: E402
-from study.config import parse_config  # noqa: E402
-from study.trajectory import TrajectoryPlanner  # noqa: E402
+from server.core.db import make_engine, make_sessionmaker
+from server.core.models import Event, RobotThrow, Run, Throw
+from study.config import parse_config
+from study.trajectory import TrajectoryPlanner
 
 pytestmark = pytest.mark.timeout(600)
 
