@@ -21,7 +21,7 @@ from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 from uvicorn.middleware.proxy_headers import ProxyHeadersMiddleware
 
-from server.api import admin, docs, health, pages, participants, studies
+from server.api import admin, docs, health, pages, participants, robot, studies
 from server.core import csp, unwritable
 from server.core.db import make_engine, make_sessionmaker
 from server.core.http import (
@@ -153,6 +153,7 @@ def create_app(
     app.include_router(health.router)
     app.include_router(participants.router)
     app.include_router(studies.router)
+    app.include_router(robot.router)
     app.include_router(pages.router)
     docs.install(app)
     admin.install(app, settings)  # experimenter API and dashboard

@@ -48,6 +48,7 @@ from server.experimenter.dashboard import (
     StudySummary,
 )
 from server.experimenter.participants import ExclusionIn, WithdrawalOut
+from server.participants import robot
 
 WEB_ADMIN = FilePath(__file__).resolve().parent.parent.parent / "web" / "admin"
 
@@ -232,6 +233,47 @@ def delete_participant(participant_id: RowId, session: SessionDep, settings: Set
         return participant_admin.withdraw(session, participant_id, settings.recordings_dir)
     except DashboardError as exc:
         raise _fail(exc) from None
+
+
+class PausedRunOut(BaseModel):
+    """A run whose robot throw was aborted: it waits for the experimenter to resume it."""
+
+    run_id: int
+    throw_id: int
+    iteration: int
+    abort_reason: str | None
+    participant_id: int
+    external_id: str | None
+    study_slug: str
+
+
+class ResumedOut(BaseModel):
+    """A resumed run: its aborted throw is queued for the robot again."""
+
+    run_id: int
+    throw_id: int
+
+
+@router.get("/robot/paused", response_model=list[PausedRunOut],
+            summary="Runs paused by an aborted robot throw")
+def get_paused_runs(
+    session: SessionDep,
+    study: Annotated[str | None, Query(max_length=64, description="Only this study (slug).")]
+    = None,
+) -> list[PausedRunOut]:
+    """Every run waiting for the experimenter, with the robot's reason."""
+    try:
+        return [PausedRunOut(**row) for row in robot.paused_runs(session, study)]
+    finally:
+        session.rollback()
+
+
+@router.post("/runs/{run_id}/resume", response_model=ResumedOut,
+             responses={409: {"model": ErrorOut, "description": "The run is not paused"}},
+             summary="Resume a run paused by an aborted robot throw")
+def resume_run(run_id: RowId, session: SessionDep) -> ResumedOut:
+    """Queue the paused run's aborted throw for the robot again (the same throw and θ)."""
+    return ResumedOut(run_id=run_id, throw_id=robot.resume(session, run_id))
 
 
 @router.get("/throws/{throw_id}/recording", response_class=FileResponse,

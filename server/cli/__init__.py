@@ -1,9 +1,9 @@
 """The ``throwlab`` command line: one module per command (:mod:`server.cli.serve`,
 :mod:`~server.cli.bots`, :mod:`~server.cli.export`, :mod:`~server.cli.report`,
-:mod:`~server.cli.reproduce`, :mod:`~server.cli.sensitivity`), the ``throwlab bench`` group
-(:mod:`server.cli.bench`) and ``throwlab participants`` (:mod:`server.cli.participants`),
-``throwlab backup`` and ``restore`` (:mod:`server.cli.backup`), all registered here, so
-``throwlab --help``
+:mod:`~server.cli.reproduce`, :mod:`~server.cli.sensitivity`, :mod:`~server.cli.robot`,
+:mod:`~server.cli.trajectory`), the ``throwlab bench`` group (:mod:`server.cli.bench`) and
+``throwlab participants`` (:mod:`server.cli.participants`), ``throwlab backup`` and ``restore``
+(:mod:`server.cli.backup`), all registered here, so ``throwlab --help``
 lists the whole tool.
 """
 
@@ -19,8 +19,10 @@ from server.cli import (
     participants,
     report,
     reproduce,
+    robot,
     sensitivity,
     serve,
+    trajectory,
 )
 
 app = typer.Typer(
@@ -46,3 +48,5 @@ app.command("reproduce")(reproduce.reproduce)
 app.command("sensitivity")(sensitivity.sensitivity)
 app.command("backup")(backup.backup_command)
 app.command("restore")(backup.restore_command)
+app.command("robot")(robot.robot)
+app.command("trajectory")(trajectory.trajectory)

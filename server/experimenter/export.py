@@ -48,6 +48,7 @@ from server.core.models import (
     SHOWN_KINDS,
     Event,
     Participant,
+    RobotThrow,
     Run,
     Study,
     StudyConfigVersion,
@@ -138,7 +139,7 @@ def parse_cell(kind: str, cell: str) -> Any:
 # Each column reads one SQL expression; a table's rows are one SELECT of its columns (no ORM
 # objects: an export of tens of thousands of throws stays fast).
 
-S, P, R, T, E, C = Study, Participant, Run, Throw, Event, StudyConfigVersion
+S, P, R, T, E, C, RT = Study, Participant, Run, Throw, Event, StudyConfigVersion, RobotThrow
 
 TARGET_RADIUS = literal("target_radius")
 """Stands for the hit radius of the participant's configuration version: a value of the TOML
@@ -251,6 +252,13 @@ THROW_COLUMNS: tuple[Column, ...] = (
     Column("theta", "json", _raw(T.theta)),
     Column("target_radius", "float", TARGET_RADIUS),
     Column("hit", "bool", TARGET_RADIUS),  # distance <= target_radius, made in _select
+    # executor = "external" only (empty otherwise): the robot bridge's side of the throw
+    Column("robot_status", "text", RT.status),
+    Column("robot_handed_out", "int", RT.handed_out),
+    Column("robot_executed_at", "datetime", RT.executed_at),
+    Column("measured_landing_x", "float", RT.measured_landing_x),
+    Column("measured_landing_y", "float", RT.measured_landing_y),
+    Column("robot_abort_reason", "text", RT.abort_reason),
     *ROW_FLAG_COLUMNS,
 )
 
@@ -335,7 +343,10 @@ def _query(table: str, study_id: int | None, include_test: bool = False,
     elif table == "runs":
         stmt = stmt.join(R, R.participant_id == P.id).order_by(S.id, P.id, R.condition_index)
     elif table in ("throws", "proposals"):
-        stmt = stmt.join(R, R.participant_id == P.id).join(T, T.run_id == R.id).order_by(
+        stmt = stmt.join(R, R.participant_id == P.id).join(T, T.run_id == R.id)
+        if table == "throws":
+            stmt = stmt.outerjoin(RT, RT.throw_id == T.id)
+        stmt = stmt.order_by(
             S.id, P.id, R.condition_index, T.iteration, T.attempt, T.id)
         stmt = (stmt.where(T.kind.in_(SHOWN_KINDS), T.rated_at.is_not(None))
                 if table == "throws" else stmt.where(T.kind.not_in(SHOWN_KINDS)))

@@ -133,7 +133,10 @@
     } else {
       progress.textContent = "";
     }
-    if (next.phase !== "rating") stopView();
+    if (next.phase !== "rating") {
+      stopView();
+      stopRobot();
+    }
     switch (next.phase) {
       case "consent":
         $("consent-button").disabled = !$("consent-checkbox").checked; // a restored tick counts
@@ -260,8 +263,13 @@
     }
     const distance = Math.hypot(current.target[0], current.target[1]);
     $("target-info").textContent = t("rating.target", { distance: distance.toFixed(2) });
-    if (!view || view.id !== current.id) startView(current);
     for (const b of box.querySelectorAll("button")) b.classList.remove("chosen");
+    if (current.robot) {
+      renderRobot(current);
+      return;
+    }
+    stopRobot();
+    if (!view || view.id !== current.id) startView(current);
     // On once the throw has been shown in this page: after a reload, once it has played again.
     setControls(view && view.id === current.id && view.shownAt !== null);
   }
@@ -274,10 +282,12 @@
   }
 
   async function rate(value) {
-    if (busy || !state || state.phase !== "rating" || !state.throw || !view) return;
-    if (view.shownAt === null) return;
+    const watched = view || robotWait; // the 3D view, or the real robot
+    if (busy || !state || state.phase !== "rating" || !state.throw || !watched) return;
+    if (view ? view.shownAt === null : !state.throw.shown) return;
     const throwId = state.throw.id;
-    const responseTime = view.shownAt === null ? null : Math.round(performance.now() - view.shownAt);
+    const responseTime =
+      watched.shownAt === null ? null : Math.round(performance.now() - watched.shownAt);
     const pending = { throwId, label: value, responseTime };
     localStorage.setItem(pendingKey, JSON.stringify(pending));
     busy = true;
@@ -316,6 +326,64 @@
     } catch (err) {
       return null;
     }
+  }
+
+  // ---- a real robot (executor "external") -------------------------------------------------
+  // The participant watches the robot in the room, so there is no 3D view: the page says that
+  // the robot is about to throw (or is paused) and asks the server every ROBOT_POLL_MS until the
+  // robot bridge has reported the throw executed (the server then marks it shown); then the
+  // rating opens.
+
+  const ROBOT_POLL_MS = 100;
+  let robotWait = null; // the robot's throw being waited for: {id, shownAt, timer}
+
+  function renderRobot(thrown) {
+    stopView();
+    if (!robotWait || robotWait.id !== thrown.id) {
+      stopRobot();
+      robotWait = { id: thrown.id, shownAt: null, timer: null };
+    }
+    const w = robotWait;
+    const panel = $("robot-status");
+    panel.hidden = false;
+    panel.dataset.robot = thrown.robot;
+    $("viewer-status").hidden = true;
+    $("replay-button").hidden = true;
+    if (thrown.shown) {
+      if (w.shownAt === null) w.shownAt = performance.now();
+      panel.textContent = t("robot.thrown");
+      setControls(true);
+      return;
+    }
+    const paused = thrown.robot === "paused";
+    panel.textContent = paused ? t("robot.paused") : t("robot.about_to_throw");
+    setControls(false);
+    $("rating-status").textContent = paused ? t("robot.status_paused") : t("robot.status_watch");
+    clearTimeout(w.timer);
+    w.timer = setTimeout(() => pollRobot(w), ROBOT_POLL_MS);
+  }
+
+  async function pollRobot(w) {
+    if (robotWait !== w) return;
+    if (busy) {
+      w.timer = setTimeout(() => pollRobot(w), ROBOT_POLL_MS);
+      return;
+    }
+    try {
+      const next = await request("GET", "");
+      if (robotWait === w && !busy) render(next);
+      else if (robotWait === w) w.timer = setTimeout(() => pollRobot(w), ROBOT_POLL_MS);
+    } catch (err) {
+      await recover(err);
+    }
+  }
+
+  function stopRobot() {
+    if (!robotWait) return;
+    clearTimeout(robotWait.timer);
+    robotWait = null;
+    $("robot-status").hidden = true;
+    $("replay-button").hidden = false;
   }
 
   // ---- the 3D view -----------------------------------------------------------------------
@@ -733,6 +801,7 @@
   window.throwlab = {
     get state() { return state; },
     get view() { return view; },
+    get robot() { return robotWait; },
   };
 
   start();
