@@ -12,6 +12,8 @@
 |  |  | against a killed server, not a power cut |
 | ``THROWLAB_MAX_UPLOAD_BYTES`` | ``524288`` | largest configuration upload (experimenter) |
 | ``THROWLAB_THREADS`` | ``8`` | worker threads per process for the (synchronous) requests |
+| ``THROWLAB_TEST_PAUSE_DIR`` | unset | TESTS ONLY: arms the pause points of |
+|  |  | :mod:`server.core.faults` (the kill-mid-rating test); never set it in a study |
 """
 
 from __future__ import annotations
@@ -49,6 +51,12 @@ class Settings(BaseSettings):
         description="Threads per process running requests (anyio's default is 40). Requests "
         "beyond it queue in arrival order; fewer threads fighting over the GIL hold the engine "
         "and database locks for less time (p95 under load 2-3 times lower than with 40).",
+    )
+    test_pause_dir: Path | None = Field(
+        default=None,
+        description="Tests only (the durability test): a directory whose files arm the pause "
+        "points of server.core.faults, where a request waits to be killed. Unset (the default) "
+        "the points do nothing.",
     )
 
     @model_validator(mode="after")

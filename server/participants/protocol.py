@@ -102,10 +102,12 @@ def not_found(what: str) -> ProtocolError:
 
 @dataclass
 class Context:
-    """What the protocol functions share: the engine and where recordings go."""
+    """What the protocol functions share: the engine, where recordings go and (tests only) the
+    directory arming the pause points of :mod:`server.core.faults`."""
 
     engine: LearningEngineProtocol
     recordings_dir: Path
+    test_pause_dir: Path | None = None
 
 
 # --------------------------------------------------------------------------------- helpers

@@ -48,6 +48,7 @@ from sqlalchemy import bindparam, select, update
 from sqlalchemy.orm import Session
 
 from server.core.db import begin_read, begin_write
+from server.core.faults import RATING_AFTER_COMMIT, RATING_BEFORE_COMMIT, pause_point
 from server.core.models import Base, utcnow
 from server.core.schemas import (
     ParticipantState,
@@ -458,12 +459,14 @@ def rate(
         ).rowcount != 1:  # pragma: no cover - as above
             raise ProtocolError(409, "participant moved on concurrently")
         conn.execute(INSERT_EVENTS, events)
+        pause_point(ctx.test_pause_dir, RATING_BEFORE_COMMIT, str(cur.throw_id))
         session.commit()
     except BaseException:
         session.rollback()
         cleanup(written)
         raise
     timings["db_write"] = elapsed_ms(t1)
+    pause_point(ctx.test_pause_dir, RATING_AFTER_COMMIT, str(cur.throw_id))
     t2 = time.perf_counter()
     throw_out: ThrowOut | None = None
     if next_id is not None:
