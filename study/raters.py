@@ -136,10 +136,15 @@ class StarRater:
         self.noise = _non_negative("noise", noise)
         self.rng = _generator(seed)
 
+    def judgement_borders(self) -> np.ndarray:
+        """The 4★, 3★ and 2★ borders (m) of one judgement: each configured border moved by its
+        own Gaussian noise draw (the hit border, the target's rim, is never moved)."""
+        return np.asarray(self.borders) + self.noise * self.rng.standard_normal(3)
+
     def rate(self, signed_error: float, lateral_error: float) -> str:
         """``"5"`` for a hit, else one star plus one per (noisy) border the landing is within."""
         d = distance(signed_error, lateral_error)
-        perturbed = np.asarray(self.borders) + self.noise * self.rng.standard_normal(3)
+        perturbed = self.judgement_borders()
         if d <= self.target_radius:
             return "5"
         return str(1 + int(np.count_nonzero(d <= perturbed)))
@@ -185,10 +190,17 @@ class SignedRater:
         self.noise = _non_negative("noise", noise)
         self.rng = _generator(seed)
 
-    def rate(self, signed_error: float, lateral_error: float) -> str:
-        """``hit`` within the target radius, else the side and whether beyond its noisy border."""
+    def judgement_borders(self) -> tuple[float, float]:
+        """The short and long borders (m) of one judgement: each moved by its own Gaussian noise
+        draw (one judgement uses only one of them, so only their draws show their independence;
+        the hit border, the target's rim, is never moved)."""
         short, long = np.array([self.short_border, self.long_border]) \
             + self.noise * self.rng.standard_normal(2)
+        return float(short), float(long)
+
+    def rate(self, signed_error: float, lateral_error: float) -> str:
+        """``hit`` within the target radius, else the side and whether beyond its noisy border."""
+        short, long = self.judgement_borders()
         if distance(signed_error, lateral_error) <= self.target_radius:
             return "hit"
         if signed_error < 0:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections import Counter
 
 import numpy as np
 import pytest
@@ -194,3 +195,111 @@ def test_bad_settings_are_rejected() -> None:
         SignedRater(0.0)
     with pytest.raises(ValueError, match="not a rater state"):
         rater_from_json('{"kind": "psychic"}')
+
+
+# ------------------------------------------------------------------------- the noise model
+# The documented model: at every judgement each configured border is moved by its own
+# N(0, σ²) draw; the hit border (the target's rim) never moves. Each bound below is stated with
+# its false-alarm probability for a correct rater and any seed; the seeds make the runs exact.
+
+NOISE_SAMPLES = 20_000
+FALSE_ALARM = 1e-6  # per check: a correct rater fails one of these with probability ≤ 1e-6
+SIGMA = 0.05
+
+
+@pytest.mark.parametrize("make", [
+    lambda: StarRater(RADIUS, STAR_BORDERS, noise=0.3, seed=21),
+    lambda: SignedRater(RADIUS, *SIGNED_BORDERS, noise=0.3, seed=22),
+], ids=["stars", "signed"])
+def test_the_hit_border_carries_no_noise(make: object) -> None:
+    """1 mm inside the rim is always a hit, 1 mm outside never, under a border noise of 0.3 m:
+    a rim moved by that noise would flip each of these with probability Φ(-0.001/0.3) ≈ 0.5."""
+    rater = make()  # type: ignore[operator]
+    hit = "5" if isinstance(rater, StarRater) else "hit"
+    for along, across in ((1.0, 0.0), (-1.0, 0.0), (0.6, 0.8), (0.0, -1.0)):
+        inside = [rater.rate((RADIUS - 0.001) * along, (RADIUS - 0.001) * across)
+                  for _ in range(2000)]
+        outside = [rater.rate((RADIUS + 0.001) * along, (RADIUS + 0.001) * across)
+                   for _ in range(2000)]
+        assert inside.count(hit) == 2000
+        assert outside.count(hit) == 0
+
+
+def check_independent_normal_noise(noise: np.ndarray, sigma: float) -> None:
+    """``noise`` (samples × borders) is N(0, σ²) per border, the borders uncorrelated.
+
+    - mean: |x̄| ≤ z·σ/√n with z = Φ⁻¹(1 − α/2) (α = FALSE_ALARM): ≈ 4.9 σ/√n, 0.0017 m here;
+    - standard deviation: (n−1)s²/σ² within the χ²(n−1) interval of probability 1 − α (s within
+      ±3.5 % of σ at n = 20 000); a noise of σ·√3 or σ² would be far outside;
+    - distribution: Kolmogorov–Smirnov against N(0, σ²), p > α;
+    - independence: every pair's Pearson r has p > α (|r| ≲ 0.035 at n = 20 000); one shared
+      draw gives r = 1.
+    """
+    from scipy import stats
+
+    n, k = noise.shape
+    z = norm.isf(FALSE_ALARM / 2)
+    chi_low, chi_high = stats.chi2.ppf([FALSE_ALARM / 2, 1 - FALSE_ALARM / 2], n - 1)
+    for j in range(k):
+        x = noise[:, j]
+        assert abs(x.mean()) <= z * sigma / math.sqrt(n), (j, x.mean())
+        assert chi_low <= (n - 1) * x.var(ddof=1) / sigma**2 <= chi_high, (j, x.std(ddof=1))
+        assert stats.kstest(x, "norm", args=(0.0, sigma)).pvalue > FALSE_ALARM, j
+    for i in range(k):
+        for j in range(i + 1, k):
+            r = stats.pearsonr(noise[:, i], noise[:, j])
+            assert r.pvalue > FALSE_ALARM, (i, j, r.statistic)
+
+
+def test_star_borders_move_by_independent_normal_noise() -> None:
+    rater = StarRater(RADIUS, STAR_BORDERS, noise=SIGMA, seed=31)
+    drawn = np.array([rater.judgement_borders() for _ in range(NOISE_SAMPLES)])
+    check_independent_normal_noise(drawn - np.asarray(STAR_BORDERS), SIGMA)
+
+
+def test_signed_borders_move_by_independent_normal_noise() -> None:
+    """A judgement uses only one side's border, so the labels cannot show whether the two
+    share a draw: the borders a judgement is made with can."""
+    rater = SignedRater(RADIUS, *SIGNED_BORDERS, noise=SIGMA, seed=32)
+    drawn = np.array([rater.judgement_borders() for _ in range(NOISE_SAMPLES)])
+    check_independent_normal_noise(drawn - np.asarray(SIGNED_BORDERS), SIGMA)
+
+
+def test_each_rating_is_made_with_that_judgements_borders() -> None:
+    """rate() judges with judgement_borders(): the same seed gives the label the drawn borders
+    give, throw by throw (a rater drawing its noise elsewhere, or not at all, differs)."""
+    star, star_twin = (StarRater(RADIUS, STAR_BORDERS, noise=SIGMA, seed=41) for _ in range(2))
+    signed, signed_twin = (SignedRater(RADIUS, *SIGNED_BORDERS, noise=SIGMA, seed=42)
+                           for _ in range(2))
+    for e, lat in throws(3000, seed=4):
+        borders = star_twin.judgement_borders()
+        d = math.hypot(e, lat)
+        expected = "5" if d <= RADIUS else str(1 + int(np.count_nonzero(d <= borders)))
+        assert star.rate(e, lat) == expected
+        short, long = signed_twin.judgement_borders()
+        if d <= RADIUS:
+            expected = "hit"
+        elif e < 0:
+            expected = "too_short" if -e > short else "short"
+        else:
+            expected = "too_long" if e > long else "long"
+        assert signed.rate(e, lat) == expected
+
+
+def test_close_star_borders_give_the_labels_of_independent_draws() -> None:
+    """From the labels alone: borders 0.30, 0.31, 0.32 m with σ = 5 cm and a throw at 0.31 m.
+    The star count is 2 + the number of borders the throw is within; with independent draws it
+    is Poisson-binomial (p = Φ(-0.2), ½, Φ(0.2)), with one shared draw it is 1★ or 4★ only
+    (P(2★ or 3★) ≈ 0.16 instead of 0.72). χ² goodness of fit over n = 20 000 ratings, p > 1e-6."""
+    from scipy import stats
+
+    borders = (0.30, 0.31, 0.32)
+    rater = StarRater(RADIUS, borders, noise=SIGMA, seed=51)
+    counts = Counter(rater.rate(0.31, 0.0) for _ in range(NOISE_SAMPLES))
+    p = [norm.cdf((b - 0.31) / SIGMA) for b in borders]
+    within = np.array([1.0])  # distribution of how many borders the throw is within
+    for pi in p:
+        within = np.convolve(within, [1 - pi, pi])
+    observed = [counts[str(1 + k)] for k in range(4)]
+    assert sum(observed) == NOISE_SAMPLES
+    assert stats.chisquare(observed, within * NOISE_SAMPLES).pvalue > FALSE_ALARM, observed
