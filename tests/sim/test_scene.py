@@ -28,7 +28,7 @@ def test_dynamic_landing_is_closed_form_ballistics_of_the_release_state(
         assert r.steps > 300
 
 
-def test_dynamic_and_kinematic_agree_within_2cm(
+def test_dynamic_and_kinematic_agree_within_0_1_mm(
         scene: ThrowScene, demo: Demonstration, explored: list[Demonstration]) -> None:
     gaps = []
     for d in [demo, *explored]:
@@ -39,7 +39,7 @@ def test_dynamic_and_kinematic_agree_within_2cm(
         assert rd.tracking_error < 1e-3
         assert rd.max_torque_ratio is not None and rd.max_torque_ratio < 1.0
     assert len(gaps) == 21
-    assert max(gaps) < 0.02, gaps
+    assert max(gaps) < 1e-4, gaps  # measured: 35 µm at most, median 12 µm (PyBullet at 1 kHz)
     # the explored throws really are different throws (spread in distance and sideways)
     lands = np.array([_throw(scene, d, "kinematic").landing for d in explored])
     assert np.ptp(lands[:, 0]) > 0.1 and np.ptp(lands[:, 1]) > 0.02
@@ -167,7 +167,7 @@ def test_batch_matches_single_throws(scene: ThrowScene, demo: Demonstration,
                                    targets=(2.4, 0.0))
     assert np.allclose(one_target.targets, [2.4, 0.0])
     dyn = scene.throw_batch(demo.t, q[:2], release_time=demo.release_time, mode="dynamic")
-    assert np.abs(dyn.landing - b.landing[:2]).max() < 0.02
+    assert np.abs(dyn.landing - b.landing[:2]).max() < 1e-4  # measured: 11 µm
 
 
 def test_drag_model_is_off_by_default_and_shortens_the_throw(demo: Demonstration) -> None:

@@ -161,3 +161,112 @@ def test_engine_tries_exactly_the_proposals_a_learner_draws_one_by_one() -> None
         engine.close()
         scene.close()
     assert infeasible >= 3  # the check above saw re-proposals, not only first tries
+
+
+def _wild_exploration(config: Any, factor: float) -> Any:
+    """``config`` with σ_w and σ_g ``factor`` times larger: every proposal breaks a limit."""
+    power = config.power.model_copy(update={
+        "sigma_w": [factor * s for s in config.power.sigma_w],
+        "sigma_g": [factor * s for s in config.power.sigma_g]})
+    return config.model_copy(update={"power": power})
+
+
+def test_real_engine_throws_the_mean_after_max_proposals_rejected() -> None:
+    """σ ×1000 (σ_w 30 000 rad/s² on S2): the 20 proposals of an iteration all break a limit, and
+    the engine throws the learner's mean θ_m (kind "mean"), recorded and landing; the learner's
+    generator is past exactly those 20 proposals."""
+    from study.thrower import MAX_PROPOSALS
+
+    config = _wild_exploration(default_config(), 1000.0)
+    target = (config.targets.distances[0], 0.0)
+    engine = LearningEngine()
+    thrower = Thrower(ThrowerSettings.from_config(config))
+    try:
+        reference = config.power.learner(thrower.dmp.theta, thrower.dmp.slices, 9)
+        it = engine.start(config, target, 9)
+        for _ in range(2):
+            rejected, shown = it.attempts[:-1], it.shown
+            assert len(rejected) == MAX_PROPOSALS
+            for attempt in rejected:
+                assert attempt.theta == reference.propose().tolist()
+                assert attempt.kind in ("infeasible", "no_landing") and attempt.violation
+                assert attempt.recording is None and attempt.landing is None
+            assert shown is not None and shown.kind == "mean"
+            assert shown.theta == reference.mean.tolist()
+            assert shown.recording and shown.landing is not None
+            # θ_m itself: its kinematic landing (mean_landing) vs the dynamic throw: 0.35 mm apart
+            assert shown.mean_landing == pytest.approx(shown.landing, abs=1e-3)
+            reference.update(np.asarray(shown.theta), 0.6)
+            it = engine.step(config, target, it.learner_state, shown.theta, 0.6)
+    finally:
+        engine.close()
+        thrower.close()
+
+
+def _unreachable_mean_state(config: Any, seed: int) -> tuple[str, list[float]]:
+    """A learner whose mean θ_m breaks the limits too (the demonstration's weights ×50): its
+    JSON and that mean."""
+    thrower = Thrower(ThrowerSettings.from_config(config))
+    try:
+        theta = thrower.dmp.theta * 50.0
+        learner = config.power.learner(theta, thrower.dmp.slices, seed)
+    finally:
+        thrower.close()
+    return learner.to_json(), theta.tolist()
+
+
+def test_real_engine_finds_nothing_to_throw_when_the_mean_breaks_a_limit_too() -> None:
+    from study.power import PoWER
+    from study.thrower import MAX_PROPOSALS
+
+    config = default_config()
+    target = (config.targets.distances[0], 0.0)
+    state, theta = _unreachable_mean_state(config, 4)
+    engine = LearningEngine()
+    try:
+        it = engine.step(config, target, state, theta, 0.0)  # reward 0: the mean stays
+    finally:
+        engine.close()
+    assert it.shown is None
+    assert len(it.attempts) == MAX_PROPOSALS + 1
+    assert all(a.kind in ("infeasible", "no_landing") and a.violation for a in it.attempts)
+    assert [a.kind == "no_landing" for a in it.attempts] == [a.feasible for a in it.attempts]
+    assert it.attempts[-1].theta == theta  # the last attempt was the mean
+    assert PoWER.from_json(it.learner_state).mean.tolist() == theta
+
+
+def test_a_rating_after_which_nothing_can_be_thrown_ends_the_run_infeasible(
+    database_url: str, data_dir: Path
+) -> None:
+    """Through the API with the real engine: the run's learner is set to one whose mean breaks
+    the limits (and the shown throw to that mean, so the update keeps it); rating the throw
+    stores the 21 rejected attempts, ends the run "infeasible" and moves the participant on."""
+    from study.thrower import MAX_PROPOSALS
+
+    settings = prepare(database_url, data_dir)
+    config = default_config()
+    state_json, theta = _unreachable_mean_state(config, 4)
+    with TestClient(create_app(settings)) as client:
+        token = join(client)
+        state = to_rating(client, token)
+        tid = state["throw"]["id"]
+        db = make_engine(settings.database_url)
+        with make_sessionmaker(db)() as s:
+            run = s.scalars(select(Run)).one()
+            run.learner_state = state_json
+            thrown = s.get(Throw, tid)
+            assert thrown is not None
+            thrown.theta = theta
+            s.commit()
+        after = rate(client, token, state, non_ending(state))
+        assert after["phase"] == "break" and after["throw"] is None
+        assert after["runs"][0]["end_reason"] == "infeasible"
+        with make_sessionmaker(db)() as s:
+            run = s.scalars(select(Run)).one()
+            assert (run.status, run.end_reason, run.iterations) == ("finished", "infeasible", 1)
+            assert run.current_throw_id is None
+            rejected = s.scalars(select(Throw).where(Throw.iteration == 2)).all()
+            assert len(rejected) == MAX_PROPOSALS + 1
+            assert {t.kind for t in rejected} <= {"infeasible", "no_landing"}
+            assert all(t.recording_path is None and t.rated_at is None for t in rejected)
+        db.dispose()
