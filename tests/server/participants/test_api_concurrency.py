@@ -109,5 +109,6 @@ def test_two_clients_rating_one_throw_make_one_update(settings: Settings) -> Non
         assert len(s.scalars(select(Event).where(Event.kind == "rated")).all()) == 2
         assert len(s.scalars(select(Throw).where(Throw.kind != "infeasible")).all()) == 3
     db.dispose()
-    # racing losers may have computed a step, but only the winners' results were stored
-    assert engine.calls >= calls + 2
+    # one step per winner; a racing loser computes one too if it read before the winner wrote
+    # (6 requests: at most 6 steps), but only the winners' results were stored
+    assert calls + 2 <= engine.calls <= calls + 6

@@ -15,7 +15,7 @@ from server.app import create_app
 from server.core.db import make_engine, make_sessionmaker
 from server.core.models import Run, Throw
 from server.participants.engine import LearningEngine
-from server.participants.recording import read_recording
+from server.participants.recording import HOLD_SECONDS, LEAD_IN_SECONDS, read_recording
 from study.config import default_config
 from study.thrower import Thrower, ThrowerSettings
 
@@ -37,7 +37,11 @@ def test_real_engine_throws_records_and_resumes_bit_for_bit(
         assert throw["landing"] is not None and throw["target"][0] >= 2.4
         rec = client.get(throw["recording_url"])
         assert rec.status_code == 200
-        assert read_recording(rec.content)  # a real .viser recording
+        recording = read_recording(rec.content)  # a real .viser recording of this throw:
+        assert sorted(recording) == ["binaryBufferLengths", "durationSeconds", "messages",
+                                     "viserVersion"]
+        duration = recording["durationSeconds"]
+        first_throw_id = throw["id"]
         state = _rate_n(client, token, state, 3)
         before = state
     # a restarted server (new app, new engine: nothing in memory) resumes at the same throw
@@ -54,6 +58,15 @@ def test_real_engine_throws_records_and_resumes_bit_for_bit(
                   for t in throws]
         stored_means = [(t.mean_landing_x, t.mean_landing_y, t.mean_distance) for t in throws]
         seed, target, final_state = run.seed, (run.target_x, run.target_y), run.learner_state
+        first = s.get(Throw, first_throw_id)
+        assert first is not None and first.flight_time is not None
+        # its timeline: lead-in, the arm to the release, the ball's flight, the hold (to 1e-12 s;
+        # measured 4e-15)
+        thrower = Thrower(ThrowerSettings.from_config(default_config()))
+        release_time = thrower.release_time
+        thrower.close()
+        assert duration == pytest.approx(
+            LEAD_IN_SECONDS + release_time + first.flight_time + HOLD_SECONDS, abs=1e-12)
     db.dispose()
     assert [t[0] for t in stored if t[2] != "infeasible"] == list(range(1, 8))
 
