@@ -102,7 +102,13 @@ def test_propose_explores_each_part_with_its_own_sigma() -> None:
     np.testing.assert_array_equal(w[:, 1], 0.0)  # σ_w of joint 1 is zero: no exploration
     np.testing.assert_allclose(g.std(axis=0), 0.1, rtol=0.05)
     np.testing.assert_allclose(y0.std(axis=0), 0.01, rtol=0.05)
-    np.testing.assert_allclose(epsilon.mean(axis=0), 0.0, atol=0.1)
+    # unbiased: each part's mean within z·σ/√n of 0, z = Φ⁻¹(1 − 10⁻⁶/2) ≈ 4.9 (a correct
+    # sampler fails with probability ≤ 10⁻⁶ per parameter): 0.15 (σ 2), 0.0077 (σ 0.1), 0.00077
+    # (σ 0.01) at n = 4000, where the measured means are at most 0.019, 0.00087 and 0.00019
+    bound = 4.9 / np.sqrt(len(draws))
+    assert np.all(np.abs(w[:, 0].mean(axis=0)) <= 2.0 * bound), w[:, 0].mean(axis=0)
+    assert np.all(np.abs(g.mean(axis=0)) <= 0.1 * bound), g.mean(axis=0)
+    assert np.all(np.abs(y0.mean(axis=0)) <= 0.01 * bound), y0.mean(axis=0)
 
 
 def test_update_is_the_reward_weighted_mean_of_the_best() -> None:

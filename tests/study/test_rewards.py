@@ -79,3 +79,20 @@ def test_bad_reward_types_and_distances_are_rejected() -> None:
         reward_for("exact", math.nan)
     with pytest.raises(ValueError, match="not 'hit'"):
         reward_for("exact", "hit")
+
+
+def test_exact_reward_scale_is_used_and_checked() -> None:
+    """The scale reaches exact_reward through reward_for, and a scale of 0 or less is refused
+    with its reason (not a ZeroDivisionError)."""
+    assert reward_for("exact", 0.5, scale=0.25) == math.exp(-2.0)
+    assert exact_reward(0.5, 0.25) == math.exp(-2.0)
+    for scale in (0.0, -1.0):
+        with pytest.raises(ValueError, match=rf"^scale must be positive, got {scale!r}$"):
+            exact_reward(0.5, scale)
+
+
+def test_the_exact_reward_has_no_run_ending_label() -> None:
+    with pytest.raises(ValueError, match=r"^the exact reward has no labels; a throw hits when its "
+                                         r"distance from the target centre is within the target "
+                                         r"radius$"):
+        ends_run("exact", "5")
