@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import math
+import re
 from collections import Counter
+from typing import Any
 
 import numpy as np
 import pytest
@@ -303,3 +305,140 @@ def test_close_star_borders_give_the_labels_of_independent_draws() -> None:
     observed = [counts[str(1 + k)] for k in range(4)]
     assert sum(observed) == NOISE_SAMPLES
     assert stats.chisquare(observed, within * NOISE_SAMPLES).pvalue > FALSE_ALARM, observed
+
+
+# ------------------------------------------------------------- settings, defaults, the model
+
+
+def test_defaults_are_the_documented_borders_and_noise() -> None:
+    from study.raters import BORDER_NOISE, RELATIVE_JND, RELATIVE_NOISE, SIGNED_BORDER
+
+    assert (STAR_BORDERS, SIGNED_BORDER, BORDER_NOISE) == ((0.25, 0.5, 1.0), 0.4, 0.05)
+    assert (RELATIVE_JND, RELATIVE_NOISE) == (0.1, 0.05)
+    star = StarRater(RADIUS)
+    assert (star.borders, star.noise, star.target_radius) == ((0.25, 0.5, 1.0), 0.05, RADIUS)
+    signed = SignedRater(RADIUS)
+    assert (signed.short_border, signed.long_border, signed.noise) == (0.4, 0.4, 0.05)
+    relative = RelativeRater(star)
+    assert (relative.jnd, relative.noise, relative.previous) == (0.1, 0.05, None)
+    assert ExactSensor().noise == 0.0
+
+
+def test_settings_at_their_limits() -> None:
+    """Noise 0 and jnd 0 are allowed, a radius or border of 0, a negative, infinite or NaN value
+    is not; the star borders must be strictly increasing beyond the radius."""
+    StarRater(RADIUS, noise=0.0)
+    RelativeRater(StarRater(RADIUS), jnd=0.0, noise=0.0)
+    ExactSensor(noise=0.0)
+    message = (r"^borders must be three increasing distances \(4★, 3★, 2★\) beyond the target "
+               r"radius 0\.05, got \(0\.25, 0\.25, 1\.0\)$")
+    with pytest.raises(ValueError, match=message):
+        StarRater(RADIUS, (0.25, 0.25, 1.0))
+    for borders in ((0.25, 0.5, 0.5), (0.05, 0.5, 1.0), (0.25, 0.5), (0.25, 0.5, 1.0, 2.0)):
+        with pytest.raises(ValueError, match="^borders must be three increasing"):
+            StarRater(RADIUS, borders)
+    for bad in (0.0, -0.1, math.inf, math.nan):
+        with pytest.raises(ValueError, match=rf"^short_border must be a positive number of "
+                                             rf"metres, got {re.escape(repr(bad))}$"):
+            SignedRater(RADIUS, short_border=bad)
+        with pytest.raises(ValueError, match="^long_border must be a positive"):
+            SignedRater(RADIUS, long_border=bad)
+        with pytest.raises(ValueError, match="^target_radius must be a positive"):
+            StarRater(bad)
+    for bad in (-0.1, math.inf, math.nan):
+        with pytest.raises(ValueError, match=rf"^noise must be a number of metres ≥ 0, got "
+                                             rf"{re.escape(repr(bad))}$"):
+            ExactSensor(noise=bad)
+        with pytest.raises(ValueError, match="^noise must be"):
+            StarRater(RADIUS, noise=bad)
+        with pytest.raises(ValueError, match="^jnd must be"):
+            RelativeRater(StarRater(RADIUS), jnd=bad)
+        with pytest.raises(ValueError, match="^noise must be"):
+            RelativeRater(StarRater(RADIUS), noise=bad)
+    for text in ('{"kind": "psychic"}', "[1]", "{}"):
+        with pytest.raises(ValueError, match=r"^not a rater state \(kind must be one of star, "
+                                             r"signed, relative, exact\)$"):
+            rater_from_json(text)
+
+
+def test_a_relative_rater_round_trips_its_memory_and_its_wrapped_rater() -> None:
+    rater = RelativeRater(SignedRater(RADIUS, 0.3, 0.5, noise=0.02, seed=6), jnd=0.07,
+                          noise=0.03)
+    rater.rate(-0.8, 0.0)
+    restored = rater_from_json(rater.to_json())
+    assert isinstance(restored, RelativeRater) and isinstance(restored.absolute, SignedRater)
+    assert (restored.jnd, restored.noise) == (0.07, 0.03)
+    assert restored.previous == rater.previous and rater.previous is not None
+    assert (restored.absolute.short_border, restored.absolute.long_border,
+            restored.absolute.noise) == (0.3, 0.5, 0.02)
+    star = RelativeRater(StarRater(RADIUS, (0.2, 0.4, 0.9), noise=0.01, seed=2))
+    again = rater_from_json(star.to_json())
+    assert isinstance(again, RelativeRater) and again.previous is None
+    assert isinstance(again.absolute, StarRater) and again.absolute.borders == (0.2, 0.4, 0.9)
+
+
+def test_the_exact_sensor_adds_its_noise_to_each_coordinate() -> None:
+    """The measured distance from landing errors moved by N(0, σ²) along and across: with the
+    landing at the centre, d² / σ² is χ² with 2 degrees of freedom (KS test, p > 1e-6 at
+    n = 20 000); noise on one coordinate only, or on the distance, is far from it."""
+    from scipy import stats
+
+    sensor = ExactSensor(noise=0.02, seed=8)
+    d = np.array([sensor.rate(0.0, 0.0) for _ in range(NOISE_SAMPLES)])
+    assert stats.kstest((d / 0.02) ** 2, "chi2", args=(2,)).pvalue > FALSE_ALARM
+    twin = np.random.Generator(np.random.PCG64(8))
+    sensor = ExactSensor(noise=0.02, seed=8)
+    for e, lat in ((0.3, -0.4), (1.0, 0.2), (-0.5, 0.0)):
+        n_along, n_across = 0.02 * twin.standard_normal(2)
+        assert sensor.rate(e, lat) == math.hypot(e + n_along, lat + n_across)
+
+
+def _model() -> Any:
+    from study.raters import RaterModel
+
+    return RaterModel(target_radius=RADIUS, star_borders=(0.2, 0.4, 0.8), star_noise=0.03,
+                      signed_short_border=0.35, signed_long_border=0.45, signed_noise=0.04,
+                      relative_jnd=0.09, relative_noise=0.06, exact_noise=0.01)
+
+
+def test_the_rater_model_builds_each_conditions_rater_with_its_settings() -> None:
+    model = _model()
+    star = model.rater("unsigned", 1)
+    assert isinstance(star, StarRater)
+    assert (star.target_radius, star.borders, star.noise) == (RADIUS, (0.2, 0.4, 0.8), 0.03)
+    signed = model.rater("signed", 1)
+    assert isinstance(signed, SignedRater)
+    assert (signed.target_radius, signed.short_border, signed.long_border, signed.noise) == (
+        RADIUS, 0.35, 0.45, 0.04)
+    exact = model.rater("exact", 1)
+    assert isinstance(exact, ExactSensor) and exact.noise == 0.01
+    relative = model.rater("relative", 1)
+    assert isinstance(relative, RelativeRater) and isinstance(relative.absolute, StarRater)
+    assert (relative.jnd, relative.noise) == (0.09, 0.06)
+    relative = model.rater("relative", 1, relative_labels="signed")
+    assert isinstance(relative, RelativeRater) and isinstance(relative.absolute, SignedRater)
+    # one generator serves the whole rater, seeded as given
+    assert model.rater("unsigned", 5).to_json() == StarRater(
+        RADIUS, (0.2, 0.4, 0.8), 0.03, seed=5).to_json()
+    with pytest.raises(ValueError, match=r"^no rater for 'stars'; expected one of exact, "
+                                         r"unsigned, signed, relative$"):
+        model.rater("stars")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match=r"^relative labels must be unsigned or signed, not "
+                                         r"'exact'$"):
+        model.rater("relative", relative_labels="exact")  # type: ignore[arg-type]
+
+
+def test_the_rater_models_scale_moves_the_person_not_the_rim_nor_the_sensor() -> None:
+    model = _model()
+    star = model.rater("unsigned", 1, scale=2.0)
+    assert isinstance(star, StarRater)
+    assert (star.target_radius, star.borders, star.noise) == (RADIUS, (0.4, 0.8, 1.6), 0.06)
+    signed = model.rater("signed", 1, scale=2.0)
+    assert isinstance(signed, SignedRater)
+    assert (signed.target_radius, signed.short_border, signed.long_border, signed.noise) == (
+        RADIUS, 0.7, 0.9, 0.08)
+    relative = model.rater("relative", 1, relative_labels="signed", scale=2.0)
+    assert isinstance(relative, RelativeRater) and isinstance(relative.absolute, SignedRater)
+    assert (relative.jnd, relative.noise, relative.absolute.short_border) == (0.18, 0.12, 0.7)
+    exact = model.rater("exact", 1, scale=2.0)
+    assert isinstance(exact, ExactSensor) and exact.noise == 0.01
