@@ -12,7 +12,10 @@ import numpy as np
 import pytest
 from admin_helpers import BEARER, admin_client, create_study, run_participant, small_config
 from server_helpers import ScriptedEngine
+from sqlalchemy import select
 
+from server.core.db import make_engine, make_sessionmaker
+from server.core.models import Run
 from server.core.settings import Settings
 from server.experimenter import results
 from study.config import parse_config
@@ -158,7 +161,18 @@ def test_results_endpoint(settings: Settings) -> None:
             assert curve["mean"][0] == pytest.approx(offsets[0])
         base = res["baseline"]
         assert [c["condition"] for c in base["curves"]] == ["unsigned", "signed"]
-        assert all(len(c["mean"]) == 5 and all(m > 0 for m in c["mean"]) for c in base["curves"])
+        # exactly the simulated trials' curves, weighted by the finished runs' targets
+        trials = c.app.state.baseline_cache.wait(
+            parse_config(small_config(slug="pilot")), {"unsigned": "5", "signed": "hit"},
+            timeout=60)
+        db = make_engine(settings.database_url)
+        with make_sessionmaker(db)() as s:
+            finished = s.scalars(select(Run.target_index).where(Run.status == "finished")).all()
+        db.dispose()
+        weights = [float(finished.count(i)) for i in range(len(trials.targets))]
+        assert sum(weights) == 4, weights
+        assert base["curves"] == results.baseline_summary(trials, weights)["curves"]
+        assert all(len(c["mean"]) == 5 for c in base["curves"])
         fs = {f["condition"]: f for f in res["first_success"]}
         assert fs["unsigned"]["runs"] == 2 and fs["signed"]["runs"] == 2
         assert sum(f["successes"] for f in fs.values()) == 2
