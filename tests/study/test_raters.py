@@ -442,3 +442,60 @@ def test_the_rater_models_scale_moves_the_person_not_the_rim_nor_the_sensor() ->
     assert (relative.jnd, relative.noise, relative.absolute.short_border) == (0.18, 0.12, 0.7)
     exact = model.rater("exact", 1, scale=2.0)
     assert isinstance(exact, ExactSensor) and exact.noise == 0.01
+
+
+def test_the_noise_draws_are_the_generators_own_in_order() -> None:
+    """Bit for bit (what a resumed batch run or bot relies on): a judgement's borders are the
+    configured ones plus σ times the generator's next standard normals; the relative rater's
+    perceived improvement is the true one plus σ times the next."""
+    twin = np.random.Generator(np.random.PCG64(61))
+    star = StarRater(RADIUS, STAR_BORDERS, noise=SIGMA, seed=61)
+    for _ in range(3):
+        expected = np.asarray(STAR_BORDERS) + SIGMA * twin.standard_normal(3)
+        assert star.judgement_borders().tolist() == expected.tolist()
+    twin = np.random.Generator(np.random.PCG64(62))
+    signed = SignedRater(RADIUS, *SIGNED_BORDERS, noise=SIGMA, seed=62)
+    for _ in range(3):
+        expected = np.asarray(SIGNED_BORDERS) + SIGMA * twin.standard_normal(2)
+        assert signed.judgement_borders() == tuple(expected.tolist())
+    # improvement 0.2 m + 0.25·z against a jnd of 0.2: one up when z > 0, down when z < -1.6
+    twin = np.random.Generator(np.random.PCG64(63))
+    relative = RelativeRater(StarRater(RADIUS, noise=0.0, seed=63), jnd=0.2, noise=0.25)
+    for _ in range(40):
+        relative.previous = (0.8, "2")
+        improvement = 0.2 + 0.25 * twin.standard_normal()
+        step = int(improvement > 0.2) - int(improvement < -0.2)
+        assert relative.rate(0.6, 0.0) == str(2 + step)
+
+
+def test_the_relative_rater_at_its_exact_borders() -> None:
+    """On the rim is a hit; an improvement of exactly the jnd (either way) is no step; a purely
+    lateral miss belongs to the long side; the long grades are ("too_long", "long")."""
+    rater = RelativeRater(SignedRater(RADIUS, 0.4, 0.4, noise=0.0), jnd=0.25, noise=0.0)
+    rater.previous = (0.3, "long")
+    assert rater.rate(RADIUS, 0.0) == "hit"  # on the rim, though 0.25 closer than a "long"
+    rater.previous = (0.75, "too_short")
+    assert rater.rate(-0.5, 0.0) == "too_short"  # 0.25 closer: exactly the jnd, no step
+    rater.previous = (0.5, "short")
+    assert rater.rate(-0.75, 0.0) == "short"  # 0.25 farther: no step down either
+    rater.previous = (0.5, "short")
+    assert rater.rate(0.0, 0.3) == "long"  # lateral: the long side, judged absolutely
+    rater = RelativeRater(SignedRater(RADIUS, 0.4, 0.4, noise=0.0), jnd=0.1, noise=0.0)
+    assert [rater.rate(e, 0.0) for e in (0.6, 0.45)] == ["too_long", "long"]  # up, relatively
+
+
+def test_signed_settings_errors_name_the_setting() -> None:
+    with pytest.raises(ValueError, match=r"^target_radius must be a positive number of metres, "
+                                         r"got 0\.0$"):
+        SignedRater(0.0)
+    with pytest.raises(ValueError, match=r"^noise must be a number of metres ≥ 0, got -1\.0$"):
+        SignedRater(RADIUS, noise=-1.0)
+
+
+def test_the_rater_model_seeds_every_rater_with_the_given_seed() -> None:
+    model = _model()
+    assert model.rater("exact", 5).to_json() == ExactSensor(0.01, seed=5).to_json()
+    assert model.rater("signed", 5).to_json() == SignedRater(
+        RADIUS, 0.35, 0.45, 0.04, seed=5).to_json()
+    assert model.rater("relative", 5).to_json() == RelativeRater(
+        StarRater(RADIUS, (0.2, 0.4, 0.8), 0.03, seed=5), 0.09, 0.06).to_json()
