@@ -345,3 +345,43 @@ def test_signed_plateau_short_outranks_too_short_and_a_long_throw_joins_as_the_o
     for k in range(10):  # more too-short throws: neither side's best is evicted
         power.update(np.full(LAYOUT.size, float(k)), reward_for("signed", "too_short"))
         assert {8, 9} <= set(power.importance_sampler().tolist())
+
+
+def test_integer_parameters_become_floats() -> None:
+    """θ given as integers is stored as floats (the mean and every kept rollout), so a JSON
+    round trip and the update's arithmetic are those of floats."""
+    layout = ParameterLayout(n_joints=1, n_kernels=1)
+    power = PoWER([1, 2, 3], layout, sigma_w=1, sigma_g=1, sigma_y0=1, n_best=2, seed=0)
+    assert power.mean.dtype == np.float64
+    power.update([1, 0, 0], 0.5)
+    assert power.rollout(0)[0].dtype == np.float64
+    assert power.mean.dtype == np.float64
+
+
+def test_skip_advances_past_exactly_n_proposals() -> None:
+    for n in (0, 1, 3):
+        a = PoWER(np.zeros(LAYOUT.size), LAYOUT, sigma_w=1.0, sigma_g=0.1, sigma_y0=0.0, seed=8)
+        b = PoWER(np.zeros(LAYOUT.size), LAYOUT, sigma_w=1.0, sigma_g=0.1, sigma_y0=0.0, seed=8)
+        for _ in range(n):
+            b.propose()
+        a.skip(n)
+        np.testing.assert_array_equal(a.propose(), b.propose())
+
+
+def test_update_refuses_a_bad_theta_with_its_reason_and_zero_rewards_keep_the_mean() -> None:
+    power = PoWER(np.zeros(LAYOUT.size), LAYOUT, sigma_w=1.0, sigma_g=0.1, sigma_y0=0.0, seed=8)
+    with pytest.raises(ValueError, match=rf"^θ must be {LAYOUT.size} finite values, got \(3,\)$"):
+        power.update([0.0, 0.0, 0.0], 0.5)
+    theta = np.full(LAYOUT.size, 2.0)
+    power.update(theta, 0.0)
+    power.update(theta, 0.0)
+    np.testing.assert_array_equal(power.mean, np.zeros(LAYOUT.size))  # no NaN from 0/0
+
+
+def test_the_sides_of_a_signed_reward() -> None:
+    """Short: negative and not a hit; long: positive and not a hit; 0 and ±1 (a hit) neither."""
+    from study.power import _is_long, _is_short
+
+    rewards = (-1.0, -0.5, 0.0, 0.5, 1.0)
+    assert [_is_short(r) for r in rewards] == [False, True, False, False, False]
+    assert [_is_long(r) for r in rewards] == [False, False, False, True, False]
