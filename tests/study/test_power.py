@@ -385,3 +385,34 @@ def test_the_sides_of_a_signed_reward() -> None:
     rewards = (-1.0, -0.5, 0.0, 0.5, 1.0)
     assert [_is_short(r) for r in rewards] == [False, True, False, False, False]
     assert [_is_long(r) for r in rewards] == [False, False, False, True, False]
+
+
+def test_a_corrupt_state_is_refused() -> None:
+    """Lists of different lengths, or a rollout at or past the history's length, are no PoWER
+    state (never silently truncated or accepted)."""
+    power = PoWER(np.zeros(LAYOUT.size), LAYOUT, sigma_w=1.0, sigma_g=0.1, sigma_y0=0.0, seed=8)
+    for r in (0.3, -0.4, 0.6):
+        power.update(power.propose(), r)
+    good = json.loads(power.to_json())
+    for field in ("index", "theta", "reward"):
+        state = json.loads(json.dumps(good))
+        state["kept"][field] = state["kept"][field][:-1]
+        with pytest.raises(ValueError):
+            PoWER.from_json(json.dumps(state))
+    state = json.loads(json.dumps(good))
+    state["kept"]["index"][0] = state["n_rollouts"]
+    with pytest.raises(ValueError, match=r"^not a PoWER state \(rollout 3: θ of shape"):
+        PoWER.from_json(json.dumps(state))
+    old = {k: v for k, v in good.items() if k not in ("kept", "n_rollouts")}
+    old.update(format="throwlab.power/1", thetas=good["kept"]["theta"],
+               rewards=good["kept"]["reward"][:-1])
+    with pytest.raises(ValueError):
+        PoWER.from_json(json.dumps(old))
+
+
+def test_integer_settings_are_stored_as_floats_and_an_empty_sampler_is_indices() -> None:
+    power = PoWER(np.zeros(LAYOUT.size), LAYOUT, sigma_w=1, sigma_g=[0, 2], sigma_y0=0, seed=1)
+    sigma = json.loads(power.to_json())["sigma"]
+    assert sigma == {"w": [1.0, 1.0], "g": [0.0, 2.0], "y0": [0.0, 0.0]}
+    assert all(isinstance(v, float) for part in sigma.values() for v in part)
+    assert power.importance_sampler().dtype == np.intp and power.importance_sampler().size == 0
