@@ -22,6 +22,9 @@
 | ``THROWLAB_TOKEN_FAILURE_DELAY_S`` | ``1`` | the first delay; it doubles with every further |
 |  |  | wrong token, up to ``THROWLAB_TOKEN_FAILURE_MAX_DELAY_S`` (``300``) |
 
+| ``THROWLAB_TEST_PAUSE_DIR`` | unset | TESTS ONLY: arms the pause points of |
+|  |  | :mod:`server.core.faults` (the kill-mid-rating test); never set it in a study |
+
 The rate limits are counted in each worker process's memory: see the README's security section.
 """
 
@@ -63,6 +66,12 @@ class Settings(BaseSettings):
         description="Threads per process running requests (anyio's default is 40). Requests "
         "beyond it queue in arrival order; fewer threads fighting over the GIL hold the engine "
         "and database locks for less time (p95 under load 2-3 times lower than with 40).",
+    )
+    test_pause_dir: Path | None = Field(
+        default=None,
+        description="Tests only (the durability test): a directory whose files arm the pause "
+        "points of server.core.faults, where a request waits to be killed. Unset (the default) "
+        "the points do nothing.",
     )
 
     trusted_proxies: str = Field(

@@ -102,7 +102,13 @@ def test_propose_explores_each_part_with_its_own_sigma() -> None:
     np.testing.assert_array_equal(w[:, 1], 0.0)  # σ_w of joint 1 is zero: no exploration
     np.testing.assert_allclose(g.std(axis=0), 0.1, rtol=0.05)
     np.testing.assert_allclose(y0.std(axis=0), 0.01, rtol=0.05)
-    np.testing.assert_allclose(epsilon.mean(axis=0), 0.0, atol=0.1)
+    # unbiased: each part's mean within z·σ/√n of 0, z = Φ⁻¹(1 − 10⁻⁶/2) ≈ 4.9 (a correct
+    # sampler fails with probability ≤ 10⁻⁶ per parameter): 0.15 (σ 2), 0.0077 (σ 0.1), 0.00077
+    # (σ 0.01) at n = 4000, where the measured means are at most 0.019, 0.00087 and 0.00019
+    bound = 4.9 / np.sqrt(len(draws))
+    assert np.all(np.abs(w[:, 0].mean(axis=0)) <= 2.0 * bound), w[:, 0].mean(axis=0)
+    assert np.all(np.abs(g.mean(axis=0)) <= 0.1 * bound), g.mean(axis=0)
+    assert np.all(np.abs(y0.mean(axis=0)) <= 0.01 * bound), y0.mean(axis=0)
 
 
 def test_update_is_the_reward_weighted_mean_of_the_best() -> None:
@@ -339,3 +345,74 @@ def test_signed_plateau_short_outranks_too_short_and_a_long_throw_joins_as_the_o
     for k in range(10):  # more too-short throws: neither side's best is evicted
         power.update(np.full(LAYOUT.size, float(k)), reward_for("signed", "too_short"))
         assert {8, 9} <= set(power.importance_sampler().tolist())
+
+
+def test_integer_parameters_become_floats() -> None:
+    """θ given as integers is stored as floats (the mean and every kept rollout), so a JSON
+    round trip and the update's arithmetic are those of floats."""
+    layout = ParameterLayout(n_joints=1, n_kernels=1)
+    power = PoWER([1, 2, 3], layout, sigma_w=1, sigma_g=1, sigma_y0=1, n_best=2, seed=0)
+    assert power.mean.dtype == np.float64
+    power.update([1, 0, 0], 0.5)
+    assert power.rollout(0)[0].dtype == np.float64
+    assert power.mean.dtype == np.float64
+
+
+def test_skip_advances_past_exactly_n_proposals() -> None:
+    for n in (0, 1, 3):
+        a = PoWER(np.zeros(LAYOUT.size), LAYOUT, sigma_w=1.0, sigma_g=0.1, sigma_y0=0.0, seed=8)
+        b = PoWER(np.zeros(LAYOUT.size), LAYOUT, sigma_w=1.0, sigma_g=0.1, sigma_y0=0.0, seed=8)
+        for _ in range(n):
+            b.propose()
+        a.skip(n)
+        np.testing.assert_array_equal(a.propose(), b.propose())
+
+
+def test_update_refuses_a_bad_theta_with_its_reason_and_zero_rewards_keep_the_mean() -> None:
+    power = PoWER(np.zeros(LAYOUT.size), LAYOUT, sigma_w=1.0, sigma_g=0.1, sigma_y0=0.0, seed=8)
+    with pytest.raises(ValueError, match=rf"^θ must be {LAYOUT.size} finite values, got \(3,\)$"):
+        power.update([0.0, 0.0, 0.0], 0.5)
+    theta = np.full(LAYOUT.size, 2.0)
+    power.update(theta, 0.0)
+    power.update(theta, 0.0)
+    np.testing.assert_array_equal(power.mean, np.zeros(LAYOUT.size))  # no NaN from 0/0
+
+
+def test_the_sides_of_a_signed_reward() -> None:
+    """Short: negative and not a hit; long: positive and not a hit; 0 and ±1 (a hit) neither."""
+    from study.power import _is_long, _is_short
+
+    rewards = (-1.0, -0.5, 0.0, 0.5, 1.0)
+    assert [_is_short(r) for r in rewards] == [False, True, False, False, False]
+    assert [_is_long(r) for r in rewards] == [False, False, False, True, False]
+
+
+def test_a_corrupt_state_is_refused() -> None:
+    """Lists of different lengths, or a rollout at or past the history's length, are no PoWER
+    state (never silently truncated or accepted)."""
+    power = PoWER(np.zeros(LAYOUT.size), LAYOUT, sigma_w=1.0, sigma_g=0.1, sigma_y0=0.0, seed=8)
+    for r in (0.3, -0.4, 0.6):
+        power.update(power.propose(), r)
+    good = json.loads(power.to_json())
+    for field in ("index", "theta", "reward"):
+        state = json.loads(json.dumps(good))
+        state["kept"][field] = state["kept"][field][:-1]
+        with pytest.raises(ValueError):
+            PoWER.from_json(json.dumps(state))
+    state = json.loads(json.dumps(good))
+    state["kept"]["index"][0] = state["n_rollouts"]
+    with pytest.raises(ValueError, match=r"^not a PoWER state \(rollout 3: θ of shape"):
+        PoWER.from_json(json.dumps(state))
+    old = {k: v for k, v in good.items() if k not in ("kept", "n_rollouts")}
+    old.update(format="throwlab.power/1", thetas=good["kept"]["theta"],
+               rewards=good["kept"]["reward"][:-1])
+    with pytest.raises(ValueError):
+        PoWER.from_json(json.dumps(old))
+
+
+def test_integer_settings_are_stored_as_floats_and_an_empty_sampler_is_indices() -> None:
+    power = PoWER(np.zeros(LAYOUT.size), LAYOUT, sigma_w=1, sigma_g=[0, 2], sigma_y0=0, seed=1)
+    sigma = json.loads(power.to_json())["sigma"]
+    assert sigma == {"w": [1.0, 1.0], "g": [0.0, 2.0], "y0": [0.0, 0.0]}
+    assert all(isinstance(v, float) for part in sigma.values() for v in part)
+    assert power.importance_sampler().dtype == np.intp and power.importance_sampler().size == 0
