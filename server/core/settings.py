@@ -21,7 +21,6 @@
 | ``THROWLAB_TOKEN_FAILURES_FREE`` | ``5`` | wrong experimenter tokens per address before a delay |
 | ``THROWLAB_TOKEN_FAILURE_DELAY_S`` | ``1`` | the first delay; it doubles with every further |
 |  |  | wrong token, up to ``THROWLAB_TOKEN_FAILURE_MAX_DELAY_S`` (``300``) |
-
 | ``THROWLAB_TEST_PAUSE_DIR`` | unset | TESTS ONLY: arms the pause points of |
 |  |  | :mod:`server.core.faults` (the kill-mid-rating test); never set it in a study |
 
