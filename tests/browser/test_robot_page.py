@@ -123,6 +123,7 @@ def test_the_page_waits_for_the_robot(server: LiveServer, tmp_path: Path) -> Non
         try:
             page = browser.new_page(viewport={"width": 1280, "height": 800})
             page.goto(f"{server.url}/p/{token}")
+            page.get_by_label("I have read the information above and I agree to take part.").check()
             page.click("#consent-button")
             page.click("#instructions-button")
             aborted_once = False
