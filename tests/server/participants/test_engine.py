@@ -178,14 +178,16 @@ def test_engine_tries_exactly_the_proposals_a_learner_draws_one_by_one() -> None
 
 def _wild_exploration(config: Any, factor: float) -> Any:
     """``config`` with σ_w and σ_g ``factor`` times larger: every proposal breaks a limit."""
-    power = config.power.model_copy(update={
-        "sigma_w": [factor * s for s in config.power.sigma_w],
-        "sigma_g": [factor * s for s in config.power.sigma_g]})
+    def scaled(sigma: float | tuple[float, ...]) -> float | list[float]:
+        return [factor * s for s in sigma] if isinstance(sigma, tuple) else factor * sigma
+
+    power = config.power.model_copy(update={"sigma_w": scaled(config.power.sigma_w),
+                                            "sigma_g": scaled(config.power.sigma_g)})
     return config.model_copy(update={"power": power})
 
 
 def test_real_engine_throws_the_mean_after_max_proposals_rejected() -> None:
-    """σ ×1000 (σ_w 30 000 rad/s² on S2): the 20 proposals of an iteration all break a limit, and
+    """σ ×1000 (σ_w 40 000 on S2's weights): the 20 proposals of an iteration all break a limit, and
     the engine throws the learner's mean θ_m (kind "mean"), recorded and landing; the learner's
     generator is past exactly those 20 proposals."""
     from study.thrower import MAX_PROPOSALS
