@@ -80,6 +80,8 @@ from server.core.studyconfig import StudyParams, study_params
 from server.participants import enrolment
 from server.participants.answers import answer_problem
 from server.participants.engine import Attempt, Iteration, LearningEngineProtocol
+from server.participants.events import INSERT_EVENTS, event_row
+from server.participants.robot_queue import queue
 from study.atomicfile import atomic_write_bytes
 
 log = logging.getLogger(__name__)
@@ -95,7 +97,6 @@ ROBOT_STATUS = {
 # Core inserts of the throws and events a run's start and a rating make (the ones of
 # :mod:`server.participants.throws`' statements are there).
 _T = Base.metadata.tables["throws"]
-INSERT_EVENTS = insert(Base.metadata.tables["events"])
 # One statement for all of an iteration's attempts on PostgreSQL (SQLite: one per row); the ids
 # come back in the order of the rows.
 _INSERT_THROWS = insert(_T).returning(_T.c.id, sort_by_parameter_order=True)
@@ -148,25 +149,6 @@ def _event(
             data=data or None,
         )
     )
-
-
-def event_row(
-    participant_id: int,
-    kind: str,
-    now: dt.datetime,
-    run_id: int | None = None,
-    throw_id: int | None = None,
-    **data: Any,
-) -> dict[str, Any]:
-    """An ``events`` row for a Core insert (what :func:`_event` adds through the ORM)."""
-    return {
-        "participant_id": participant_id,
-        "run_id": run_id,
-        "throw_id": throw_id,
-        "kind": kind,
-        "server_time": now,
-        "data": data or None,
-    }
 
 
 def load_study_params(session: Session, config_id: int) -> StudyParams:
@@ -657,9 +639,6 @@ def _start_run(
         shown_id = insert_throws(session.connection(), events, participant_id, run.id, it, rows,
                                  now)
         if shown_id is not None and params.config.throw.executor == "external":
-            # imported here: the robot queue builds on this module's helpers
-            from server.participants.robot import queue
-
             queue(session.connection(), events, participant_id, run.id, shown_id, now)
         if events:
             session.connection().execute(INSERT_EVENTS, events)
@@ -777,7 +756,6 @@ def phase_after_run(condition_index: int, n_conditions: int) -> Phase:
 
 
 __all__ = [
-    "INSERT_EVENTS",
     "Context",
     "ProtocolError",
     "advance",
@@ -788,7 +766,6 @@ __all__ = [
     "consent",
     "decline",
     "elapsed_ms",
-    "event_row",
     "has_control_chars",
     "insert_throws",
     "join",

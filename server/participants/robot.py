@@ -31,7 +31,7 @@ import secrets
 from dataclasses import dataclass
 from typing import Any
 
-from sqlalchemy import Connection, and_, insert, or_, select, update
+from sqlalchemy import and_, or_, select, update
 from sqlalchemy.orm import Session
 
 from server.core.db import begin_read, begin_write
@@ -43,13 +43,8 @@ from server.core.schemas import (
     RobotStatus,
     RobotThrowOut,
 )
-from server.participants.protocol import (
-    INSERT_EVENTS,
-    ROBOT_STATUS,
-    ProtocolError,
-    event_row,
-    load_study_params,
-)
+from server.participants.events import INSERT_EVENTS, event_row
+from server.participants.protocol import ROBOT_STATUS, ProtocolError, load_study_params
 from study.config import StudyConfig
 from study.trajectory import TrajectoryPlanner, UnsafeTrajectoryError
 
@@ -66,14 +61,6 @@ CLAIM_BATCH = 8
 def is_external(config: StudyConfig) -> bool:
     """Whether a study's throws go to the robot bridge."""
     return config.throw.executor == "external"
-
-
-def queue(conn: Connection, events: list[dict[str, Any]], participant_id: int, run_id: int,
-          throw_id: int, now: dt.datetime) -> None:
-    """Queue a new shown throw for the robot bridge (inside the transaction that stores it)."""
-    conn.execute(insert(_RT), [{"throw_id": throw_id, "run_id": run_id, "status": "queued",
-                                "handed_out": 0, "created_at": now}])
-    events.append(event_row(participant_id, "robot_queued", now, run_id, throw_id))
 
 
 _PLANNERS: dict[str, TrajectoryPlanner] = {}
@@ -287,7 +274,6 @@ __all__ = [
     "participant_status",
     "paused_runs",
     "planner",
-    "queue",
     "report",
     "resume",
 ]

@@ -61,15 +61,14 @@ from server.core.schemas import (
 )
 from server.core.studyconfig import StudyParams
 from server.participants import robot
+from server.participants.events import INSERT_EVENTS, event_row
 from server.participants.protocol import (
-    INSERT_EVENTS,
     Context,
     ProtocolError,
     cleanup,
     compose_state,
     compose_throw,
     elapsed_ms,
-    event_row,
     has_control_chars,
     insert_throws,
     load_study_params,
@@ -79,6 +78,7 @@ from server.participants.protocol import (
     refetch,
     throw_rows,
 )
+from server.participants.robot_queue import queue
 
 # The tables, for the Core statements of the throw requests (the hot path: a bot or a person
 # reports a throw shown and rates it every few seconds; the ORM's unit of work costs more there
@@ -440,7 +440,7 @@ def rate(
             if next_id is None:
                 reason = "infeasible"
             elif external:
-                robot.queue(conn, events, pid, run_id, next_id, now)
+                queue(conn, events, pid, run_id, next_id, now)
         run_values: dict[str, Any] = {
             "b_run": run_id,
             "b_version": cur.version,

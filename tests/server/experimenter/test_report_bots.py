@@ -31,7 +31,11 @@ BOTS = 6
 
 def _config() -> str:
     # far and near targets (longer runs than mid-range ones), kinematic throws (fast)
-    text = small_config(max_iterations=30, distances="[2.4, 4.0]", slug="rep")
+    # the short demonstration: runs long enough (several ratings before the first success) for
+    # the per-run models, whatever the shipped learner's speed
+    text = small_config(max_iterations=30, distances="[2.4, 2.8]", slug="rep").replace(
+        'demonstration = "centre"', 'demonstration = "short"')
+    assert 'demonstration = "short"' in text
     return re.sub(r'(?m)^mode = "dynamic"', 'mode = "kinematic"', text)
 
 

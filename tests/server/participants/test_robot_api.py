@@ -147,7 +147,7 @@ def test_a_throw_goes_to_the_robot_and_its_rating_opens_when_executed(
     by_id = {int(r["throw_id"]): r for r in table}
     assert (by_id[throw["id"]]["robot_status"], by_id[throw["id"]]["measured_landing_x"],
             by_id[throw["id"]]["robot_handed_out"]) == ("executed", "3.05", "1")
-    assert by_id[nxt["id"]]["measured_landing_x"] == ""
+    assert nxt["id"] not in by_id  # not rated yet: throws.csv holds the rated throws only
 
 
 def test_a_pybullet_study_queues_nothing_and_its_page_opens_the_rating(
