@@ -125,10 +125,23 @@ class World:
         if "run_id" in path and self.run_ids and data.draw(st.booleans(), label="real run"):
             path["run_id"] = data.draw(st.sampled_from(self.run_ids), label="run_id")
             return
+        if case.path == "/api/participants/{token}/next" and isinstance(case.body, dict) \
+                and data.draw(st.booleans(), label="real phase"):
+            # a participant who can move on, from the phase they are in
+            states = {t: client.get(f"/api/participants/{t}").json() for t in self.tokens}
+            movable = [t for t, st_ in states.items()
+                       if st_.get("phase") in ("instructions", "break")]
+            if movable:
+                token = data.draw(st.sampled_from(movable), label="token")
+                path["token"] = token
+                case.body = {**case.body, "from_phase": states[token]["phase"]}
+                return
         if "token" in path and "throw_id" in path and data.draw(st.booleans(), label="current"):
             # a participant's current throw (and one of its labels for a rating)
             states = {t: client.get(f"/api/participants/{t}").json() for t in self.tokens}
-            rating = [t for t, st_ in states.items() if st_.get("throw")]
+            # not the robot study's: its throws are shown by the robot bridge (shown: 409)
+            rating = [t for t, st_ in states.items()
+                      if st_.get("throw") and not st_["throw"].get("robot")]
             if rating:
                 token = data.draw(st.sampled_from(rating), label="token")
                 state = states[token]
