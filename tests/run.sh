@@ -3,6 +3,8 @@
 # Extra arguments go to pytest (e.g. `bash tests/run.sh tests/study -x`).
 set -euo pipefail
 cd "$(dirname "$0")/.."
+# runuser and pg_ctlcluster live in the sbin folders, which a minimal PATH lacks
+export PATH="$PATH:/usr/sbin:/sbin"
 
 as_root() { if [ "$(id -u)" = 0 ]; then "$@"; else sudo "$@"; fi; }
 
