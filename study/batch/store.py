@@ -64,6 +64,8 @@ class TrialResult:
         "mean_landing_y",
         "mean_distance",
     )
+    """The per-iteration arrays, in the order ``throws.csv`` has them after its key columns
+    (:data:`study.batch.table.CSV_COLUMNS`) and the ``.npz`` of each trial stores them."""
 
     def first_hit(self) -> int | None:
         """1-based iteration of the first hit, or ``None`` if the trial never hit."""

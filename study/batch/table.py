@@ -15,27 +15,10 @@ from study.atomicfile import atomic_write_bytes
 from study.batch.settings import CONDITION_CODES
 from study.batch.store import TrialResult
 
-CSV_COLUMNS = (
-    "reward_type",
-    "target_index",
-    "target_distance",
-    "trial",
-    "seed",
-    "iteration",
-    "label",
-    "reward",
-    "landing_x",
-    "landing_y",
-    "signed_error",
-    "lateral_error",
-    "distance",
-    "hit",
-    "feasible",
-    "proposals",
-    "mean_landing_x",
-    "mean_landing_y",
-    "mean_distance",
-)
+KEY_COLUMNS = ("reward_type", "target_index", "target_distance", "trial", "seed", "iteration")
+"""The columns that say which trial and iteration a row of ``throws.csv`` is."""
+
+CSV_COLUMNS = KEY_COLUMNS + TrialResult.ARRAYS
 """Columns of ``throws.csv``: one row per iteration of every trial (units: metres)."""
 
 
