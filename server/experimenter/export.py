@@ -190,13 +190,42 @@ PARTICIPANT_COLUMNS: tuple[Column, ...] = (
     *FLAG_COLUMNS,
 )
 
-RUN_COLUMNS: tuple[Column, ...] = (
+RUN_KEY_COLUMNS: tuple[Column, ...] = (
     Column("study_slug", "text", S.slug),
     Column("participant_id", "int", P.id),
     Column("external_id", "text", P.external_id),
     Column("run_id", "int", R.id),
     Column("condition_index", "int", R.condition_index),
     Column("condition", "text", R.condition),
+)
+"""Which participant's which run a row belongs to: the first columns of ``runs.csv``,
+``throws.csv`` and ``proposals.csv``."""
+
+ATTEMPT_COLUMNS: tuple[Column, ...] = (
+    Column("throw_id", "int", T.id),
+    Column("iteration", "int", T.iteration),
+    Column("attempt", "int", T.attempt),
+    Column("kind", "text", T.kind),
+    Column("feasible", "bool", T.feasible),
+    Column("violation", "text", T.violation),
+    Column("landing_x", "float", T.landing_x),
+    Column("landing_y", "float", T.landing_y),
+    Column("signed_error", "float", T.signed_error),
+    Column("lateral_error", "float", T.lateral_error),
+    Column("distance", "float", T.distance),
+    Column("flight_time", "float", T.flight_time),
+)
+"""One attempt of an iteration and its simulated outcome: in ``throws.csv`` (the attempt shown)
+and ``proposals.csv`` (the attempts rejected before it)."""
+
+ATTEMPT_DATA_COLUMNS: tuple[Column, ...] = (
+    Column("timings", "json", _raw(T.timings)),
+    Column("theta", "json", _raw(T.theta)),
+)
+"""The engine's timings and the attempt's parameters θ, in both throw tables too."""
+
+RUN_COLUMNS: tuple[Column, ...] = (
+    *RUN_KEY_COLUMNS,
     Column("target_index", "int", R.target_index),
     Column("target_x", "float", R.target_x),
     Column("target_y", "float", R.target_y),
@@ -215,26 +244,10 @@ RUN_COLUMNS: tuple[Column, ...] = (
 )
 
 THROW_COLUMNS: tuple[Column, ...] = (
-    Column("study_slug", "text", S.slug),
-    Column("participant_id", "int", P.id),
-    Column("external_id", "text", P.external_id),
-    Column("run_id", "int", R.id),
-    Column("condition_index", "int", R.condition_index),
-    Column("condition", "text", R.condition),
+    *RUN_KEY_COLUMNS,
     Column("target_x", "float", R.target_x),
     Column("target_y", "float", R.target_y),
-    Column("throw_id", "int", T.id),
-    Column("iteration", "int", T.iteration),
-    Column("attempt", "int", T.attempt),
-    Column("kind", "text", T.kind),
-    Column("feasible", "bool", T.feasible),
-    Column("violation", "text", T.violation),
-    Column("landing_x", "float", T.landing_x),
-    Column("landing_y", "float", T.landing_y),
-    Column("signed_error", "float", T.signed_error),
-    Column("lateral_error", "float", T.lateral_error),
-    Column("distance", "float", T.distance),
-    Column("flight_time", "float", T.flight_time),
+    *ATTEMPT_COLUMNS,
     Column("mean_landing_x", "float", T.mean_landing_x),
     Column("mean_landing_y", "float", T.mean_landing_y),
     Column("mean_distance", "float", T.mean_distance),
@@ -248,8 +261,7 @@ THROW_COLUMNS: tuple[Column, ...] = (
     Column("server_response_ms", "float", T.server_response_ms),
     Column("recording_path", "text", T.recording_path),
     Column("recording_bytes", "int", T.recording_bytes),
-    Column("timings", "json", _raw(T.timings)),
-    Column("theta", "json", _raw(T.theta)),
+    *ATTEMPT_DATA_COLUMNS,
     Column("target_radius", "float", TARGET_RADIUS),
     Column("hit", "bool", TARGET_RADIUS),  # distance <= target_radius, made in _select
     # executor = "external" only (empty otherwise): the robot bridge's side of the throw
@@ -263,27 +275,10 @@ THROW_COLUMNS: tuple[Column, ...] = (
 )
 
 PROPOSAL_COLUMNS: tuple[Column, ...] = (
-    Column("study_slug", "text", S.slug),
-    Column("participant_id", "int", P.id),
-    Column("external_id", "text", P.external_id),
-    Column("run_id", "int", R.id),
-    Column("condition_index", "int", R.condition_index),
-    Column("condition", "text", R.condition),
-    Column("throw_id", "int", T.id),
-    Column("iteration", "int", T.iteration),
-    Column("attempt", "int", T.attempt),
-    Column("kind", "text", T.kind),
-    Column("feasible", "bool", T.feasible),
-    Column("violation", "text", T.violation),
-    Column("landing_x", "float", T.landing_x),
-    Column("landing_y", "float", T.landing_y),
-    Column("signed_error", "float", T.signed_error),
-    Column("lateral_error", "float", T.lateral_error),
-    Column("distance", "float", T.distance),
-    Column("flight_time", "float", T.flight_time),
+    *RUN_KEY_COLUMNS,
+    *ATTEMPT_COLUMNS,
     Column("created_at", "datetime", T.created_at),
-    Column("timings", "json", _raw(T.timings)),
-    Column("theta", "json", _raw(T.theta)),
+    *ATTEMPT_DATA_COLUMNS,
     *ROW_FLAG_COLUMNS,
 )
 
