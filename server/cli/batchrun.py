@@ -1,12 +1,12 @@
-"""What the batch commands share (``throwlab reproduce``, ``throwlab sensitivity``): the executor,
-a rich progress bar, and a run that can be interrupted and continued."""
+"""What the batch commands share (``throwlab reproduce``, ``throwlab sensitivity``): their common
+options, the executor, a rich progress bar, and a run that can be interrupted and continued."""
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import TypeVar
+from typing import Annotated, TypeVar
 
 import typer
 from rich.console import Console
@@ -23,6 +23,36 @@ from rich.progress import (
 from study.batch.executors import Executor, ExecutorKind
 
 T = TypeVar("T")
+
+# ---- the options both batch commands take, declared once (typer reads them from Annotated)
+
+WorkersOption = Annotated[
+    int | None, typer.Option(min=1, help="Worker processes (default: all cores).")
+]
+"""``--workers``: processes of the local executor (or Ray workers)."""
+
+ExecutorOption = Annotated[ExecutorKind, typer.Option(help="local (process pool) or ray.")]
+"""``--executor``: where the trials run."""
+
+RayAddressOption = Annotated[
+    str | None,
+    typer.Option(help="Address of an existing Ray cluster (ray.init(address=...)); "
+                 "without it --executor ray starts a local Ray instance."),
+]
+"""``--ray-address``: an existing Ray cluster (only with ``--executor ray``)."""
+
+SeedOption = Annotated[
+    int | None,
+    typer.Option(min=0, help="Base seed; each trial derives its own "
+                 "(default: the configuration's power.seed, or 0)."),
+]
+"""``--seed``: the base seed of every trial's own seed."""
+
+ConfigOption = Annotated[
+    Path | None,
+    typer.Option(help="Study configuration file (TOML) (default: the shipped default)."),
+]
+"""``--config``: the study configuration whose settings the run takes."""
 
 
 def fail(message: str, code: int = 2) -> typer.Exit:

@@ -16,9 +16,17 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 from rich.console import Console
 
-from server.cli.batchrun import fail, make_pool, run_with_progress
+from server.cli.batchrun import (
+    ConfigOption,
+    ExecutorOption,
+    RayAddressOption,
+    SeedOption,
+    WorkersOption,
+    fail,
+    make_pool,
+    run_with_progress,
+)
 from sim.modes import PHYSICS_MODES, PhysicsMode
-from study.batch.executors import ExecutorKind
 from study.raters import BorderModel, RelativeLabels
 
 if TYPE_CHECKING:
@@ -52,30 +60,15 @@ def reproduce(
             "the same settings continues an interrupted run."
         ),
     ] = None,
-    config: Annotated[
-        Path | None,
-        typer.Option(help="Study configuration file (TOML) (default: the shipped default)."),
-    ] = None,
+    config: ConfigOption = None,
     physics: Annotated[
         PhysicsMode,
         typer.Option(help="kinematic (closed-form, fast) or dynamic (PyBullet motors)."),
     ] = "kinematic",
-    workers: Annotated[
-        int | None, typer.Option(min=1, help="Worker processes (default: all cores).")
-    ] = None,
-    executor: Annotated[
-        ExecutorKind, typer.Option(help="local (process pool) or ray.")
-    ] = "local",
-    ray_address: Annotated[
-        str | None,
-        typer.Option(help="Address of an existing Ray cluster (ray.init(address=...)); "
-                     "without it --executor ray starts a local Ray instance."),
-    ] = None,
-    seed: Annotated[
-        int | None,
-        typer.Option(min=0, help="Base seed; each trial derives its own "
-                     "(default: the configuration's power.seed, or 0)."),
-    ] = None,
+    workers: WorkersOption = None,
+    executor: ExecutorOption = "local",
+    ray_address: RayAddressOption = None,
+    seed: SeedOption = None,
     chunk_size: Annotated[
         int | None,
         typer.Option(min=1, help="Trials per work item (changes speed only, never results)."),
@@ -180,9 +173,7 @@ def bench_reproduce(
     physics: Annotated[
         str, typer.Option(help="Comma-separated physics modes to measure.")
     ] = "kinematic,dynamic",
-    workers: Annotated[
-        int | None, typer.Option(min=1, help="Worker processes (default: all cores).")
-    ] = None,
+    workers: WorkersOption = None,
     repeats: Annotated[
         int, typer.Option(min=1, help="Repeats of each kinematic measurement (median).")
     ] = 3,

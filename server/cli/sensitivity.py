@@ -15,8 +15,16 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 from rich.console import Console
 
-from server.cli.batchrun import fail, make_pool, run_with_progress
-from study.batch.executors import ExecutorKind
+from server.cli.batchrun import (
+    ConfigOption,
+    ExecutorOption,
+    RayAddressOption,
+    SeedOption,
+    WorkersOption,
+    fail,
+    make_pool,
+    run_with_progress,
+)
 
 if TYPE_CHECKING:
     from study.batch.sensitivity import Sweep
@@ -55,31 +63,17 @@ def sensitivity(
     sigma_scales: Annotated[
         str, typer.Option(help="Comma-separated factors on the configuration's σ_w.")
     ] = "0.5,1,1.5",
-    workers: Annotated[
-        int | None, typer.Option(min=1, help="Worker processes (default: all cores).")
-    ] = None,
-    executor: Annotated[
-        ExecutorKind, typer.Option(help="local (process pool) or ray.")
-    ] = "local",
-    ray_address: Annotated[
-        str | None,
-        typer.Option(help="Address of an existing Ray cluster; without it --executor ray "
-                     "starts a local Ray instance."),
-    ] = None,
-    seed: Annotated[
-        int | None,
-        typer.Option(min=0, help="Base seed, the same in every cell "
-                     "(default: the configuration's power.seed, or 0)."),
-    ] = None,
-    config: Annotated[
-        Path | None,
-        typer.Option(help="Study configuration file (TOML) (default: the shipped default)."),
-    ] = None,
+    workers: WorkersOption = None,
+    executor: ExecutorOption = "local",
+    ray_address: RayAddressOption = None,
+    seed: SeedOption = None,
+    config: ConfigOption = None,
 ) -> None:
     """Where the paper's claims hold: offset × rater border scale × σ_w scale (kinematic).
 
     Writes sensitivity.csv, sensitivity.png/.svg and sensitivity.md (each claim checked cell by
-    cell) into one output folder, each cell's run under cells/<name>/.
+    cell) into one output folder, each cell's run under cells/<name>/. Every cell runs with the
+    same base seed.
     """
     from study.batch.sensitivity import check_sweep_output, run_sweep
     from study.batch.settings import SettingsError, load_study_config
