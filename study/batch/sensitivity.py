@@ -364,9 +364,20 @@ def _converge(r: CellResult) -> Verdict:
     return Verdict(r.cell, ok, f"{100 * low:.0f}")
 
 
+def factor_text(value: float, threshold: float) -> str:
+    """A factor with 2 decimals, or as many more (up to 4) as it takes not to round it onto
+    ``threshold`` from the other side: a ✗ beside "1.00" would read as a tie."""
+    text = f"{value:.2f}"
+    for digits in (3, 4):
+        if value == threshold or float(text) != threshold:
+            break
+        text = f"{value:.{digits}f}"
+    return text
+
+
 def _almost(r: CellResult) -> Verdict:
     worse = max(r.ratio("unsigned"), r.ratio("signed"))
-    return Verdict(r.cell, worse <= ALMOST, f"{worse:.2f}")
+    return Verdict(r.cell, worse <= ALMOST, factor_text(worse, ALMOST))
 
 
 def _worst(r: CellResult) -> Verdict:
@@ -381,10 +392,13 @@ def _worst(r: CellResult) -> Verdict:
     return Verdict(r.cell, None if tie else better, text)
 
 
+def _signed_over_unsigned(r: CellResult) -> float:
+    return r.summaries["signed"].mean_first_hit / r.summaries["unsigned"].mean_first_hit
+
+
 def _slightly(r: CellResult) -> Verdict:
-    u, s = r.summaries["unsigned"], r.summaries["signed"]
-    factor = s.mean_first_hit / u.mean_first_hit
-    return Verdict(r.cell, factor >= 1.0, f"{factor:.2f}")
+    factor = _signed_over_unsigned(r)
+    return Verdict(r.cell, factor >= 1.0, factor_text(factor, 1.0))
 
 
 CLAIMS: tuple[Claim, ...] = (
@@ -473,7 +487,7 @@ def render_markdown(sweep: Sweep, results: Sequence[CellResult]) -> str:
             summary += (f" With `summary.md`'s looser reading (≤ {ALMOST_AS_GOOD:g}×) it holds "
                         f"in {loose} of {len(vs)}.")
         if name.startswith("Unsigned works"):
-            slight = sum(v.holds is True and float(v.text) <= SLIGHTLY for v in vs)
+            slight = sum(1.0 <= _signed_over_unsigned(r) <= SLIGHTLY for r in results)
             summary += (f" Of the cells where it holds, {slight} by at most {SLIGHTLY:g}× "
                         "(slightly).")
         lines += [summary, ""]

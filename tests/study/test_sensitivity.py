@@ -18,6 +18,7 @@ from study.batch.sensitivity import (
     LANDING_RANGE,
     TARGET_RANGE,
     cell_rule,
+    factor_text,
     run_sweep,
     sweep_settings,
     write_sensitivity_outputs,
@@ -118,3 +119,13 @@ def test_tiny_sweep_writes_its_outputs_and_resumes(tmp_path: Path) -> None:
         run_sweep(other, out, SerialExecutor())
     settings = json.loads(next((out / "cells").glob("*/settings.json")).read_text())
     assert settings["grid"]["trials"] == 2
+
+
+def test_a_factor_is_never_rounded_onto_its_threshold() -> None:
+    # 46.6 / 46.7 fails "unsigned better on average" (signed is faster): "1.00" beside its ✗
+    # would read as a tie, so it gets the digits that show which side it is on
+    assert factor_text(46.6 / 46.7, 1.0) == "0.998"
+    assert factor_text(120.85 / 121.0, 1.0) == "0.999"
+    assert factor_text(1.3004, 1.3) == "1.3004"
+    assert factor_text(1.0, 1.0) == "1.00" and factor_text(1.3, 1.3) == "1.30"
+    assert factor_text(1.2345, 1.0) == "1.23" and factor_text(0.996, 1.0) == "0.996"
