@@ -471,18 +471,21 @@ class ThrowScene:
         rows = np.arange(b)
         q_r = (1.0 - w) * q[rows, i] + w * q[rows, i + 1]
         qd_r = (1.0 - w) * qd[rows, i] + w * qd[rows, i + 1]
-        pos, vel = kin.seat_state(q_r, qd_r, self.preset.stand_height)
-        landing, ft = self._landing(pos, vel)
+        pos, vel, landing, ft = self.release_landing(q_r, qd_r)
         signed, lateral = kin.errors(landing, tg)
         bad = joint >= 0
-        for arr in (pos, vel, landing):
-            arr[bad] = np.nan
-        for arr in (ft, signed, lateral):
+        for arr in (pos, vel, landing, ft, signed, lateral):
             arr[bad] = np.nan
         return BatchResult(mode="kinematic", feasible=~bad, violation_joint=joint,
                            violation_kind=kind.astype(str), violation_time=vtime, targets=tg,
                            release_position=pos, release_velocity=vel, landing=landing,
                            signed_error=signed, lateral_error=lateral, flight_time=ft)
+
+    def release_landing(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, ...]:
+        """A kinematic throw from the joint state at the release (angles and speeds, (..., 7)):
+        the ball's release position and velocity (..., 3), landing (..., 2) and flight time."""
+        pos, vel = kin.seat_state(q, qd, self.preset.stand_height)
+        return (pos, vel, *self._landing(pos, vel))
 
     # ------------------------------------------------------------------ helpers
     def _target(self, target: tuple[float, float] | np.ndarray | None) -> np.ndarray:
@@ -598,8 +601,7 @@ class ThrowScene:
         h = self.preset.stand_height
         q_r = _interp_rows(t, q, np.array([release_time]))[0]
         qd_r = _interp_rows(t, qd, np.array([release_time]))[0]
-        pos, vel = kin.seat_state(q_r, qd_r, h)
-        landing, ft = self._landing(pos, vel)
+        pos, vel, landing, ft = self.release_landing(q_r, qd_r)
         ft_f = float(ft)
         t_end = release_time + (ft_f if np.isfinite(ft_f) else 0.0)
         times = self._frame_times(float(t[0]), t_end)

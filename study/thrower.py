@@ -24,6 +24,7 @@ sees exactly the proposals it would have drawn one at a time.
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Literal, Protocol
@@ -35,7 +36,8 @@ if TYPE_CHECKING:
     from sim import PhysicsMode, ThrowResult, ThrowScene
     from sim.limits import JointLimits
     from study.config import StudyConfig
-    from study.dmp import DMP, RolloutOperator, Trajectory
+    from study.dmp import DMP, RolloutOperator
+    from study.kinematic_throws import KinematicThrows
     from study.power import PoWER
 
 MAX_PROPOSALS = 20
@@ -281,10 +283,15 @@ class Thrower:
         agree with the dynamic scene to well under a millimetre): cheap enough for every
         iteration of every trial.
         """
-        traj = self.operator(means, accelerations=False)
-        res = self.scene.throw_batch(traj.t, traj.q, release_time=self.release_time,
-                                     mode="kinematic", qd=traj.qd)
-        return np.asarray(res.landing, dtype=float).reshape(-1, 2)
+        return self.kinematic.landings(np.atleast_2d(np.asarray(means, dtype=float)))
+
+    @functools.cached_property
+    def kinematic(self) -> KinematicThrows:
+        """Kinematic throws of many θ at once that reuse the joints they share
+        (:mod:`study.kinematic_throws`): bit for bit the rollout thrown by the scene."""
+        from study.kinematic_throws import KinematicThrows
+
+        return KinematicThrows(self.operator, self.scene, self.release_time)
 
     def _first_landing(self, candidates: NDArray[np.float64], targets: NDArray[np.float64],
                        trials: NDArray[np.intp], size: int, kind: Kind, selection: Selection,
@@ -299,13 +306,13 @@ class Thrower:
         not come down (rare): a dynamic throw costs milliseconds.
         """
         n = trials.size
-        t0 = time.perf_counter()
         robot_limits = self.settings.robot_limits
-        traj = self.operator(candidates, accelerations=robot_limits is not None)
         if self.mode == "kinematic" and not (keep_rejected or with_frames) \
                 and robot_limits is None:
-            return self._first_landing_kinematic(candidates, traj, targets, trials, size, kind,
-                                                 selection, timings, t0)
+            return self._first_landing_kinematic(candidates, targets, trials, size, kind,
+                                                 selection, timings)
+        t0 = time.perf_counter()
+        traj = self.operator(candidates, accelerations=robot_limits is not None)
         if robot_limits is not None:  # within the margins, so within the scene's limits too
             violations = robot_limits.violations(traj.t, traj.q, traj.qd, traj.qdd)
             ok = np.array([v is None for v in violations]).reshape(n, size)
@@ -356,22 +363,20 @@ class Thrower:
                         selection.rejected[trial].append(Rejected("no_landing", theta, NO_LANDING))
         return used
 
-    def _first_landing_kinematic(self, candidates: NDArray[np.float64], traj: Trajectory,
+    def _first_landing_kinematic(self, candidates: NDArray[np.float64],
                                  targets: NDArray[np.float64], trials: NDArray[np.intp],
                                  size: int, kind: Kind, selection: Selection,
-                                 timings: dict[str, float] | None, t0: float
-                                 ) -> NDArray[np.int64]:
+                                 timings: dict[str, float] | None) -> NDArray[np.int64]:
         """:meth:`_first_landing` when a throw is closed-form ballistics: every candidate is
-        thrown in one vectorised batch (the scene checks the limits itself and executes none
-        outside them), and each learner takes its first that lands: the same pick as one at a
+        rolled out and thrown in one vectorised batch (:attr:`kinematic`; none outside the limits
+        comes down), and each learner takes its first that lands: the same pick as one at a
         time, with one limit check instead of two."""
         n = trials.size
-        _add_ms(timings, "rollout", t0)
-        t1 = time.perf_counter()
-        landed, landing, signed, lateral, _ = self._execute(
-            traj.t, traj.q, traj.qd, np.repeat(targets[trials], size, axis=0), False)
-        _add_ms(timings, "sim", t1)
-        landed = landed.reshape(n, size)
+        t0 = time.perf_counter()
+        thrown = self.kinematic.throw(candidates, np.repeat(targets[trials], size, axis=0))
+        _add_ms(timings, "sim", t0)
+        landed = thrown.landed.reshape(n, size)
+        landing, signed, lateral = thrown.landing, thrown.signed_error, thrown.lateral_error
         found = landed.any(axis=1)
         picked = np.where(found, landed.argmax(axis=1), -1)
         rows = np.flatnonzero(found)

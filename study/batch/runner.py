@@ -136,8 +136,14 @@ class RunContext:
         proposals = np.zeros((b, n_iter), dtype=np.int64)
         mean_landing = np.full((b, n_iter, 2), np.nan)
 
+        means = np.full_like(learners.means, np.nan)
         for it in range(n_iter):
-            mean_landing[:, it] = thrower.mean_landings(learners.means)
+            # the mean policy's landing again only where the mean moved (same bits, same landing)
+            means, previous = learners.means, means
+            moved = np.flatnonzero((means.view(np.int64) != previous.view(np.int64)).any(axis=1))
+            mean_landing[:, it] = mean_landing[:, it - 1]
+            if moved.size:
+                mean_landing[moved, it] = thrower.mean_landings(means[moved])
             selection = thrower.select(learners, targets)
             landed = selection.landed
             proposals[:, it] = selection.proposals
