@@ -32,13 +32,11 @@ computes the same landings with much less work:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
-from sim.kinematics import errors
 from sim.robot import POSITION_LIMITS, VELOCITY_LIMITS
 
 if TYPE_CHECKING:
@@ -52,20 +50,6 @@ IndexArray = NDArray[np.intp]
 _POSITION_LIMIT = np.asarray(POSITION_LIMITS)
 _VELOCITY_LIMIT = np.asarray(VELOCITY_LIMITS)
 _UNIT_ROUNDOFF = 2.0**-53
-
-
-@dataclass(frozen=True)
-class Landings:
-    """Where B kinematic throws came down, as :class:`study.thrower.Thrower` reads them."""
-
-    landed: BoolArray
-    """(B,) within the limits and coming down through the target plane."""
-    landing: FloatArray
-    """(B, 2) where (m); NaN where not within the limits or not coming down."""
-    signed_error: FloatArray
-    """(B,) along base → target (m); NaN likewise."""
-    lateral_error: FloatArray
-    """(B,) across it (m); NaN likewise."""
 
 
 class KinematicThrows:
@@ -106,65 +90,61 @@ class KinematicThrows:
         self._windows_exact = _windows_exact(self._columns, self._windows,
                                              self._release_columns, n_joints)
         # per joint, the one remembered value (bit patterns) and whether it keeps the limits
-        self._bits: list[NDArray[np.int64] | None] = [None] * n_joints
-        self._within = [False] * n_joints
+        self._known = np.zeros(n_joints, dtype=bool)
+        self._bits = np.zeros(n_joints * self._columns.shape[0], dtype=np.int64)
+        self._within = np.zeros(n_joints, dtype=bool)
 
-    def throw(self, thetas: FloatArray, targets: FloatArray) -> Landings:
-        """Throw B θ (B, n_params) at their targets (B, 2): where each came down."""
-        targets = np.asarray(targets, dtype=float)
-        if targets.shape != (thetas.shape[0], 2) or not np.all(np.isfinite(targets)) \
-                or np.any(np.hypot(targets[:, 0], targets[:, 1]) == 0):
-            raise ValueError(f"targets must be ({thetas.shape[0]}, 2), finite, not at the base")
-        landing, within = self._landings(thetas)
-        signed, lateral = errors(landing, targets)
-        for arr in (signed, lateral):
-            arr[~within] = np.nan
-        return Landings(within & np.isfinite(signed), landing, signed, lateral)
+    def within_limits(self, thetas: FloatArray) -> BoolArray:
+        """(B,) which of B θ (B, n_params) keep every joint's position and speed limits, as the
+        scene's check of the operator's rollout decides."""
+        params = self._params(thetas)
+        n_joints = params.shape[1]
+        bits = params.view(np.int64).reshape(params.shape[0], -1)
+        same = (bits == self._bits).reshape(-1, n_joints, params.shape[2]).all(axis=(0, 2))
+        varying = np.flatnonzero(~(same & self._known))
+        within = np.full(params.shape[0], bool(self._within[~np.isin(np.arange(n_joints),
+                                                                   varying)].all()))
+        if not varying.size:
+            return within
+        ok = self._bounded_check(params, varying) if self._windows_exact \
+            else self._exact_check(np.matmul(params, self._columns)[:, varying], varying)
+        within &= ok.all(axis=1)
+        if params.shape[0] > 1:  # remember the joints whose value is one in every row
+            one = (bits == bits[0]).reshape(-1, n_joints, params.shape[2]).all(axis=(0, 2))
+            learnt = varying[one[varying]]
+            self._bits.reshape(n_joints, -1)[learnt] = bits[0].reshape(n_joints, -1)[learnt]
+            self._within[learnt] = ok[0, one[varying]]
+            self._known[learnt] = True
+        return within
 
-    def landings(self, thetas: FloatArray) -> FloatArray:
-        """Where B θ (B, n_params) land (B, 2), NaN where outside the limits or not coming down."""
-        return self._landings(thetas)[0]
-
-    def _landings(self, thetas: FloatArray) -> tuple[FloatArray, BoolArray]:
-        """The landings (B, 2; NaN outside the limits) and which θ keep the limits."""
-        w, g, y0 = self.layout.unpack(thetas)
-        params = np.concatenate([w, g[..., None], y0[..., None]], axis=2)  # (B, J, K + 2)
-        landing = np.full((params.shape[0], 2), np.nan)
+    def land(self, thetas: FloatArray) -> FloatArray:
+        """Where B θ (B, n_params) that keep the limits land (B, 2), NaN where the ball does not
+        come down through the target plane (the limits are not checked here)."""
+        params = self._params(thetas)
         if self._windows_exact:
-            within = self._within_limits(params)
-            thrown = params[within]
-            (q0, q1), (qd0, qd1) = (np.matmul(thrown, window).transpose(2, 0, 1)
+            (q0, q1), (qd0, qd1) = (np.matmul(params, window).transpose(2, 0, 1)
                                     for window in self._windows)
         else:
             full = np.matmul(params, self._columns)  # the operator's own product: (B, J, 2T)
-            within = self._within_limits(params, full)
-            q0, q1, qd0, qd1 = full[within][:, :, self._release_columns].transpose(2, 0, 1)
-        if within.any():  # the release state as throw_batch interpolates it, and the flight
-            w_ = self._weight
-            landing[within] = self.scene.release_landing((1.0 - w_) * q0 + w_ * q1,
-                                                         (1.0 - w_) * qd0 + w_ * qd1)[2]
-        return landing, within
+            q0, q1, qd0, qd1 = full[:, :, self._release_columns].transpose(2, 0, 1)
+        w_ = self._weight  # the release state as throw_batch interpolates it, then the flight
+        return np.asarray(self.scene.release_landing((1.0 - w_) * q0 + w_ * q1,
+                                                     (1.0 - w_) * qd0 + w_ * qd1)[2])
 
-    def _within_limits(self, params: FloatArray, full: FloatArray | None = None) -> BoolArray:
-        """(B,) which of B parameter sets (B, J, K + 2) keep every joint's position and speed
-        limits, as the scene's check of the operator's rollout decides (``full``: that rollout,
-        if it is at hand)."""
-        b, n_joints = params.shape[:2]
-        bits = params.view(np.int64)
-        varying = [j for j in range(n_joints) if not self._repeats(j, bits[:, j])]
-        within = np.full(b, all(self._within[j] for j in set(range(n_joints)) - set(varying)))
-        if not varying:
-            return within
-        if full is not None:
-            ok = self._exact_check(full[:, varying], varying)
-        else:
-            ok = self._bounded_check(params, varying)
-        within &= ok.all(axis=1)
-        for k, j in enumerate(varying):
-            self._remember(j, bits[:, j], ok[:, k])
-        return within
+    def landings(self, thetas: FloatArray) -> FloatArray:
+        """Where B θ (B, n_params) land (B, 2), NaN where outside the limits or not coming down."""
+        within = self.within_limits(thetas)
+        landing = np.full((thetas.shape[0], 2), np.nan)
+        if within.any():
+            landing[within] = self.land(thetas[within])
+        return landing
 
-    def _bounded_check(self, params: FloatArray, joints: list[int]) -> BoolArray:
+    def _params(self, thetas: FloatArray) -> FloatArray:
+        """(B, J, K + 2) each joint's weights, goal and start, as the operator stacks them."""
+        w, g, y0 = self.layout.unpack(thetas)
+        return np.concatenate([w, g[..., None], y0[..., None]], axis=2)
+
+    def _bounded_check(self, params: FloatArray, joints: IndexArray) -> BoolArray:
         """(B, E) whether each of these joints keeps its limits, decided from the cheap product
         where its peaks are farther from the limits than the product's error bound, from the
         operator's product elsewhere."""
@@ -184,7 +164,7 @@ class KinematicThrows:
             ok[unsure] = self._exact_check(full[:, joints], joints)
         return ok
 
-    def _exact_check(self, rows: FloatArray, joints: list[int]) -> BoolArray:
+    def _exact_check(self, rows: FloatArray, joints: IndexArray) -> BoolArray:
         """(B, E) the scene's check on the operator's product of these joints (B, E, 2T)."""
         n = self._n
         peak_q = np.maximum(rows[:, :, :n].max(axis=2), -rows[:, :, :n].min(axis=2))
@@ -192,17 +172,6 @@ class KinematicThrows:
         if not (np.all(np.isfinite(peak_q)) and np.all(np.isfinite(peak_qd))):
             raise ValueError("q must be finite")  # as throw_batch: the rollout overflowed
         return ~((peak_q > _POSITION_LIMIT[joints]) | (peak_qd > _VELOCITY_LIMIT[joints]))
-
-    def _repeats(self, joint: int, bits: NDArray[np.int64]) -> bool:
-        known = self._bits[joint]
-        return known is not None and bool(np.all(bits == known))
-
-    def _remember(self, joint: int, bits: NDArray[np.int64], within: BoolArray) -> None:
-        """Remember joint ``joint``'s check when every row of the batch has the same value (and
-        more than one row: a batch of one says nothing about what repeats)."""
-        if bits.shape[0] > 1 and np.all(bits == bits[0]):
-            self._bits[joint] = bits[0].copy()
-            self._within[joint] = bool(within[0])
 
 
 def _windows_exact(columns: FloatArray, windows: tuple[FloatArray, FloatArray],

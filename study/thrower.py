@@ -247,6 +247,9 @@ class Thrower:
             timings: if given, milliseconds spent are added under ``learner``, ``rollout``
                 and ``sim``.
         """
+        if self.mode == "kinematic" and not (keep_rejected or with_frames) \
+                and self.settings.robot_limits is None:
+            return self._select_kinematic(learners, targets, timings)
         b = targets.shape[0]
         selection = Selection.empty(b, self.dmp.theta.size)
         if keep_rejected:
@@ -274,6 +277,90 @@ class Thrower:
                                 with_frames, timings)
             selection.proposals[pending] += 1
         return selection
+
+    def _select_kinematic(self, learners: Learners, targets: NDArray[np.float64],
+                          timings: dict[str, float] | None) -> Selection:
+        """:meth:`select` when a throw is closed-form ballistics (:attr:`kinematic`): the
+        rounds check the limits only, and each learner's first proposal within them (or its
+        mean) is then thrown, all in one flight. A ball released within the limits that does
+        not come down through the target plane (it would have to be released below it) sends
+        its learner on, one proposal at a time: the same throw as proposing one at a time."""
+        b, kinematic = targets.shape[0], self.kinematic
+        selection = Selection.empty(b, self.dmp.theta.size)
+        pending = np.arange(b)
+        for size in PROPOSAL_ROUNDS:
+            if pending.size == 0:
+                break
+            t0 = time.perf_counter()
+            candidates = learners.peek(size, pending)
+            _add_ms(timings, "learner", t0)
+            t0 = time.perf_counter()
+            ok = kinematic.within_limits(candidates.reshape(pending.size * size, -1))
+            _add_ms(timings, "rollout", t0)
+            ok = ok.reshape(pending.size, size)
+            found, first = ok.any(axis=1), ok.argmax(axis=1)
+            used = np.where(found, first + 1, size)
+            t0 = time.perf_counter()
+            learners.skip(used, pending)
+            _add_ms(timings, "learner", t0)
+            selection.proposals[pending] += used
+            rows = np.flatnonzero(found)
+            selection.theta[pending[rows]] = candidates[rows, first[rows]]
+            selection.kind[pending[rows]] = "explore"
+            pending = pending[~found]
+        if pending.size:
+            selection.theta[pending] = learners.means[pending]
+            selection.proposals[pending] += 1
+            within = kinematic.within_limits(selection.theta[pending])
+            selection.kind[pending[within]] = "mean"
+        thrown = np.flatnonzero(selection.landed)
+        t0 = time.perf_counter()
+        landed = self._land(selection, thrown, targets)
+        _add_ms(timings, "sim", t0)
+        for trial in thrown[~landed].tolist():
+            self._go_on_one_at_a_time(learners, targets, trial, selection)
+        return selection
+
+    def _land(self, selection: Selection, trials: NDArray[np.intp],
+              targets: NDArray[np.float64]) -> NDArray[np.bool_]:
+        """Throw these trials' θ (within the limits) and write where they land into
+        ``selection``; which came down (the others' kind is cleared)."""
+        from sim.kinematics import errors
+
+        landing = self.kinematic.land(selection.theta[trials])
+        signed, lateral = errors(landing, targets[trials])
+        landed = np.isfinite(signed)
+        selection.landing[trials] = landing
+        selection.signed_error[trials] = signed
+        selection.lateral_error[trials] = lateral
+        selection.kind[trials[~landed]] = ""
+        return landed
+
+    def _go_on_one_at_a_time(self, learners: Learners, targets: NDArray[np.float64],
+                             trial: int, selection: Selection) -> None:
+        """Trial ``trial``'s throw within the limits did not come down: its next proposals one
+        at a time, then its mean, as :meth:`select` would go on (rare)."""
+        row = np.array([trial])
+        while selection.proposals[trial] < MAX_PROPOSALS:
+            selection.theta[trial] = learners.peek(1, row)[0, 0]
+            learners.skip(np.ones(1, dtype=np.int64), row)
+            selection.proposals[trial] += 1
+            if self.kinematic.within_limits(selection.theta[row])[0]:
+                selection.kind[trial] = "explore"
+                if self._land(selection, row, targets)[0]:
+                    return
+        if selection.proposals[trial] == MAX_PROPOSALS:  # the mean was not tried yet
+            selection.theta[trial] = learners.means[trial]
+            selection.proposals[trial] += 1
+            if self.kinematic.within_limits(selection.theta[row])[0]:
+                selection.kind[trial] = "mean"
+                if self._land(selection, row, targets)[0]:
+                    return
+        selection.theta[trial] = learners.means[trial]
+        selection.kind[trial] = ""
+        selection.landing[trial] = np.nan
+        selection.signed_error[trial] = np.nan
+        selection.lateral_error[trial] = np.nan
 
     def mean_landings(self, means: NDArray[np.float64]) -> NDArray[np.float64]:
         """Where the noise-free rollouts of B means θ_m land (B, 2), NaN where outside the limits
@@ -307,10 +394,6 @@ class Thrower:
         """
         n = trials.size
         robot_limits = self.settings.robot_limits
-        if self.mode == "kinematic" and not (keep_rejected or with_frames) \
-                and robot_limits is None:
-            return self._first_landing_kinematic(candidates, targets, trials, size, kind,
-                                                 selection, timings)
         t0 = time.perf_counter()
         traj = self.operator(candidates, accelerations=robot_limits is not None)
         if robot_limits is not None:  # within the margins, so within the scene's limits too
@@ -362,32 +445,6 @@ class Thrower:
                     elif j != picked[i]:
                         selection.rejected[trial].append(Rejected("no_landing", theta, NO_LANDING))
         return used
-
-    def _first_landing_kinematic(self, candidates: NDArray[np.float64],
-                                 targets: NDArray[np.float64], trials: NDArray[np.intp],
-                                 size: int, kind: Kind, selection: Selection,
-                                 timings: dict[str, float] | None) -> NDArray[np.int64]:
-        """:meth:`_first_landing` when a throw is closed-form ballistics: every candidate is
-        rolled out and thrown in one vectorised batch (:attr:`kinematic`; none outside the limits
-        comes down), and each learner takes its first that lands: the same pick as one at a
-        time, with one limit check instead of two."""
-        n = trials.size
-        t0 = time.perf_counter()
-        thrown = self.kinematic.throw(candidates, np.repeat(targets[trials], size, axis=0))
-        _add_ms(timings, "sim", t0)
-        landed = thrown.landed.reshape(n, size)
-        landing, signed, lateral = thrown.landing, thrown.signed_error, thrown.lateral_error
-        found = landed.any(axis=1)
-        picked = np.where(found, landed.argmax(axis=1), -1)
-        rows = np.flatnonzero(found)
-        flat = rows * size + picked[rows]
-        chosen = trials[rows]
-        selection.theta[chosen] = candidates[flat]
-        selection.kind[chosen] = kind
-        selection.landing[chosen] = landing[flat]
-        selection.signed_error[chosen] = signed[flat]
-        selection.lateral_error[chosen] = lateral[flat]
-        return np.where(found, picked + 1, size)
 
     def _execute(self, t: NDArray[np.float64], q: NDArray[np.float64], qd: NDArray[np.float64],
                  targets: NDArray[np.float64], with_frames: bool
