@@ -31,14 +31,16 @@ def _same_bits(a: np.ndarray, b: np.ndarray) -> bool:
                 and np.array_equal(np.signbit(a), np.signbit(b)))
 
 
-def _proposals(thrower: Thrower, sigma_w: object, n: int, seed: int) -> np.ndarray:
+def _proposals(thrower: Thrower, sigma_w: float | tuple[float, ...], n: int,
+               seed: int) -> np.ndarray:
     dmp = thrower.dmp
     return PoWER(dmp.theta, dmp.slices, sigma_w=sigma_w, sigma_g=0.0, sigma_y0=0.0,
                  seed=seed).propose(n)
 
 
 @pytest.mark.parametrize("sigma_w", [(0.0, 60.0, 0.0, 120.0, 0.0, 400.0, 0.0), 80.0])
-def test_limits_and_landings_are_the_scenes_of_the_operators_rollout(sigma_w: object) -> None:
+def test_limits_and_landings_are_the_scenes_of_the_operators_rollout(
+        sigma_w: float | tuple[float, ...]) -> None:
     """Three explored joints (the shipped pattern) and all seven: batches of many sizes, one
     row alone, and batches where the unexplored joints repeat (remembered) and then vary."""
     thrower = _thrower()
