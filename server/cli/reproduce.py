@@ -192,13 +192,32 @@ def bench_reproduce(
                      "full grid's wall time is extrapolated from them (30 = the full grid)."),
     ] = 3,
     trials: Annotated[int, typer.Option(min=1, help="Trials per target of the full grid.")] = 30,
+    baseline: Annotated[
+        str, typer.Option(help="Comma-separated git revisions whose runner runs the full "
+                          "kinematic grid too, alternating with this checkout (\"\": none).")
+    ] = "05bb29b",
+    baseline_only: Annotated[
+        bool, typer.Option(help="Only the comparison with the baseline revisions.")
+    ] = False,
 ) -> None:
     """Wall time of the default reproduce grid per physics mode, throws/s per core, baselines."""
+    from study.batch import bench_revisions
     from study.batch.bench import bench, report
+    from study.batch.executors import default_workers
 
     names = [m.strip() for m in physics.split(",") if m.strip()]
     modes = tuple(m for m in PHYSICS_MODES if m in names)
     bad = [m for m in names if m not in PHYSICS_MODES]
     if bad or not modes:
         raise fail(f"unknown physics mode(s) {bad or physics!r}; use kinematic and/or dynamic")
-    typer.echo(report(bench(modes, workers, repeats, dynamic_trials, trials)))
+    revisions = [r.strip() for r in baseline.split(",") if r.strip()]
+    if revisions:
+        n = workers or default_workers()
+        try:
+            runs = bench_revisions.against_revisions(revisions, repeats=repeats, workers=n,
+                                                     trials=trials)
+        except bench_revisions.BenchError as exc:
+            raise fail(str(exc)) from None
+        typer.echo(bench_revisions.report(runs, n) + "\n")
+    if not baseline_only:
+        typer.echo(report(bench(modes, workers, repeats, dynamic_trials, trials)))
