@@ -19,7 +19,10 @@ the iteration throws the current mean θ_m; only if that too is rejected can not
 Upcoming proposals are peeked a few at a time (:data:`PROPOSAL_ROUNDS`,
 :meth:`study.power.PoWER.peek`), rolled out and limit-checked together, and only the first
 within limits is executed; the generator then skips past the proposals used, so every learner
-sees exactly the proposals it would have drawn one at a time.
+sees exactly the proposals it would have drawn one at a time. In kinematic mode the rounds only
+check the limits (:mod:`study.kinematic_throws`) and every learner's pick is thrown in one
+flight at the end; a pick whose ball does not come down sends that learner on one proposal at
+a time, so the throw is still the one of proposing one at a time.
 """
 
 from __future__ import annotations
