@@ -19,11 +19,15 @@ the iteration throws the current mean θ_m; only if that too is rejected can not
 Upcoming proposals are peeked a few at a time (:data:`PROPOSAL_ROUNDS`,
 :meth:`study.power.PoWER.peek`), rolled out and limit-checked together, and only the first
 within limits is executed; the generator then skips past the proposals used, so every learner
-sees exactly the proposals it would have drawn one at a time.
+sees exactly the proposals it would have drawn one at a time. In kinematic mode the rounds only
+check the limits (:mod:`study.kinematic_throws`) and every learner's pick is thrown in one
+flight at the end; a pick whose ball does not come down sends that learner on one proposal at
+a time, so the throw is still the one of proposing one at a time.
 """
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Literal, Protocol
@@ -35,7 +39,8 @@ if TYPE_CHECKING:
     from sim import PhysicsMode, ThrowResult, ThrowScene
     from sim.limits import JointLimits
     from study.config import StudyConfig
-    from study.dmp import DMP, RolloutOperator, Trajectory
+    from study.dmp import DMP, RolloutOperator
+    from study.kinematic_throws import KinematicThrows
     from study.power import PoWER
 
 MAX_PROPOSALS = 20
@@ -245,6 +250,9 @@ class Thrower:
             timings: if given, milliseconds spent are added under ``learner``, ``rollout``
                 and ``sim``.
         """
+        if self.mode == "kinematic" and not (keep_rejected or with_frames) \
+                and self.settings.robot_limits is None:
+            return self._select_kinematic(learners, targets, timings)
         b = targets.shape[0]
         selection = Selection.empty(b, self.dmp.theta.size)
         if keep_rejected:
@@ -273,6 +281,90 @@ class Thrower:
             selection.proposals[pending] += 1
         return selection
 
+    def _select_kinematic(self, learners: Learners, targets: NDArray[np.float64],
+                          timings: dict[str, float] | None) -> Selection:
+        """:meth:`select` when a throw is closed-form ballistics (:attr:`kinematic`): the
+        rounds check the limits only, and each learner's first proposal within them (or its
+        mean) is then thrown, all in one flight. A ball released within the limits that does
+        not come down through the target plane (it would have to be released below it) sends
+        its learner on, one proposal at a time: the same throw as proposing one at a time."""
+        b, kinematic = targets.shape[0], self.kinematic
+        selection = Selection.empty(b, self.dmp.theta.size)
+        pending = np.arange(b)
+        for size in PROPOSAL_ROUNDS:
+            if pending.size == 0:
+                break
+            t0 = time.perf_counter()
+            candidates = learners.peek(size, pending)
+            _add_ms(timings, "learner", t0)
+            t0 = time.perf_counter()
+            ok = kinematic.within_limits(candidates.reshape(pending.size * size, -1))
+            _add_ms(timings, "rollout", t0)
+            ok = ok.reshape(pending.size, size)
+            found, first = ok.any(axis=1), ok.argmax(axis=1)
+            used = np.where(found, first + 1, size)
+            t0 = time.perf_counter()
+            learners.skip(used, pending)
+            _add_ms(timings, "learner", t0)
+            selection.proposals[pending] += used
+            rows = np.flatnonzero(found)
+            selection.theta[pending[rows]] = candidates[rows, first[rows]]
+            selection.kind[pending[rows]] = "explore"
+            pending = pending[~found]
+        if pending.size:
+            selection.theta[pending] = learners.means[pending]
+            selection.proposals[pending] += 1
+            within = kinematic.within_limits(selection.theta[pending])
+            selection.kind[pending[within]] = "mean"
+        thrown = np.flatnonzero(selection.landed)
+        t0 = time.perf_counter()
+        landed = self._land(selection, thrown, targets)
+        _add_ms(timings, "sim", t0)
+        for trial in thrown[~landed].tolist():
+            self._go_on_one_at_a_time(learners, targets, trial, selection)
+        return selection
+
+    def _land(self, selection: Selection, trials: NDArray[np.intp],
+              targets: NDArray[np.float64]) -> NDArray[np.bool_]:
+        """Throw these trials' θ (within the limits) and write where they land into
+        ``selection``; which came down (the others' kind is cleared)."""
+        from sim.kinematics import errors
+
+        landing = self.kinematic.land(selection.theta[trials])
+        signed, lateral = errors(landing, targets[trials])
+        landed = np.isfinite(signed)
+        selection.landing[trials] = landing
+        selection.signed_error[trials] = signed
+        selection.lateral_error[trials] = lateral
+        selection.kind[trials[~landed]] = ""
+        return landed
+
+    def _go_on_one_at_a_time(self, learners: Learners, targets: NDArray[np.float64],
+                             trial: int, selection: Selection) -> None:
+        """Trial ``trial``'s throw within the limits did not come down: its next proposals one
+        at a time, then its mean, as :meth:`select` would go on (rare)."""
+        row = np.array([trial])
+        while selection.proposals[trial] < MAX_PROPOSALS:
+            selection.theta[trial] = learners.peek(1, row)[0, 0]
+            learners.skip(np.ones(1, dtype=np.int64), row)
+            selection.proposals[trial] += 1
+            if self.kinematic.within_limits(selection.theta[row])[0]:
+                selection.kind[trial] = "explore"
+                if self._land(selection, row, targets)[0]:
+                    return
+        if selection.proposals[trial] == MAX_PROPOSALS:  # the mean was not tried yet
+            selection.theta[trial] = learners.means[trial]
+            selection.proposals[trial] += 1
+            if self.kinematic.within_limits(selection.theta[row])[0]:
+                selection.kind[trial] = "mean"
+                if self._land(selection, row, targets)[0]:
+                    return
+        selection.theta[trial] = learners.means[trial]
+        selection.kind[trial] = ""
+        selection.landing[trial] = np.nan
+        selection.signed_error[trial] = np.nan
+        selection.lateral_error[trial] = np.nan
+
     def mean_landings(self, means: NDArray[np.float64]) -> NDArray[np.float64]:
         """Where the noise-free rollouts of B means θ_m land (B, 2), NaN where outside the limits
         or not coming down: the policy a learner has learnt, without its exploration.
@@ -281,10 +373,15 @@ class Thrower:
         agree with the dynamic scene to well under a millimetre): cheap enough for every
         iteration of every trial.
         """
-        traj = self.operator(means, accelerations=False)
-        res = self.scene.throw_batch(traj.t, traj.q, release_time=self.release_time,
-                                     mode="kinematic", qd=traj.qd)
-        return np.asarray(res.landing, dtype=float).reshape(-1, 2)
+        return self.kinematic.landings(np.atleast_2d(np.asarray(means, dtype=float)))
+
+    @functools.cached_property
+    def kinematic(self) -> KinematicThrows:
+        """Kinematic throws of many θ at once that reuse the joints they share
+        (:mod:`study.kinematic_throws`): bit for bit the rollout thrown by the scene."""
+        from study.kinematic_throws import KinematicThrows
+
+        return KinematicThrows(self.operator, self.scene, self.release_time)
 
     def _first_landing(self, candidates: NDArray[np.float64], targets: NDArray[np.float64],
                        trials: NDArray[np.intp], size: int, kind: Kind, selection: Selection,
@@ -299,13 +396,9 @@ class Thrower:
         not come down (rare): a dynamic throw costs milliseconds.
         """
         n = trials.size
-        t0 = time.perf_counter()
         robot_limits = self.settings.robot_limits
+        t0 = time.perf_counter()
         traj = self.operator(candidates, accelerations=robot_limits is not None)
-        if self.mode == "kinematic" and not (keep_rejected or with_frames) \
-                and robot_limits is None:
-            return self._first_landing_kinematic(candidates, traj, targets, trials, size, kind,
-                                                 selection, timings, t0)
         if robot_limits is not None:  # within the margins, so within the scene's limits too
             violations = robot_limits.violations(traj.t, traj.q, traj.qd, traj.qdd)
             ok = np.array([v is None for v in violations]).reshape(n, size)
@@ -355,34 +448,6 @@ class Thrower:
                     elif j != picked[i]:
                         selection.rejected[trial].append(Rejected("no_landing", theta, NO_LANDING))
         return used
-
-    def _first_landing_kinematic(self, candidates: NDArray[np.float64], traj: Trajectory,
-                                 targets: NDArray[np.float64], trials: NDArray[np.intp],
-                                 size: int, kind: Kind, selection: Selection,
-                                 timings: dict[str, float] | None, t0: float
-                                 ) -> NDArray[np.int64]:
-        """:meth:`_first_landing` when a throw is closed-form ballistics: every candidate is
-        thrown in one vectorised batch (the scene checks the limits itself and executes none
-        outside them), and each learner takes its first that lands: the same pick as one at a
-        time, with one limit check instead of two."""
-        n = trials.size
-        _add_ms(timings, "rollout", t0)
-        t1 = time.perf_counter()
-        landed, landing, signed, lateral, _ = self._execute(
-            traj.t, traj.q, traj.qd, np.repeat(targets[trials], size, axis=0), False)
-        _add_ms(timings, "sim", t1)
-        landed = landed.reshape(n, size)
-        found = landed.any(axis=1)
-        picked = np.where(found, landed.argmax(axis=1), -1)
-        rows = np.flatnonzero(found)
-        flat = rows * size + picked[rows]
-        chosen = trials[rows]
-        selection.theta[chosen] = candidates[flat]
-        selection.kind[chosen] = kind
-        selection.landing[chosen] = landing[flat]
-        selection.signed_error[chosen] = signed[flat]
-        selection.lateral_error[chosen] = lateral[flat]
-        return np.where(found, picked + 1, size)
 
     def _execute(self, t: NDArray[np.float64], q: NDArray[np.float64], qd: NDArray[np.float64],
                  targets: NDArray[np.float64], with_frames: bool
