@@ -11,17 +11,15 @@
 // (rendered and sanitised on the server, in the page already). A test fails on a participant-
 // facing string written here.
 //
-// "Shown": the 3D view is the viser client (served by us at /viser/, same origin) playing the
-// throw's recording. The page reads the client's playback slider (role="slider",
-// aria-valuenow / aria-valuemax = playback time / recording length, in seconds). A recording ends
-// with a hold of VIEW_HOLD_SECONDS on the landing, so the landing is at valuemax - hold; once the
-// playback is SHOWN_AFTER_LANDING_S past it the page reports the throw shown and enables rating.
+// "Shown": the 3D view (participant.viewer.js) plays the throw's recording in viser's client and
+// reports when the landing has been in view SHOWN_AFTER_LANDING_S; the page then reports the
+// throw shown and enables rating. A recording ends with a hold of VIEW_HOLD_SECONDS on the
+// landing, so the landing is at the recording's length minus the hold.
 "use strict";
 
 (() => {
   const VIEW_HOLD_SECONDS = 60.0; // = HOLD_SECONDS in server/participants/recording.py (a test checks)
   const SHOWN_AFTER_LANDING_S = 0.6; // the landing stays in view this long before rating opens
-  const POLL_MS = 100;
   const VIEW_TIMEOUT_MS = 20000; // no playback by then: reload the view (longer each time)
   const MAX_BACKOFF_MS = 8000;
   const REDIRECT_DELAY_MS = 4000; // the completion code stays in view this long before the redirect
@@ -38,11 +36,10 @@
     const text = Object.prototype.hasOwnProperty.call(STRINGS, key) ? STRINGS[key] : key;
     return text.replace(/\{(\w+)\}/g, (all, name) => (values && name in values ? String(values[name]) : all));
   }
-  const viewer = $("viewer");
 
   let state = null; // last ParticipantState from the server
   let busy = false; // a state-changing request is in flight
-  let view = null; // the throw in the 3D view: {id, url, reported, shownAt, poll, watchdog, ...}
+  let view = null; // the throw in the 3D view: {id, url, reported, shownAt, slot, watchdog, ...}
 
   // ---- network ---------------------------------------------------------------------------
 
@@ -275,7 +272,7 @@
   }
 
   function setControls(enabled) {
-    const ready = Boolean(enabled) && !busy;
+    const ready = Boolean(enabled) && !busy && !(view && view.replaying);
     for (const b of $("label-buttons").querySelectorAll("button")) b.disabled = !ready;
     $("replay-button").disabled = !ready;
     $("rating-status").textContent = ready ? t("rating.rate") : t("rating.watch");
@@ -284,7 +281,7 @@
   async function rate(value) {
     const watched = view || robotWait; // the 3D view, or the real robot
     if (busy || !state || state.phase !== "rating" || !state.throw || !watched) return;
-    if (view ? view.shownAt === null : !state.throw.shown) return;
+    if (view ? view.shownAt === null || view.replaying : !state.throw.shown) return;
     const throwId = state.throw.id;
     const responseTime =
       watched.shownAt === null ? null : Math.round(performance.now() - watched.shownAt);
@@ -296,6 +293,9 @@
       b.classList.toggle("chosen", b.dataset.label === value);
     }
     $("replay-button").disabled = true;
+    // No highlight carried to the next throw: the clicked button loses the focus (a touch
+    // screen's tap leaves it focused, and :hover on it, until the next tap elsewhere).
+    if (document.activeElement instanceof HTMLElement) document.activeElement.blur();
     $("rating-status").textContent = t("rating.thanks");
     try {
       await sendRating(pending);
@@ -386,32 +386,48 @@
     $("replay-button").hidden = false;
   }
 
-  // ---- the 3D view -----------------------------------------------------------------------
+  // ---- the 3D view (participant.viewer.js) ---------------------------------------------
+  // `view` is the current throw as this page shows it; `viewer` holds the frames. The throw
+  // counts as shown when the viewer reports it (landing + SHOWN_AFTER_LANDING_S); after a reload
+  // it plays again first. Rating and replay are off from a rating click until the next throw has
+  // been shown, and during a replay.
 
-  function viewerUrl(recordingUrl) {
-    return `/viser/?playbackPath=${encodeURIComponent(recordingUrl)}&hideViserLogo`;
-  }
+  const viewer = window.ThrowLabViewer.create({
+    frames: [$("viewer-a"), $("viewer-b")],
+    holdSeconds: VIEW_HOLD_SECONDS,
+    shownAfterLandingS: SHOWN_AFTER_LANDING_S,
+    onKey: (event) => onKey(event),
+    onFront: (slot) => {
+      if (!view || view.slot !== slot) return;
+      view.playing = true;
+      clearTimeout(view.watchdog);
+      $("viewer-status").hidden = true;
+    },
+    onLanded: () => {},
+    onShown: (slot) => {
+      if (view && view.slot === slot) throwShown(view);
+    },
+  });
 
   function stopView() {
     if (!view) return;
-    clearInterval(view.poll);
     clearTimeout(view.watchdog);
     view = null;
-    viewer.removeAttribute("src");
+    viewer.stop();
   }
 
   function startView(thrown) {
-    stopView();
+    if (view) clearTimeout(view.watchdog);
     view = {
       id: thrown.id,
       url: thrown.recording_url,
       reported: thrown.shown,
-      // After a reload the response time runs from the moment the throw has been shown again
-      // (set in pollPlayback), not from the page load.
+      // After a reload the response time runs from the moment the throw has been shown again,
+      // not from the page load.
       shownAt: null,
-      lastTime: -1,
-      staleDoc: null,
-      poll: null,
+      playing: false,
+      replaying: false,
+      slot: null,
       watchdog: null,
       attempts: 0,
     };
@@ -419,17 +435,15 @@
   }
 
   async function loadView(v) {
-    $("viewer-status").textContent = t(v.attempts ? "rating.loading_again" : "rating.loading");
-    $("viewer-status").hidden = false;
+    // The previous throw stays in view until this one is drawn; with none, a notice.
+    const status = $("viewer-status");
+    status.textContent = t(v.attempts ? "rating.loading_again" : "rating.loading");
+    status.hidden = Boolean(viewer.front) && !v.attempts;
     // Fetch the recording first (retried): it is cached (immutable), so the viewer's own request
     // is served from the cache and a dropped connection cannot leave the view half-loaded.
     await prefetch(v.url);
     if (view !== v) return;
-    v.lastTime = -1;
-    v.staleDoc = viewer.contentDocument; // the previous throw's view, until the new one loads
-    viewer.src = viewerUrl(v.url);
-    clearInterval(v.poll);
-    v.poll = setInterval(() => pollPlayback(v), POLL_MS);
+    v.slot = viewer.load(v.url, v.attempts > 0);
     armWatchdog(v);
   }
 
@@ -465,50 +479,15 @@
     }, VIEW_TIMEOUT_MS * (1 + v.attempts)); // a slow machine gets longer each time
   }
 
-  // Hide the client's own playback bar and notifications (our page has the replay button), stop
-  // its space-bar pause, and pass our shortcuts on when the view has the keyboard focus.
-  function adoptViewerDocument(doc) {
-    if (doc.getElementById("throwlab-embed-style")) return;
-    const style = doc.createElement("style");
-    style.id = "throwlab-embed-style";
-    style.textContent = '.mantine-Paper-root:has([role="slider"]) { display: none !important; }\n'
-      + ".mantine-Notifications-root { display: none !important; }\n";
-    doc.head.append(style);
-    doc.defaultView.addEventListener("keydown", (event) => {
-      if (event.code === "Space") {
-        event.stopImmediatePropagation();
-        event.preventDefault();
-      }
-      onKey(event);
-    }, true);
-  }
-
-  function pollPlayback(v) {
-    if (view !== v) return;
-    let doc;
-    try {
-      doc = viewer.contentDocument;
-    } catch (err) {
+  // The viewer has had the landing in view long enough (or the playback looped).
+  function throwShown(v) {
+    if (v.replaying) {
+      v.replaying = false;
+      if (!busy) setControls(true);
       return;
     }
-    if (!doc || !doc.head || doc.location.href === "about:blank" || doc === v.staleDoc) return;
-    adoptViewerDocument(doc);
-    const slider = doc.querySelector('[role="slider"]');
-    if (!slider) return;
-    const now = parseFloat(slider.getAttribute("aria-valuenow"));
-    const max = parseFloat(slider.getAttribute("aria-valuemax"));
-    if (!Number.isFinite(now) || !Number.isFinite(max) || max <= 0) return;
-    if (!v.playing) {
-      v.playing = true;
-      clearTimeout(v.watchdog);
-      $("viewer-status").hidden = true;
-    }
-    const landing = max > VIEW_HOLD_SECONDS ? max - VIEW_HOLD_SECONDS : max;
-    const looped = v.lastTime > 0 && now + 0.5 < v.lastTime;
-    v.lastTime = now;
-    const shownNow = now >= landing + SHOWN_AFTER_LANDING_S || looped;
-    if (!v.reported && shownNow) reportShown(v);
-    else if (v.reported && v.shownAt === null && shownNow) {
+    if (!v.reported) reportShown(v);
+    else if (v.shownAt === null) {
       v.shownAt = performance.now();
       if (!busy) setControls(true);
     }
@@ -530,15 +509,12 @@
   }
 
   function replay() {
-    if (busy || !view || !(view.reported || (state.throw && state.throw.shown))) return;
     const v = view;
-    v.playing = false;
-    $("viewer-status").textContent = t("rating.replaying");
-    $("viewer-status").hidden = false;
-    v.lastTime = -1;
-    v.staleDoc = viewer.contentDocument; // ignore the old playback until the reload replaces it
-    viewer.contentWindow.location.reload();
-    armWatchdog(v);
+    if (busy || !v || v.replaying || v.shownAt === null) return;
+    if (!viewer.replay()) return;
+    v.replaying = true;
+    setControls(false);
+    $("rating-status").textContent = t("rating.replaying");
     request("POST", `/throws/${v.id}/replayed`).catch(() => {});
   }
 
@@ -723,6 +699,7 @@
   // ---- keyboard --------------------------------------------------------------------------
 
   function onKey(event) {
+    document.body.classList.add("keys-used"); // there is a keyboard: show the key hints
     if (event.ctrlKey || event.metaKey || event.altKey || event.repeat) return;
     const target = event.target;
     if (target && (target.tagName === "INPUT" || target.tagName === "TEXTAREA")) return;
@@ -801,6 +778,7 @@
   window.throwlab = {
     get state() { return state; },
     get view() { return view; },
+    get viewer() { return viewer; },
     get robot() { return robotWait; },
   };
 

@@ -1,0 +1,150 @@
+// Injected by `throwlab bench view` (server/loadtest/view.py) into the participant page before
+// its own script runs. It times each rating from outside the page's code, so that two versions
+// of the page (today's and the baseline) are measured by the same rule:
+//
+//   click      the rating button's click event (event.timeStamp: when the browser got the input,
+//              so a busy main thread counts against the page)
+//   answer     the rating request's response has arrived (resource timing)
+//   fetched    the next throw's recording has arrived (the first fetch of it, in any frame)
+//   started    the viewer of the next throw has its playback running (viser's slider exists in
+//              the frame that fetched the recording)
+//   playing    that viewer is the front of the view (not covered by another frame or a loading
+//              notice), its picture is complete (the robot's blue joints and the floor drawn)
+//              and its playback clock has moved: the participant sees the next throw play.
+//
+// The page exposes its state as window.throwlab.state (both versions); nothing else of the page
+// is used. Times are performance.now() of the top page (frames' clocks are converted).
+(() => {
+  if (window.top !== window) return;
+  // front() and complete() are exposed for the browser tests of the view, which sample with them.
+  const probe = { ratings: [], current: null, front: (box) => front(box), complete: (doc) => complete(doc) };
+  window.__viewProbe = probe;
+
+  // The pixel rule (the same as tests/browser/view_pixels.py): a picture is complete when it
+  // shows the robot (its blue joint housings) and the floor (light neutral grey).
+  const SAMPLE_WIDTH = 240;
+  let sampler = null;
+  function complete(doc) {
+    // The 3D canvas is the largest (viser also has an empty 2D canvas for labels).
+    let canvas = null;
+    for (const c of doc.querySelectorAll("canvas")) {
+      if (!canvas || c.width * c.height > canvas.width * canvas.height) canvas = c;
+    }
+    if (!canvas || !canvas.width || !canvas.height) return false;
+    const w = Math.min(SAMPLE_WIDTH, canvas.width);
+    const h = Math.max(1, Math.round((canvas.height * w) / canvas.width));
+    sampler = sampler || document.createElement("canvas");
+    sampler.width = w;
+    sampler.height = h;
+    const ctx = sampler.getContext("2d", { willReadFrequently: true });
+    ctx.clearRect(0, 0, w, h);
+    ctx.drawImage(canvas, 0, 0, w, h);
+    const px = ctx.getImageData(0, 0, w, h).data;
+    let blue = 0;
+    let floor = 0;
+    for (let i = 0; i < px.length; i += 4) {
+      const r = px[i], g = px[i + 1], b = px[i + 2];
+      if (b > r + 40 && b > g + 15) blue += 1;
+      else if (r >= 190 && r <= 245 && Math.max(r, g, b) - Math.min(r, g, b) <= 14) floor += 1;
+    }
+    const n = w * h;
+    return blue >= Math.max(3, n * 0.0002) && floor >= n * 0.08;
+  }
+
+  // The element the participant sees on top in the view box: among the box's children that are
+  // drawn and cover most of it, the highest in stacking order (z-index, then document order).
+  function front(box) {
+    const area = box.clientWidth * box.clientHeight;
+    let best = null;
+    let bestZ = -Infinity;
+    for (const el of box.children) {
+      const style = getComputedStyle(el);
+      if (el.hidden || style.display === "none" || style.visibility !== "visible") continue;
+      if (parseFloat(style.opacity) < 0.5) continue;
+      const rect = el.getBoundingClientRect();
+      if (rect.width * rect.height < area * 0.5) continue;
+      const z = style.position === "static" ? 0 : parseInt(style.zIndex, 10) || 0;
+      if (z >= bestZ) {
+        best = el;
+        bestZ = z;
+      }
+    }
+    return best;
+  }
+
+  const toTop = (win, t) => t + win.performance.timeOrigin - performance.timeOrigin;
+
+  function fetchedAt(win, path, after) {
+    let first = null;
+    for (const e of win.performance.getEntriesByType("resource")) {
+      if (!e.name.includes(path)) continue;
+      const start = toTop(win, e.startTime);
+      if (start < after - 1) continue;
+      const end = toTop(win, e.responseEnd);
+      if (first === null || end < first) first = end;
+    }
+    return first;
+  }
+
+  function tick() {
+    const c = probe.current;
+    if (!c) return;
+    const now = performance.now();
+    const state = window.throwlab && window.throwlab.state;
+    if (!c.path && state) {
+      if (state.phase !== "rating" || !state.throw) {
+        c.end = "left the rating phase";
+        finish(c);
+        return;
+      }
+      if (state.throw.id !== c.throwId) {
+        c.nextId = state.throw.id;
+        c.path = new URL(state.throw.recording_url, location.href).pathname;
+      }
+    }
+    if (c.path) {
+      const box = document.querySelector(".viewer-wrap");
+      for (const frame of document.querySelectorAll(".viewer-wrap iframe")) {
+        let win, doc;
+        try {
+          win = frame.contentWindow;
+          doc = frame.contentDocument;
+        } catch (err) {
+          continue;
+        }
+        if (!win || !doc || fetchedAt(win, c.path, c.click) === null) continue;
+        const slider = doc.querySelector('[role="slider"]');
+        if (!slider) continue;
+        if (c.started === undefined) c.started = now;
+        if (box && front(box) === frame && parseFloat(slider.getAttribute("aria-valuenow")) > 0
+            && complete(doc)) {
+          c.playing = now;
+          c.fetched = Math.min(...[window, win].map((w) => fetchedAt(w, c.path, c.click))
+            .filter((t) => t !== null));
+          finish(c);
+          return;
+        }
+      }
+    }
+    requestAnimationFrame(tick);
+  }
+
+  function finish(c) {
+    for (const e of performance.getEntriesByType("resource")) {
+      if (e.name.endsWith("/rating") && e.startTime >= c.click - 1) {
+        c.answer = e.responseEnd;
+        break;
+      }
+    }
+    probe.ratings.push(c);
+    probe.current = null;
+  }
+
+  window.addEventListener("click", (event) => {
+    const button = event.target.closest && event.target.closest("#label-buttons button");
+    const state = window.throwlab && window.throwlab.state;
+    if (!button || button.disabled || probe.current || !state || !state.throw) return;
+    probe.current = { throwId: state.throw.id, click: event.timeStamp };
+    requestAnimationFrame(tick);
+  }, true);
+})();
