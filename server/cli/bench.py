@@ -3,7 +3,7 @@
 The work of each is imported only when its command runs, so ``throwlab --help`` stays fast:
 :mod:`server.loadtest.latency`, :mod:`sim.scene_bench`, :mod:`study.batch.bench` (through
 :func:`server.cli.reproduce.bench_reproduce`), :mod:`study.dmp_bench` and
-:mod:`server.loadtest.load`.
+:mod:`server.loadtest.load` and :mod:`server.loadtest.view`.
 """
 
 from __future__ import annotations
@@ -44,6 +44,28 @@ def bench_latency(
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(report + "\n")
 
+
+@bench_app.command("view")
+def bench_view_command(
+    ratings: Annotated[int, typer.Option(min=1, help="Ratings per version.")] = 20,
+    baseline: Annotated[str, typer.Option(
+        help="The git revision measured against (checked out into a temporary worktree).")
+    ] = "main",
+    think: Annotated[float, typer.Option(
+        min=0.0, help="Seconds the page waits with its buttons on before each click.")] = 1.5,
+    width: Annotated[int, typer.Option(min=320, help="Viewport width (px).")] = 1366,
+    height: Annotated[int, typer.Option(min=320, help="Viewport height (px).")] = 768,
+    out: Annotated[Path | None, typer.Option(help="Also write the report here.")] = None,
+) -> None:
+    """Rating click → next throw playing in the real page (headless Chromium), p50 and p95,
+    where the time goes, against a baseline revision in the same run."""
+    from server.loadtest.view import bench_view
+
+    report = bench_view(ratings, baseline, think, width, height)
+    typer.echo(report)
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(report + "\n")
 
 
 @bench_app.command("sim")

@@ -29,22 +29,26 @@ def live_server(
     workers: int = 1,
     env: dict[str, str] | None = None,
     info: dict[str, int] | None = None,
+    source: Path | None = None,
 ) -> Iterator[str]:
     """``throwlab serve`` in a subprocess on a free loopback port; yields its base URL.
 
     The server gets a clean ``THROWLAB_*`` environment: ``THROWLAB_DATA_DIR=data_dir`` plus
     ``env``. Stopped (SIGTERM, then SIGKILL) on exit; its output goes to ``server.log``.
-    ``info``, if given, receives the server's process id as ``"pid"``.
+    ``info``, if given, receives the server's process id as ``"pid"``. ``source``: run the code
+    of this checkout instead (its directory first on ``PYTHONPATH``; a baseline revision).
     """
     port = free_port()
     environ = {k: v for k, v in os.environ.items() if not k.startswith("THROWLAB_")}
     environ["THROWLAB_DATA_DIR"] = str(data_dir)
     environ.update(env or {})
+    if source is not None:
+        environ["PYTHONPATH"] = os.pathsep.join([str(source), environ.get("PYTHONPATH", "")])
     log = open(data_dir / "server.log", "wb")  # noqa: SIM115 - closed below
     proc = subprocess.Popen(
         [sys.executable, "-c", "from server.cli import app; app()", "serve",
          "--host", "127.0.0.1", "--port", str(port), "--workers", str(workers)],
-        env=environ, stdout=log, stderr=subprocess.STDOUT,
+        env=environ, stdout=log, stderr=subprocess.STDOUT, cwd=source,
     )
     url = f"http://127.0.0.1:{port}"
     if info is not None:
