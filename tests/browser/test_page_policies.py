@@ -166,7 +166,7 @@ def test_pages_and_the_viewer_run_under_their_policies(server: str, browser: Any
             page.wait_for_function("(id) => window.throwlab.state.throw.id !== id", arg=first,
                                    timeout=THROW_TIMEOUT_MS)
     page.wait_for_timeout(3000)  # the second throw has played; the view holds its landing
-    frame = page.locator("iframe[src*='/viser/']")
+    frame = page.locator("iframe.viewer-frame.front")  # the one in view (the other waits behind)
     _check_scene(frame.screenshot(path=str(tmp_path / "viewer.png")))
     violations = w.violations()
     errors = [e[:300] for e in w.errors]

@@ -251,10 +251,12 @@ def test_whole_session(server: LiveServer, browser: Any, tmp_path: Path) -> None
                 shot.parent.mkdir(parents=True, exist_ok=True)
                 page.screenshot(path=str(shot))
                 _check_screenshot(shot, page.locator(".viewer-wrap").bounding_box())
-                # Replay (key R): the view plays again, the rating stays possible.
+                # Replay (key R): the view plays again, rating is off until it has landed again.
                 page.keyboard.press("r")
-                page.wait_for_function("() => window.throwlab.view && window.throwlab.view.playing",
+                page.wait_for_function("() => window.throwlab.view.replaying",
                                        timeout=THROW_TIMEOUT_MS)
+                assert page.locator("#label-buttons button:not([disabled])").count() == 0
+                _wait_rateable(page)
                 page.keyboard.press(_key_of(state, label))
             elif part == 0 and it == 2:
                 # Reload in the middle of the run: the same throw comes back, ready to rate.

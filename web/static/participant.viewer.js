@@ -111,7 +111,7 @@
     const frames = options.frames;
     let front = null; // the slot in view: {url, frame, doc, landed, shown, replaying, ...}
     let loading = null; // the slot being loaded in the standby frame
-    let standby = null; // the started standby: {frame, doc, gate: {resolve, url}, missed}
+    let standby = null; // the started standby: {frame, doc, gate: {resolve, url}}
     let timer = null;
 
     const standbyFrame = () => (front && front.frame === frames[0] ? frames[1] : frames[0]);
@@ -137,7 +137,7 @@
     // Start the viser client in the standby frame, its recording fetch held until load().
     function startStandby() {
       const frame = standbyFrame();
-      const s = { frame, doc: null, gate: null, missed: false };
+      const s = { frame, doc: null, gate: null };
       standby = s;
       const old = frame.contentDocument;
       frame.src = viewerUrl(PLACEHOLDER);
@@ -186,7 +186,7 @@
       const slot = { url, frame: null, doc: null, since: performance.now(), paused: false,
         landed: false, shown: false, replaying: false, lastTime: -1 };
       loading = slot;
-      if (standby && !standby.missed && !(standby.gate && standby.gate.url)) {
+      if (standby && !(standby.gate && standby.gate.url)) {
         slot.standby = standby;
         slot.frame = standby.frame;
         if (standby.gate) openGate(standby, url);
@@ -303,14 +303,14 @@
       return true;
     }
 
-    /** Stop showing throws (another phase): both frames emptied. */
+    /** Stop showing throws (another phase): both viewers closed. */
     function stop() {
       front = null;
       loading = null;
       standby = null;
       for (const f of frames) {
         f.classList.remove("front");
-        f.removeAttribute("src");
+        if (f.getAttribute("src")) f.src = "about:blank";
       }
     }
 

@@ -22,15 +22,17 @@ from study.rewards import labels
 
 ROOT = Path(__file__).resolve().parents[3]
 TEMPLATES = [ROOT / "web" / "participant" / name for name in ("index.html", "message.html")]
-SCRIPT = ROOT / "web" / "static" / "participant.js"
+SCRIPTS = sorted((ROOT / "web" / "static").glob("participant*.js"))
+"""The participant page's script: participant.js and its modules (participant.*.js)."""
 PAGE_MODULES = [ROOT / "server" / "api" / "pages.py", ROOT / "server" / "participants" / "pages.py"]
 
 JINJA = re.compile(r"\{\{.*?\}\}|\{%.*?%\}|\{#.*?#\}", re.S)
 WORDS = re.compile(r"[A-Za-z]{2,}")
 TEXT_ATTRIBUTES = {"title", "aria-label", "alt", "placeholder", "value", "label"}
 SCRIPT_TECHNICAL = {
-    # CSS the script puts into the 3D view's frame, headers, DOM names: never shown
-    "Content-Type", "Space", "INPUT", "TEXTAREA",
+    # CSS the script puts into the 3D view's frame, headers, DOM names, keys sent to the
+    # viewer: never shown
+    "Content-Type", "Space", "Home", "INPUT", "TEXTAREA",
 }
 """String literals of the script that look like words but are not shown to anyone."""
 
@@ -94,9 +96,17 @@ def _looks_shown(literal: str) -> bool:
     return bool(sentence or re.fullmatch(r"[A-Z][a-z]+[.!…]*", literal))
 
 
-def test_the_script_writes_no_words_of_its_own() -> None:
-    shown = [lit for lit in _script_literals(SCRIPT.read_text("utf-8")) if _looks_shown(lit)]
-    assert shown == [], f"participant.js: strings outside the table: {shown}"
+@pytest.mark.parametrize("script", SCRIPTS, ids=lambda p: p.name)
+def test_the_script_writes_no_words_of_its_own(script: Path) -> None:
+    shown = [lit for lit in _script_literals(script.read_text("utf-8")) if _looks_shown(lit)]
+    assert shown == [], f"{script.name}: strings outside the table: {shown}"
+
+
+def test_the_script_modules_are_all_checked() -> None:
+    names = {p.name for p in SCRIPTS}
+    assert {"participant.js", "participant.viewer.js"} <= names
+    page = TEMPLATES[0].read_text("utf-8")
+    assert sorted(re.findall(r'src="/static/(participant[^"]*\.js)"', page)) == sorted(names)
 
 
 def test_the_checks_would_catch_a_string_written_in_the_page() -> None:
@@ -125,8 +135,8 @@ def _used_keys() -> set[str]:
     for template in TEMPLATES:
         used |= set(re.findall(r"""t\(["']([a-z_]+\.[a-z_]+)["']\)""",
                                template.read_text("utf-8")))
-    script = SCRIPT.read_text("utf-8")
-    used |= set(re.findall(r'"([a-z_]+\.[a-z_0-9]+)"', script))
+    for script in SCRIPTS:
+        used |= set(re.findall(r'"([a-z_]+\.[a-z_0-9]+)"', script.read_text("utf-8")))
     for module in PAGE_MODULES:
         used |= set(re.findall(r'"((?:message|join)\.(?!html")[a-z_]+)"',
                                module.read_text("utf-8")))
