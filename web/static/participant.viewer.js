@@ -91,15 +91,20 @@
     return bar ? bar.querySelector("button") : null;
   }
 
-  // Pause or play the client's playback; true once it is in that state. The button toggles, and
-  // shows the "play" icon while paused; call once per animation frame, so that React has drawn
-  // the button's new state before the next call.
+  // The client's playback is paused: its button shows the "play" icon.
+  function isPaused(doc) {
+    const button = playButton(doc);
+    return Boolean(button && button.querySelector('[class*="player-play"]'));
+  }
+
+  // Pause or play the client's playback (its button toggles); true once it is in that state.
+  // Call once per animation frame, so that React has drawn the button's state in between.
   function setPaused(doc, paused) {
     const button = playButton(doc);
     if (!button) return false;
-    const isPaused = Boolean(button.querySelector('[class*="player-play"]'));
-    if (isPaused !== paused) button.click();
-    return isPaused === paused;
+    const now = isPaused(doc);
+    if (now !== paused) button.click();
+    return now === paused;
   }
 
   /**
@@ -183,7 +188,7 @@
     function load(url, again) {
       if (loading && loading.url === url && !again) return loading;
       if (again) standby = null;
-      const slot = { url, frame: null, doc: null, since: performance.now(), paused: false,
+      const slot = { url, frame: null, doc: null, since: performance.now(), pausing: false,
         landed: false, shown: false, replaying: false, lastTime: -1 };
       loading = slot;
       if (standby && !(standby.gate && standby.gate.url)) {
@@ -230,13 +235,19 @@
       if (!c || c.now <= 0) return; // the first messages (the scene) go out at the first tick
       const late = performance.now() - slot.since > COMPLETE_TIMEOUT_MS;
       if (viewComplete(doc) || late) {
-        if (slot.paused && !setPaused(doc, false)) return;
+        if (slot.pausing) {
+          if (!isPaused(doc)) return; // the pause is not drawn yet: a click now would not play
+          playButton(doc).click(); // plays on
+        }
         bringToFront(slot);
         return;
       }
       // Hold the playback near its start until the picture is complete, so the participant sees
       // the whole lead-in.
-      if (!slot.paused) slot.paused = setPaused(doc, true) || slot.paused;
+      if (!slot.pausing) {
+        setPaused(doc, true);
+        slot.pausing = true;
+      }
     }
 
     function bringToFront(slot) {
@@ -272,6 +283,9 @@
         slot.seeking = false;
         slot.lastTime = -1;
       }
+      // Nothing else pauses the throw in front (the client's bar is hidden, its space key
+      // stopped): a click that was lost must not leave it standing still.
+      if (!slot.shown && slot.lastTime === c.now && isPaused(doc)) setPaused(doc, false);
       const looped = slot.lastTime > 0 && c.now + 0.5 < slot.lastTime;
       slot.lastTime = c.now;
       if (!slot.landed && c.now >= landing) {
