@@ -117,12 +117,13 @@ def _rate_once(arm: Arm, think: float) -> None:
     time.sleep(think)
     before = page.evaluate("() => window.__viewProbe.ratings.length")
     cpu0 = cpu_seconds(arm.pid)
-    page.locator("#label-buttons button").nth(1).click()
     try:
+        page.locator("#label-buttons button").nth(1).click(timeout=TIMEOUT_MS)
         page.wait_for_function("(n) => window.__viewProbe.ratings.length > n", arg=before,
                                timeout=TIMEOUT_MS)
-    except Exception:  # noqa: BLE001 - a stuck rating is counted, not fatal
+    except Exception as exc:  # noqa: BLE001 - a stuck rating is counted, not fatal
         arm.timeouts += 1
+        print(f"  {arm.name}: rating timed out ({type(exc).__name__})", file=sys.stderr)
         page.evaluate("() => { window.__viewProbe.current = null; }")
         return
     arm.cpu_s += cpu_seconds(arm.pid) - cpu0
