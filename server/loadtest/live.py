@@ -30,6 +30,7 @@ def live_server(
     env: dict[str, str] | None = None,
     info: dict[str, int] | None = None,
     source: Path | None = None,
+    start_timeout: float = 60.0,
 ) -> Iterator[str]:
     """``throwlab serve`` in a subprocess on a free loopback port; yields its base URL.
 
@@ -37,6 +38,7 @@ def live_server(
     ``env``. Stopped (SIGTERM, then SIGKILL) on exit; its output goes to ``server.log``.
     ``info``, if given, receives the server's process id as ``"pid"``. ``source``: run the code
     of this checkout instead (its directory first on ``PYTHONPATH``; a baseline revision).
+    ``start_timeout``: seconds the server may take to come up.
     """
     port = free_port()
     environ = {k: v for k, v in os.environ.items() if not k.startswith("THROWLAB_")}
@@ -54,7 +56,7 @@ def live_server(
     if info is not None:
         info["pid"] = proc.pid
     try:
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + start_timeout
         while True:
             if proc.poll() is not None:
                 raise RuntimeError(f"server exited ({proc.returncode}); see {data_dir}/server.log")
@@ -64,7 +66,7 @@ def live_server(
             except httpx.HTTPError:
                 pass
             if time.monotonic() > deadline:
-                raise RuntimeError("server did not come up within 60 s")
+                raise RuntimeError(f"server did not come up within {start_timeout:g} s")
             time.sleep(0.1)
         yield url
     finally:

@@ -156,7 +156,9 @@ def bench_view(ratings: int, baseline: str, think: float, width: int, height: in
         for arm in arms:
             data = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="throwlab-view-")))
             info: dict[str, int] = {}
-            arm.url = stack.enter_context(live_server(data, info=info, source=arm.source))
+            # A loaded machine can take minutes to start a server (PyBullet, viser, the scene).
+            arm.url = stack.enter_context(live_server(data, info=info, source=arm.source,
+                                                      start_timeout=300.0))
             arm.pid = info["pid"]
         pw = stack.enter_context(sync_playwright())
         browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
