@@ -10,24 +10,23 @@ completion URL with it. A participant who declines is sent to the return URL and
 
 from __future__ import annotations
 
-import os
-import re
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
-from sqlalchemy import select
-from test_participant_session import (
-    CHROMIUM,
-    CHROMIUM_ARGS,
-    ROOT,
+from browser_helpers import (
     THROW_TIMEOUT_MS,
     LiveServer,
-    _free_port,
-    _wait_next_throw,
-    _wait_rateable,
+    OpenPage,
+    join,
+    page_state,
+    server_env,
+    shot_path,
+    wait_next_throw,
+    wait_rateable,
 )
+from sqlalchemy import select
 
 from server.cli.serve import prepare_database
 from server.core.db import make_engine, make_sessionmaker
@@ -35,6 +34,7 @@ from server.core.models import Event, Participant
 from server.core.settings import Settings
 from server.experimenter.answers_export import ANSWERS_FILE, export_answers
 from server.experimenter.studies import create_study
+from server.loadtest.live import free_port
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -90,17 +90,15 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
     data = tmp_path_factory.mktemp("data")
     settings = Settings(data_dir=data, database_url=f"sqlite:///{data / 'throwlab.sqlite3'}")
     prepare_database(settings)
-    port = _free_port()
+    port = free_port()
     engine = make_engine(settings.database_url)
     try:
         with make_sessionmaker(engine)() as session:
             create_study(session, SLUG, TITLE, _study_toml(f"http://127.0.0.1:{port}"))
     finally:
         engine.dispose()
-    env = {k: v for k, v in os.environ.items() if not k.startswith("THROWLAB_")}
-    env.update(THROWLAB_DATA_DIR=str(data), THROWLAB_DATABASE_URL=settings.database_url,
-               THROWLAB_HOST="127.0.0.1")
-    live = LiveServer(settings=settings, port=port, log=data / "server.log", env=env)
+    live = LiveServer(settings=settings, port=port, log=data / "server.log",
+                      env=server_env(settings))
     live.start()
     try:
         yield live
@@ -108,40 +106,22 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
         live.stop()
 
 
-@pytest.fixture(scope="module")
-def browser() -> Iterator[Any]:
-    from playwright.sync_api import sync_playwright
-
-    assert CHROMIUM.exists(), "Debian's chromium is needed (tests/run.sh installs it)"
-    with sync_playwright() as pw:
-        b = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
-        try:
-            yield b
-        finally:
-            b.close()
-
-
 def _ending(state: dict[str, Any]) -> str:
     return "5" if state["condition"] == "unsigned" else "hit"
 
 
 def _screenshot(page: Any, name: str, tmp_path: Path) -> None:
-    folder = ROOT / "docs" if os.environ.get("THROWLAB_UPDATE_SCREENSHOT") else tmp_path
-    page.screenshot(path=str(folder / name), full_page=True)
+    page.screenshot(path=str(shot_path(name, tmp_path)), full_page=True)
 
 
 def test_own_consent_questionnaire_and_completion_redirect(
-        server: LiveServer, browser: Any, tmp_path: Path) -> None:
-    context = browser.new_context(viewport={"width": 1280, "height": 900})
-    page = context.new_page()
+        server: LiveServer, open_page: OpenPage, tmp_path: Path) -> None:
+    tab = open_page(1280, 900)
+    page, errors = tab.page, tab.errors
     dialogs: list[str] = []
     page.on("dialog", lambda d: (dialogs.append(d.message), d.dismiss()))
-    errors: list[str] = []
-    page.on("pageerror", lambda exc: errors.append(str(exc)))
 
-    page.goto(f"{server.url}/join/{SLUG}?PROLIFIC_PID=BX-1&STUDY_ID=ST-9&SESSION_ID=SE-3")
-    page.wait_for_url(re.compile(r".*/p/[A-Za-z0-9_-]{16,}$"))
-    token = page.url.rsplit("/", 1)[1]
+    token = join(page, server.url, SLUG, PROLIFIC_PID="BX-1", STUDY_ID="ST-9", SESSION_ID="SE-3")
     page.get_by_role("heading", name="Our own consent form").wait_for()
     assert page.title() == TITLE
 
@@ -178,10 +158,10 @@ def test_own_consent_questionnaire_and_completion_redirect(
     page.get_by_role("button", name="Start", exact=True).click()
 
     for part in range(2):  # five stars / Hit ends each part at its first throw
-        state = _wait_rateable(page)
+        state = wait_rateable(page)
         assert page.locator("#progress").inner_text().endswith("Throw 1 of 2")
         page.locator(f'#label-buttons button[data-label="{_ending(state)}"]').click()
-        _wait_next_throw(page, state["throw"]["id"])
+        wait_next_throw(page, state["throw"]["id"])
         if part == 0:
             page.get_by_role("heading", name="Part one is done").wait_for()
             page.get_by_role("button", name="Start part two").click()
@@ -191,7 +171,7 @@ def test_own_consent_questionnaire_and_completion_redirect(
     assert page.locator("#questionnaire-skip").is_hidden()
     page.get_by_role("button", name="Send answers").click()
     page.wait_for_timeout(500)
-    assert page.evaluate("() => window.throwlab.state.phase") == "questionnaire"
+    assert page_state(page)["phase"] == "questionnaire"
     refused = page.evaluate("""async (token) => {
         const r = await fetch(`/api/participants/${token}/next`, {method: 'POST',
           headers: {'Content-Type': 'application/json'},
@@ -211,7 +191,6 @@ def test_own_consent_questionnaire_and_completion_redirect(
     assert page.locator("#completion-code").inner_text() == CODE
     page.wait_for_url(f"{server.url}/?finished={CODE}", timeout=THROW_TIMEOUT_MS)
     assert dialogs == [] and errors == []
-    context.close()
 
     engine = make_engine(server.settings.database_url)
     try:
@@ -243,15 +222,11 @@ def test_own_consent_questionnaire_and_completion_redirect(
 
 
 def test_declining_sends_back_and_keeps_only_the_declined_event(
-        server: LiveServer, browser: Any) -> None:
-    context = browser.new_context(viewport={"width": 1280, "height": 800})
-    page = context.new_page()
-    page.goto(f"{server.url}/join/{SLUG}?PROLIFIC_PID=BX-NO")
-    page.wait_for_url(re.compile(r".*/p/[A-Za-z0-9_-]{16,}$"))
-    token = page.url.rsplit("/", 1)[1]
+        server: LiveServer, open_page: OpenPage) -> None:
+    page = open_page(1280, 800).page
+    token = join(page, server.url, SLUG, PROLIFIC_PID="BX-NO")
     page.get_by_role("button", name="I do not want to take part").click()
     page.wait_for_url(f"{server.url}/?returned=1", timeout=30_000)
-    context.close()
 
     engine = make_engine(server.settings.database_url)
     try:

@@ -16,16 +16,15 @@ from __future__ import annotations
 import asyncio
 import csv
 import io
-import os
 import re
 import threading
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
 from urllib.parse import urlparse
 
 import httpx
 import pytest
+from browser_helpers import OpenPage, shot_path
 from sqlalchemy import select
 
 from server.core.db import make_engine, make_sessionmaker
@@ -37,10 +36,6 @@ from server.loadtest.live import live_server
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
-ROOT = Path(__file__).resolve().parents[2]
-CHROMIUM = Path("/usr/bin/chromium")
-CHROMIUM_ARGS = ["--no-sandbox", "--enable-unsafe-swiftshader", "--disable-background-networking",
-                 "--disable-component-update", "--disable-sync", "--no-first-run"]
 TOKEN = "dashboard-test-token-9f2c41d7e8"
 SLUG = "pilot"
 ITERATIONS = 12
@@ -68,25 +63,6 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, Path
     assert TOKEN not in (data / "server.log").read_text()  # never logged
 
 
-@pytest.fixture(scope="module")
-def browser() -> Iterator[Any]:
-    from playwright.sync_api import sync_playwright
-
-    assert CHROMIUM.exists(), "Debian's chromium is needed (tests/run.sh installs it)"
-    with sync_playwright() as pw:
-        b = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
-        try:
-            yield b
-        finally:
-            b.close()
-
-
-def shot_path(name: str, tmp_path: Path) -> Path:
-    if os.environ.get("THROWLAB_UPDATE_SCREENSHOT"):
-        return ROOT / "docs" / name
-    return tmp_path / name
-
-
 def run_bots_sync(url: str, n: int, think: float, seed: int) -> BotsReport:
     """Bots on their own event loop (Playwright's sync API holds this thread's loop)."""
     return asyncio.run(run_bots(url, SLUG, n, think, rater_factory(study_toml()), seed=seed))
@@ -100,14 +76,12 @@ def in_thread(url: str, n: int, think: float, seed: int) -> tuple[threading.Thre
     return thread, out
 
 
-def test_dashboard(server: tuple[str, Path], browser: Any, tmp_path: Path) -> None:
+def test_dashboard(server: tuple[str, Path], open_page: OpenPage, tmp_path: Path) -> None:
     url, data = server
-    context = browser.new_context(viewport={"width": 1440, "height": 900}, accept_downloads=True)
+    tab = open_page(1440, 900, accept_downloads=True)
+    context, page, errors = tab.context, tab.page, tab.errors
     requests: list[str] = []
     context.on("request", lambda req: requests.append(req.url))
-    errors: list[str] = []
-    page = context.new_page()
-    page.on("pageerror", lambda exc: errors.append(str(exc)))
 
     # -- log in: a dashboard page without the token answers with the log-in form
     response = page.goto(f"{url}/admin/")
@@ -259,13 +233,12 @@ def test_dashboard(server: tuple[str, Path], browser: Any, tmp_path: Path) -> No
     hosts = {urlparse(u).netloc for u in requests if urlparse(u).scheme in ("http", "https",
                                                                            "ws", "wss")}
     assert hosts == {urlparse(url).netloc}, hosts  # nothing from any other host
-    context.close()
 
 
 MANAGED = "managed"
 
 
-def test_preview_exclusion_and_withdrawal(server: tuple[str, Path], browser: Any,
+def test_preview_exclusion_and_withdrawal(server: tuple[str, Path], open_page: OpenPage,
                                           tmp_path: Path) -> None:
     """The experimenter previews a study as a test participant, excludes a participant with a
     reason and withdraws another (confirmed), all from the dashboard."""
@@ -275,10 +248,8 @@ def test_preview_exclusion_and_withdrawal(server: tuple[str, Path], browser: Any
     r = httpx.post(f"{url}/api/admin/studies", headers=auth,
                    json={"config_toml": toml, "slug": MANAGED, "title": "Managed study"})
     assert r.status_code == 201, r.text
-    context = browser.new_context(viewport={"width": 1440, "height": 900})
-    errors: list[str] = []
-    page = context.new_page()
-    page.on("pageerror", lambda exc: errors.append(str(exc)))
+    tab = open_page(1440, 900)
+    context, page, errors = tab.context, tab.page, tab.errors
     page.goto(f"{url}/admin/login?next=/admin/studies/{MANAGED}")
     page.fill("#token", TOKEN)
     page.click("#login-button")
@@ -362,4 +333,3 @@ def test_preview_exclusion_and_withdrawal(server: tuple[str, Path], browser: Any
     flags = {int(r["participant_id"]): (r["test"], r["excluded"], r["withdrawn"]) for r in rows}
     assert flags == {excluded: ("0", "1", "0"), withdrawn: ("0", "0", "1")}  # no test one
     assert not errors, errors
-    context.close()

@@ -27,16 +27,13 @@ from typing import Any
 
 import httpx
 import pytest
+from browser_helpers import THROW_TIMEOUT_MS, OpenPage, Tab, join
 
 from server.loadtest.live import free_port
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
-CHROMIUM = Path("/usr/bin/chromium")
-CHROMIUM_ARGS = ["--no-sandbox", "--enable-unsafe-swiftshader", "--disable-background-networking",
-                 "--disable-component-update", "--disable-sync", "--no-first-run"]
 THROWLAB = Path(sys.executable).parent / "throwlab"
-THROW_TIMEOUT_MS = 90_000  # software WebGL is slow
 
 WATCH = """
 window.__violations = [];
@@ -80,35 +77,24 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
             proc.wait()
 
 
-@pytest.fixture(scope="module")
-def browser() -> Iterator[Any]:
-    from playwright.sync_api import sync_playwright
-
-    assert CHROMIUM.exists(), "Debian's chromium is needed (tests/run.sh installs it)"
-    with sync_playwright() as pw:
-        b = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
-        try:
-            yield b
-        finally:
-            b.close()
-
-
 class Watched:
-    """A browser context that is offline but for our server and records what happens."""
+    """A page (not yet navigated) whose context is offline but for our server and records what
+    happens."""
 
-    def __init__(self, browser: Any, origin: str) -> None:
+    def __init__(self, tab: Tab, origin: str) -> None:
         self.origin = origin
-        self.context = browser.new_context(viewport={"width": 1280, "height": 800})
+        self.context, self.page = tab.context, tab.page
         self.context.add_init_script(WATCH)
         self.requests: list[str] = []
         self.refused: list[str] = []
-        self.errors: list[str] = []
         self.context.on("request", lambda r: self.requests.append(r.url))
         self.context.route("**/*", self._route)
-        self.page = self.context.new_page()
-        self.page.on("console", lambda m: self.errors.append(m.text) if m.type == "error"
-                     else None)
-        self.page.on("pageerror", lambda exc: self.errors.append(str(exc)))
+        self._tab = tab
+
+    @property
+    def errors(self) -> list[str]:
+        """Console errors and uncaught exceptions of the page so far."""
+        return self._tab.console_errors + self._tab.errors
 
     def _route(self, route: Any) -> None:
         url = route.request.url
@@ -144,13 +130,11 @@ def _check_scene(png: bytes) -> None:
     assert ((r > 170) & (g > 150) & (b < 110)).sum() > 4, "ball not drawn"
 
 
-def test_pages_and_the_viewer_run_under_their_policies(server: str, browser: Any,
+def test_pages_and_the_viewer_run_under_their_policies(server: str, open_page: OpenPage,
                                                        tmp_path: Path) -> None:
-    w = Watched(browser, server)
+    w = Watched(open_page(1280, 800), server)
     page = w.page
-    page.goto(f"{server}/join/demo?PROLIFIC_PID=CSP-0001")  # posts itself (inline script)
-    page.wait_for_url(f"{server}/p/*", timeout=30_000)
-    token = page.url.rsplit("/", 1)[1]
+    token = join(page, server, "demo", PROLIFIC_PID="CSP-0001")  # posts itself (inline script)
     base = f"{server}/api/participants/{token}"
     assert httpx.post(f"{base}/consent").status_code == 200
     state = httpx.post(f"{base}/next", json={"from_phase": "instructions"}).json()
@@ -177,13 +161,12 @@ def test_pages_and_the_viewer_run_under_their_policies(server: str, browser: Any
         violations += w.violations()
     assert violations == [], violations
     assert w.foreign_requests() == [] and w.refused == []
-    w.context.close()
 
 
-def test_api_docs_work_offline_with_our_assets_only(server: str, browser: Any) -> None:
+def test_api_docs_work_offline_with_our_assets_only(server: str, open_page: OpenPage) -> None:
     operations = len([op for ops in httpx.get(f"{server}/openapi.json").json()["paths"].values()
                       for op in ops])
-    w = Watched(browser, server)
+    w = Watched(open_page(1280, 800), server)
     page = w.page
     page.goto(f"{server}/docs")
     page.wait_for_selector(".opblock", timeout=60_000)
@@ -197,4 +180,3 @@ def test_api_docs_work_offline_with_our_assets_only(server: str, browser: Any) -
     ours = {u.split("?")[0].removeprefix(server) for u in w.requests}
     assert {"/docs", "/docs-assets/swagger-ui-bundle.js", "/docs-assets/swagger-ui.css",
             "/openapi.json"} <= ours
-    w.context.close()

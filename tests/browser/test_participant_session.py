@@ -13,21 +13,28 @@ robot, the ball and the target.
 
 from __future__ import annotations
 
-import os
 import re
-import socket
-import subprocess
-import sys
-import time
 from collections.abc import Iterator
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 from urllib.parse import urlparse
 
-import httpx
 import numpy as np
 import pytest
+from browser_helpers import (
+    THROW_TIMEOUT_MS,
+    LiveServer,
+    OpenPage,
+    consent,
+    join,
+    join_and_consent,
+    page_state,
+    server_env,
+    shot_path,
+    wait_next_throw,
+    wait_phase,
+    wait_rateable,
+)
 from sqlalchemy import select
 
 from server.cli.serve import prepare_database
@@ -36,29 +43,13 @@ from server.core.models import Event, Participant, Run, Throw
 from server.core.settings import Settings
 from server.core.studyconfig import default_config_toml
 from server.experimenter.studies import create_study
+from server.loadtest.live import free_port
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
-ROOT = Path(__file__).resolve().parents[2]
-CHROMIUM = Path("/usr/bin/chromium")
-CHROMIUM_ARGS = [
-    "--no-sandbox",
-    "--enable-unsafe-swiftshader",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
 SLUG = "browser"
 ITERATIONS = 3
 COMPLETION_CODE = "BROWSER-OK-42"
-THROW_TIMEOUT_MS = 90_000  # software WebGL is slow; the throw itself takes ~2.5 s
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def _study_toml() -> str:
@@ -69,51 +60,6 @@ def _study_toml() -> str:
                       toml)
     assert n == 1
     return toml
-
-
-@dataclass
-class LiveServer:
-    """The real app under uvicorn in a subprocess; restartable on the same port and data."""
-
-    settings: Settings
-    port: int
-    log: Path
-    proc: subprocess.Popen[bytes] | None = None
-    env: dict[str, str] = field(default_factory=dict)
-
-    @property
-    def url(self) -> str:
-        return f"http://127.0.0.1:{self.port}"
-
-    def start(self) -> None:
-        assert self.proc is None
-        with self.log.open("ab") as log:
-            self.proc = subprocess.Popen(
-                [sys.executable, "-m", "uvicorn", "server.app:create_app", "--factory",
-                 "--host", "127.0.0.1", "--port", str(self.port), "--log-level", "warning"],
-                env=self.env, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT,
-            )
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
-            assert self.proc.poll() is None, self.log.read_text()[-3000:]
-            try:
-                if httpx.get(self.url + "/", timeout=1).status_code == 200:
-                    return
-            except httpx.HTTPError:
-                pass
-            time.sleep(0.2)
-        raise AssertionError("server did not start:\n" + self.log.read_text()[-3000:])
-
-    def stop(self) -> None:
-        if self.proc is None:
-            return
-        self.proc.terminate()
-        try:
-            self.proc.wait(timeout=15)
-        except subprocess.TimeoutExpired:  # pragma: no cover - a hung server
-            self.proc.kill()
-            self.proc.wait(timeout=5)
-        self.proc = None
 
 
 @pytest.fixture(scope="module")
@@ -127,50 +73,13 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
             create_study(session, SLUG, "Browser test study", _study_toml())
     finally:
         engine.dispose()
-    env = {k: v for k, v in os.environ.items() if not k.startswith("THROWLAB_")}
-    env.update(THROWLAB_DATA_DIR=str(data), THROWLAB_DATABASE_URL=settings.database_url,
-               THROWLAB_HOST="127.0.0.1")
-    live = LiveServer(settings=settings, port=_free_port(), log=data / "server.log", env=env)
+    live = LiveServer(settings=settings, port=free_port(), log=data / "server.log",
+                      env=server_env(settings))
     live.start()
     try:
         yield live
     finally:
         live.stop()
-
-
-@pytest.fixture(scope="module")
-def browser() -> Iterator[Any]:
-    from playwright.sync_api import sync_playwright
-
-    assert CHROMIUM.exists(), "Debian's chromium is needed (tests/run.sh installs it)"
-    with sync_playwright() as pw:
-        b = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
-        try:
-            yield b
-        finally:
-            b.close()
-
-
-def _state(page: Any) -> dict[str, Any]:
-    state = page.evaluate("() => window.throwlab.state")
-    assert isinstance(state, dict)
-    return state
-
-
-def _wait_rateable(page: Any) -> dict[str, Any]:
-    """Wait until the current throw has played and the rating buttons are on."""
-    page.wait_for_selector("section[data-phase=rating]:not([hidden])", timeout=THROW_TIMEOUT_MS)
-    page.wait_for_selector("#label-buttons button:not([disabled])", timeout=THROW_TIMEOUT_MS)
-    state = _state(page)
-    assert state["phase"] == "rating" and state["throw"]["shown"] is True
-    return state
-
-
-def _wait_next_throw(page: Any, throw_id: int) -> None:
-    page.wait_for_function(
-        "(id) => { const s = window.throwlab.state;"
-        " return s && (s.phase !== 'rating' || (s.throw && s.throw.id !== id)); }",
-        arg=throw_id, timeout=THROW_TIMEOUT_MS)
 
 
 def _label_for(state: dict[str, Any]) -> str:
@@ -207,39 +116,36 @@ def _check_screenshot(path: Path, box: dict[str, float]) -> None:
     assert cols_blue.mean() < cols_red.mean()
 
 
-def test_whole_session(server: LiveServer, browser: Any, tmp_path: Path) -> None:
-    context = browser.new_context(viewport={"width": 1366, "height": 768})
+def test_whole_session(server: LiveServer, open_page: OpenPage, tmp_path: Path) -> None:
+    tab = open_page(1366, 768)
+    context, page, errors = tab.context, tab.page, tab.errors
     requests: list[str] = []
     context.on("request", lambda req: requests.append(req.url))
-    errors: list[str] = []
-    page = context.new_page()
-    page.on("pageerror", lambda exc: errors.append(str(exc)))
 
     # Join from a recruiting-platform link: its page posts itself, the server enrols us and
     # sends us on to the token page.
-    page.goto(f"{server.url}/join/{SLUG}?PROLIFIC_PID=BT-0001")
-    page.wait_for_url(re.compile(re.escape(server.url) + r"/p/[A-Za-z0-9_-]{16,}$"))
-    token = page.url.rsplit("/", 1)[1]
+    token = join(page, server.url, SLUG, PROLIFIC_PID="BT-0001")
+    assert page.url.startswith(server.url + "/p/")
 
     page.get_by_role("heading", name="Welcome").wait_for()
-    page.get_by_label("I have read the information above and I agree to take part.").check()
-    page.get_by_role("button", name="I agree, start the study").click()
+    assert page.get_by_label("I have read the information above and I agree to take part."
+                             ).is_visible()
+    assert page.get_by_role("button", name="I agree, start the study").is_visible()
+    consent(page)
     page.get_by_role("heading", name="How it works").wait_for()
-    order = [_state(page)["condition"]]
+    order = [page_state(page)["condition"]]
     assert page.locator("#instructions-controls .label-button").count() == 5
     page.get_by_role("button", name="Start", exact=True).click()
 
-    shot = ROOT / "docs" / "throw-page.png" if os.environ.get("THROWLAB_UPDATE_SCREENSHOT") \
-        else tmp_path / "throw-page.png"
+    shot = shot_path("throw-page.png", tmp_path)
     seen: list[tuple[int, int, str]] = []  # (throw id, iteration, condition)
     for part in range(2):
         for it in range(1, ITERATIONS + 1):
-            page.wait_for_selector("section[data-phase=rating]:not([hidden])",
-                                   timeout=THROW_TIMEOUT_MS)
+            wait_phase(page, "rating")
             # Until the new throw has played, the rating controls are off.
-            assert not _state(page)["throw"]["shown"]
+            assert not page_state(page)["throw"]["shown"]
             assert page.locator("#label-buttons button:not([disabled])").count() == 0
-            state = _wait_rateable(page)
+            state = wait_rateable(page)
             throw_id = state["throw"]["id"]
             assert state["iteration"] == it and state["condition_index"] == part
             seen.append((throw_id, it, state["condition"]))
@@ -259,7 +165,7 @@ def test_whole_session(server: LiveServer, browser: Any, tmp_path: Path) -> None
             elif part == 0 and it == 2:
                 # Reload in the middle of the run: the same throw comes back, ready to rate.
                 page.reload()
-                again = _wait_rateable(page)
+                again = wait_rateable(page)
                 assert again["throw"]["id"] == throw_id and again["iteration"] == it
                 page.locator(f'#label-buttons button[data-label="{label}"]').click()
             elif part == 0 and it == 3:
@@ -273,10 +179,10 @@ def test_whole_session(server: LiveServer, browser: Any, tmp_path: Path) -> None
                 page.wait_for_selector("#notice", state="hidden", timeout=THROW_TIMEOUT_MS)
             else:
                 page.locator(f'#label-buttons button[data-label="{label}"]').click()
-            _wait_next_throw(page, throw_id)
+            wait_next_throw(page, throw_id)
         if part == 0:
             page.get_by_role("heading", name="Part one is done").wait_for()
-            order.append(_state(page)["condition"])
+            order.append(page_state(page)["condition"])
             assert page.locator("#break-controls .label-button").count() == 5
             page.get_by_role("button", name="Start part two").click()
 
@@ -295,7 +201,6 @@ def test_whole_session(server: LiveServer, browser: Any, tmp_path: Path) -> None
     assert hosts == {f"127.0.0.1:{server.port}"}, hosts
     assert not [u for u in requests if urlparse(u).scheme not in ("http", "data", "blob")]
     assert any("/viser/" in u for u in requests)
-    context.close()
 
     # The database.
     engine = make_engine(server.settings.database_url)
@@ -337,13 +242,14 @@ def test_whole_session(server: LiveServer, browser: Any, tmp_path: Path) -> None
         engine.dispose()
 
 
-def test_a_click_survives_a_reload_while_it_is_being_sent(server: LiveServer, browser: Any
-                                                          ) -> None:
+def test_a_click_survives_a_reload_while_it_is_being_sent(server: LiveServer,
+                                                          open_page: OpenPage) -> None:
     """The rating's request never gets through (network down); the participant reloads: the page
     sends the kept rating again and moves on to the next throw; the server stores it once."""
-    context = browser.new_context(viewport={"width": 1280, "height": 720})
+    tab = open_page(1280, 720)
+    context, page = tab.context, tab.page
     # The network "goes down" for rating requests while `offline` is set. The route is in place
-    # before the page exists, so no request can slip past it.
+    # before the page loads anything, so no request can slip past it.
     offline = {"on": False}
     seen: list[str] = []
 
@@ -355,14 +261,9 @@ def test_a_click_survives_a_reload_while_it_is_being_sent(server: LiveServer, br
             route.continue_()
 
     context.route("**/rating", rating_route)
-    page = context.new_page()
-    page.goto(f"{server.url}/join/{SLUG}?PROLIFIC_PID=BT-0002")
-    page.wait_for_url(re.compile(r".*/p/[A-Za-z0-9_-]{16,}$"))
-    token = page.url.rsplit("/", 1)[1]
-    page.get_by_label("I have read the information above and I agree to take part.").check()
-    page.get_by_role("button", name="I agree, start the study").click()
-    page.get_by_role("button", name="Start", exact=True).click()
-    state = _wait_rateable(page)
+    token = join_and_consent(page, server.url, SLUG, PROLIFIC_PID="BT-0002")
+    page.locator("#instructions-button").click()
+    state = wait_rateable(page)
     throw_id = state["throw"]["id"]
     label = _label_for(state)
 
@@ -377,10 +278,9 @@ def test_a_click_survives_a_reload_while_it_is_being_sent(server: LiveServer, br
     page.wait_for_function(
         "(id) => { const s = window.throwlab.state; return s && s.throw && s.throw.id !== id; }",
         arg=throw_id, timeout=THROW_TIMEOUT_MS)
-    assert _state(page)["iteration"] == 2
+    assert page_state(page)["iteration"] == 2
     assert page.evaluate("(k) => localStorage.getItem(k)",
                          f"throwlab:{token}:pending-rating") is None
-    context.close()
 
     engine = make_engine(server.settings.database_url)
     try:

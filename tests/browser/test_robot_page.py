@@ -10,7 +10,6 @@ Screenshots go to the test's temporary directory.
 
 from __future__ import annotations
 
-import os
 import re
 import statistics
 import time
@@ -20,8 +19,8 @@ from typing import Any
 
 import httpx
 import pytest
+from browser_helpers import LiveServer, OpenPage, consent, server_env
 from sqlalchemy import select
-from test_participant_session import CHROMIUM, CHROMIUM_ARGS, LiveServer, _free_port
 
 from server.cli.serve import prepare_database
 from server.core.db import make_engine, make_sessionmaker
@@ -29,6 +28,7 @@ from server.core.models import Event, RobotThrow, Throw
 from server.core.settings import Settings
 from server.core.studyconfig import default_config_toml
 from server.experimenter.studies import create_study
+from server.loadtest.live import free_port
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -73,11 +73,9 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
             create_study(session, SLUG, "Robot page study", _toml())
     finally:
         engine.dispose()
-    env = {k: v for k, v in os.environ.items() if not k.startswith("THROWLAB_")}
-    env.update(THROWLAB_DATA_DIR=str(data), THROWLAB_DATABASE_URL=settings.database_url,
-               THROWLAB_ROBOT_TOKEN=ROBOT["Authorization"].split()[1],
-               THROWLAB_ADMIN_TOKEN=ADMIN["Authorization"].split()[1])
-    live = LiveServer(settings=settings, port=_free_port(), log=data / "server.log", env=env)
+    env = server_env(settings, THROWLAB_ROBOT_TOKEN=ROBOT["Authorization"].split()[1],
+                     THROWLAB_ADMIN_TOKEN=ADMIN["Authorization"].split()[1])
+    live = LiveServer(settings=settings, port=free_port(), log=data / "server.log", env=env)
     live.start()
     try:
         yield live
@@ -92,11 +90,10 @@ def _claim(c: httpx.Client) -> dict[str, Any]:
     return job
 
 
-def _resume_from_the_dashboard(browser: Any, server: LiveServer, tmp_path: Path) -> None:
+def _resume_from_the_dashboard(open_page: OpenPage, server: LiveServer, tmp_path: Path) -> None:
     """The experimenter logs in, sees the paused run with the robot's reason, resumes it."""
-    admin = browser.new_page(viewport={"width": 1280, "height": 900})
-    errors: list[str] = []
-    admin.on("pageerror", lambda exc: errors.append(str(exc)))
+    tab = open_page(1280, 900)
+    admin = tab.page
     try:
         admin.goto(f"{server.url}/admin/studies/{SLUG}")
         admin.fill("#token", ADMIN["Authorization"].split()[1])
@@ -107,83 +104,77 @@ def _resume_from_the_dashboard(browser: Any, server: LiveServer, tmp_path: Path)
         admin.screenshot(path=str(tmp_path / "dashboard-paused.png"))
         admin.click("#robot-paused li button")
         admin.wait_for_selector("#robot-paused[hidden]", state="attached", timeout=TIMEOUT_MS)
-        assert errors == []
+        assert tab.errors == []
     finally:
-        admin.close()
+        tab.context.close()
 
 
-def test_the_page_waits_for_the_robot(server: LiveServer, tmp_path: Path) -> None:
-    from playwright.sync_api import sync_playwright
-
+def test_the_page_waits_for_the_robot(server: LiveServer, open_page: OpenPage,
+                                      tmp_path: Path) -> None:
     latencies: list[float] = []
     rated: list[int] = []
-    with httpx.Client(base_url=server.url, timeout=60) as c, sync_playwright() as pw:
+    with httpx.Client(base_url=server.url, timeout=60) as c:
         token = c.post(f"/api/studies/{SLUG}/participants").json()["token"]
-        browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
-        try:
-            page = browser.new_page(viewport={"width": 1280, "height": 800})
-            page.goto(f"{server.url}/p/{token}")
-            page.get_by_label("I have read the information above and I agree to take part.").check()
-            page.click("#consent-button")
-            page.click("#instructions-button")
-            aborted_once = False
-            while True:
-                page.wait_for_selector("#robot-status:not([hidden])", timeout=TIMEOUT_MS)
-                page.wait_for_function("() => window.throwlab.state.throw.robot !== null")
-                assert "about to throw" in page.inner_text("#robot-status")
-                assert page.is_disabled("#label-buttons button >> nth=0")
-                assert page.is_hidden("#replay-button")
-                state = page.evaluate("() => window.throwlab.state")
-                job = _claim(c)
-                assert job["throw_id"] == state["throw"]["id"]
-                if not rated:
-                    page.screenshot(path=str(tmp_path / "robot-about-to-throw.png"))
-                if len(rated) == 1 and not aborted_once:  # the robot stops: the run pauses
-                    aborted_once = True
-                    r = c.post(f"/api/robot/throws/{job['throw_id']}/executed", headers=ROBOT,
-                               json={"lease": job["lease"], "aborted": "light curtain"})
-                    assert r.status_code == 200
-                    page.wait_for_function(
-                        "() => document.getElementById('robot-status').dataset.robot"
-                        " === 'paused'", timeout=TIMEOUT_MS)
-                    assert "paused" in page.inner_text("#robot-status")
-                    assert page.is_disabled("#label-buttons button >> nth=0")
-                    page.screenshot(path=str(tmp_path / "robot-paused.png"))
-                    _resume_from_the_dashboard(browser, server, tmp_path)
-                    page.wait_for_function(
-                        "() => document.getElementById('robot-status').dataset.robot"
-                        " === 'waiting'", timeout=TIMEOUT_MS)
-                    job = _claim(c)
-                page.evaluate(ARM)
-                sent = time.time()
+        page = open_page(1280, 800).page
+        page.goto(f"{server.url}/p/{token}")
+        consent(page)
+        page.click("#instructions-button")
+        aborted_once = False
+        while True:
+            page.wait_for_selector("#robot-status:not([hidden])", timeout=TIMEOUT_MS)
+            page.wait_for_function("() => window.throwlab.state.throw.robot !== null")
+            assert "about to throw" in page.inner_text("#robot-status")
+            assert page.is_disabled("#label-buttons button >> nth=0")
+            assert page.is_hidden("#replay-button")
+            state = page.evaluate("() => window.throwlab.state")
+            job = _claim(c)
+            assert job["throw_id"] == state["throw"]["id"]
+            if not rated:
+                page.screenshot(path=str(tmp_path / "robot-about-to-throw.png"))
+            if len(rated) == 1 and not aborted_once:  # the robot stops: the run pauses
+                aborted_once = True
                 r = c.post(f"/api/robot/throws/{job['throw_id']}/executed", headers=ROBOT,
-                           json={"lease": job["lease"], "landing": [3.0, 0.05]})
+                           json={"lease": job["lease"], "aborted": "light curtain"})
                 assert r.status_code == 200
-                page.wait_for_function("() => window.__enabledAt !== null", timeout=TIMEOUT_MS)
-                latencies.append(page.evaluate("() => window.__enabledAt") / 1000.0 - sent)
-                assert "has thrown" in page.inner_text("#robot-status")
-                if len(rated) == 0:
-                    page.screenshot(path=str(tmp_path / "robot-thrown.png"))
-                rated.append(job["throw_id"])
-                page.click("#label-buttons button >> nth=1")  # "2" or "short": never ends a run
                 page.wait_for_function(
-                    "(id) => { const s = window.throwlab.state;"
-                    " return s.phase !== 'rating' || s.throw.id !== id; }",
-                    arg=job["throw_id"], timeout=TIMEOUT_MS)
-                phase = page.evaluate("() => window.throwlab.state.phase")
-                if phase == "break":
-                    page.click("#break-button")
-                elif phase != "rating":
-                    break
-            assert page.evaluate("() => window.throwlab.state.phase") == "questionnaire"
-            # baseline in the same run: one state request, the page's poll (from the browser)
-            rtt = page.evaluate("""async (url) => { const out = [];
-                for (let i = 0; i < 20; i++) { const t0 = performance.now();
-                  await (await fetch(url, {cache: 'no-store'})).json();
-                  out.push(performance.now() - t0); } return out; }""",
-                                f"/api/participants/{token}")
-        finally:
-            browser.close()
+                    "() => document.getElementById('robot-status').dataset.robot"
+                    " === 'paused'", timeout=TIMEOUT_MS)
+                assert "paused" in page.inner_text("#robot-status")
+                assert page.is_disabled("#label-buttons button >> nth=0")
+                page.screenshot(path=str(tmp_path / "robot-paused.png"))
+                _resume_from_the_dashboard(open_page, server, tmp_path)
+                page.wait_for_function(
+                    "() => document.getElementById('robot-status').dataset.robot"
+                    " === 'waiting'", timeout=TIMEOUT_MS)
+                job = _claim(c)
+            page.evaluate(ARM)
+            sent = time.time()
+            r = c.post(f"/api/robot/throws/{job['throw_id']}/executed", headers=ROBOT,
+                       json={"lease": job["lease"], "landing": [3.0, 0.05]})
+            assert r.status_code == 200
+            page.wait_for_function("() => window.__enabledAt !== null", timeout=TIMEOUT_MS)
+            latencies.append(page.evaluate("() => window.__enabledAt") / 1000.0 - sent)
+            assert "has thrown" in page.inner_text("#robot-status")
+            if len(rated) == 0:
+                page.screenshot(path=str(tmp_path / "robot-thrown.png"))
+            rated.append(job["throw_id"])
+            page.click("#label-buttons button >> nth=1")  # "2" or "short": never ends a run
+            page.wait_for_function(
+                "(id) => { const s = window.throwlab.state;"
+                " return s.phase !== 'rating' || s.throw.id !== id; }",
+                arg=job["throw_id"], timeout=TIMEOUT_MS)
+            phase = page.evaluate("() => window.throwlab.state.phase")
+            if phase == "break":
+                page.click("#break-button")
+            elif phase != "rating":
+                break
+        assert page.evaluate("() => window.throwlab.state.phase") == "questionnaire"
+        # baseline in the same run: one state request, the page's poll (from the browser)
+        rtt = page.evaluate("""async (url) => { const out = [];
+            for (let i = 0; i < 20; i++) { const t0 = performance.now();
+              await (await fetch(url, {cache: 'no-store'})).json();
+              out.push(performance.now() - t0); } return out; }""",
+                            f"/api/participants/{token}")
 
     assert len(rated) == 2 * ITERATIONS
     ms = sorted(1000 * x for x in latencies)

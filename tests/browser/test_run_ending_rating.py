@@ -4,42 +4,30 @@ The first throw of each condition gets the label that ends a run (five stars, or
 goes to the break after the first, the second condition's run starts from the break, and the
 second ends the session's rating part (the questionnaire). Elements are found by id and by the
 ``data-phase`` / ``data-label`` attributes, never by their texts (which the study may word
-differently). The server, browser and helpers are those of ``test_participant_session.py``.
+differently). The server is that of ``test_participant_session.py``.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
 import httpx
 import pytest
+from browser_helpers import LiveServer, OpenPage, page_state, wait_phase, wait_rateable
 from sqlalchemy import select
-from test_participant_session import (
-    SLUG,
-    THROW_TIMEOUT_MS,
-    LiveServer,
-    _state,
-    _wait_rateable,
-    browser,
-    server,
-)
+from test_participant_session import SLUG, server
 
 from server.core.db import make_engine, make_sessionmaker
 from server.core.models import Event, Participant, Run, Throw
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
-__all__ = ["browser", "server"]  # the fixtures, shared with the whole-session test
+__all__ = ["server"]  # the fixture, shared with the whole-session test
 
 ENDING = {"unsigned": "5", "signed": "hit"}
 
 
-def _visible(page: Any, phase: str) -> None:
-    page.wait_for_selector(f"section[data-phase={phase}]:not([hidden])", timeout=THROW_TIMEOUT_MS)
-
-
 def test_a_run_ending_rating_in_each_condition_goes_to_the_break_then_to_the_end(
-    server: LiveServer, browser: Any, tmp_path: Path
+    server: LiveServer, open_page: OpenPage, tmp_path: Path
 ) -> None:
     # Enrol and consent through the API (the consent page's wording is the study's), then the
     # participant's own page from the instructions on.
@@ -47,38 +35,35 @@ def test_a_run_ending_rating_in_each_condition_goes_to_the_break_then_to_the_end
     token = httpx.post(f"{server.url}/api/studies/{SLUG}/participants",
                        json={"external_id": "BT-ENDING"}).json()["token"]
     httpx.post(f"{base}/{token}/consent").raise_for_status()
-    context = browser.new_context(viewport={"width": 1366, "height": 768})
-    errors: list[str] = []
-    page = context.new_page()
-    page.on("pageerror", lambda exc: errors.append(str(exc)))
+    tab = open_page(1366, 768)
+    page, errors = tab.page, tab.errors
     page.goto(f"{server.url}/p/{token}")
-    _visible(page, "instructions")
+    wait_phase(page, "instructions")
     page.locator("#instructions-button").click()
 
     conditions = []
     for part in range(2):
-        state = _wait_rateable(page)
+        state = wait_rateable(page)
         assert state["condition_index"] == part and state["iteration"] == 1
         condition = state["condition"]
         conditions.append(condition)
         page.locator(f'#label-buttons button[data-label="{ENDING[condition]}"]').click()
         if part == 0:
-            _visible(page, "break")
-            after = _state(page)
+            wait_phase(page, "break")
+            after = page_state(page)
             assert after["phase"] == "break" and after["throw"] is None
             assert [(r["condition"], r["iterations"], r["status"], r["end_reason"])
                     for r in after["runs"]] == [(condition, 1, "finished", "success")]
             page.screenshot(path=str(tmp_path / "break.png"))
             page.locator("#break-button").click()
-            _visible(page, "rating")
-    _visible(page, "questionnaire")
-    final = _state(page)
+            wait_phase(page, "rating")
+    wait_phase(page, "questionnaire")
+    final = page_state(page)
     assert final["phase"] == "questionnaire"
     assert [(r["condition"], r["iterations"], r["end_reason"]) for r in final["runs"]] == [
         (c, 1, "success") for c in conditions]
     assert sorted(conditions) == ["signed", "unsigned"]
     assert not errors, errors
-    context.close()
 
     engine = make_engine(server.settings.database_url)
     try:
