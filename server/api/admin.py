@@ -6,7 +6,11 @@
 
 Every route here except the login page requires the experimenter token (``Authorization:
 Bearer``) or a dashboard session cookie; a test enumerates the app's routes and checks each one
-refuses requests without it (401). Pages refused that way answer 401 with the login form.
+refuses requests without it: the API with 401, the pages by sending the browser to the login
+form (303), which answers 200 (a 401 page would be an error in the browser's console).
+
+A :class:`~server.experimenter.dashboard.DashboardError` raised by any route is answered by one
+handler (:func:`install`) as the app's JSON error with its status.
 """
 
 from __future__ import annotations
@@ -17,12 +21,13 @@ import html
 from enum import StrEnum
 from pathlib import Path as FilePath
 from typing import Annotated
-from urllib.parse import parse_qs
+from urllib.parse import parse_qs, urlencode
 
 from fastapi import APIRouter, Depends, FastAPI, HTTPException, Path, Query, Request, status
 from fastapi.responses import (
     FileResponse,
     HTMLResponse,
+    JSONResponse,
     RedirectResponse,
     Response,
     StreamingResponse,
@@ -72,8 +77,10 @@ StudySlug = Annotated[str, Path(max_length=64, pattern=dashboard.SLUG_PATTERN,
 """A study slug in a path: lower-case letters, digits and single hyphens (else 422)."""
 
 
-def _fail(exc: DashboardError) -> HTTPException:
-    return HTTPException(exc.status, exc.detail)
+async def _dashboard_error(request: Request, exc: Exception) -> JSONResponse:
+    """A dashboard request that cannot be done: its status and message as the app's error."""
+    assert isinstance(exc, DashboardError)
+    return JSONResponse({"detail": exc.detail}, status_code=exc.status)
 
 
 class SessionOut(BaseModel):
@@ -107,10 +114,7 @@ def get_studies(
              summary="Create a study from a configuration")
 def post_study(body: StudyCreate, session: SessionDep) -> StudySummary:
     """Create an open study; the configuration is validated with the CLI's messages (422)."""
-    try:
-        return dashboard.create_study(session, body)
-    except DashboardError as exc:
-        raise _fail(exc) from None
+    return dashboard.create_study(session, body)
 
 
 @router.get("/config/default", response_model=DefaultConfigOut,
@@ -123,10 +127,7 @@ def get_default_config() -> DefaultConfigOut:
 @router.get("/studies/{slug}", response_model=StudyDetail, summary="One study")
 def get_study(slug: StudySlug, session: SessionDep) -> StudyDetail:
     """A study with its configuration versions."""
-    try:
-        return dashboard.study_detail(session, slug)
-    except DashboardError as exc:
-        raise _fail(exc) from None
+    return dashboard.study_detail(session, slug)
 
 
 @router.patch("/studies/{slug}", response_model=StudySummary,
@@ -135,11 +136,7 @@ def get_study(slug: StudySlug, session: SessionDep) -> StudyDetail:
 def patch_study(slug: StudySlug, body: StudyPatch, session: SessionDep) -> StudySummary:
     """Open (participants may join) or close a study, rename it, or archive it (closed and
     hidden from the list, data kept; 409 when opening an archived study)."""
-    try:
-        return dashboard.patch_study(session, slug, body)
-    except DashboardError as exc:
-        session.rollback()
-        raise _fail(exc) from None
+    return dashboard.patch_study(session, slug, body)
 
 
 @router.post("/studies/{slug}/configs", response_model=StudyDetail,
@@ -147,10 +144,7 @@ def patch_study(slug: StudySlug, body: StudyPatch, session: SessionDep) -> Study
              summary="Add a configuration version")
 def post_config(slug: StudySlug, body: ConfigCreate, session: SessionDep) -> StudyDetail:
     """A new configuration version; participants who join from now on get it."""
-    try:
-        return dashboard.add_config(session, slug, body)
-    except DashboardError as exc:
-        raise _fail(exc) from None
+    return dashboard.add_config(session, slug, body)
 
 
 @router.post("/studies/{slug}/duplicate", response_model=StudySummary,
@@ -158,10 +152,7 @@ def post_config(slug: StudySlug, body: ConfigCreate, session: SessionDep) -> Stu
              summary="Duplicate a study")
 def post_duplicate(slug: StudySlug, body: StudyDuplicate, session: SessionDep) -> StudySummary:
     """A new open study with the newest configuration of this one and no participants."""
-    try:
-        return dashboard.duplicate_study(session, slug, body)
-    except DashboardError as exc:
-        raise _fail(exc) from None
+    return dashboard.duplicate_study(session, slug, body)
 
 
 @router.post("/studies/{slug}/preview", response_model=JoinOut,
@@ -170,30 +161,21 @@ def post_duplicate(slug: StudySlug, body: StudyDuplicate, session: SessionDep) -
 def post_preview(slug: StudySlug, request: Request, session: SessionDep) -> JoinOut:
     """A test participant who goes through the real protocol (also in a closed study) but is
     not counted in counterbalancing or the quota and is left out of results and export."""
-    try:
-        return participant_admin.preview(session, slug, str(request.url_for("root")))
-    except DashboardError as exc:
-        raise _fail(exc) from None
+    return participant_admin.preview(session, slug, str(request.url_for("root")))
 
 
 @router.get("/studies/{slug}/participants", response_model=ParticipantList,
             summary="Participants with live progress")
 def get_participants(slug: StudySlug, session: SessionDep) -> ParticipantList:
     """Every participant of the study: phase, condition, iteration, last activity."""
-    try:
-        return dashboard.list_participants(session, slug)
-    except DashboardError as exc:
-        raise _fail(exc) from None
+    return dashboard.list_participants(session, slug)
 
 
 @router.get("/participants/{participant_id}", response_model=ParticipantDetail,
             summary="One participant with runs and throws")
 def get_participant(participant_id: RowId, session: SessionDep) -> ParticipantDetail:
     """A participant's runs, each with every throw (label, reward, distance, times)."""
-    try:
-        return dashboard.participant_detail(session, participant_id)
-    except DashboardError as exc:
-        raise _fail(exc) from None
+    return dashboard.participant_detail(session, participant_id)
 
 
 @router.put("/participants/{participant_id}/exclusion", response_model=ParticipantDetail,
@@ -203,22 +185,16 @@ def put_exclusion(participant_id: RowId, body: ExclusionIn, session: SessionDep
                   ) -> ParticipantDetail:
     """Flag the participant excluded with a reason: kept, left out of results, flagged in the
     export (again: the reason is replaced)."""
-    try:
-        participant_admin.exclude(session, participant_id, body.reason)
-        return dashboard.participant_detail(session, participant_id)
-    except DashboardError as exc:
-        raise _fail(exc) from None
+    participant_admin.exclude(session, participant_id, body.reason)
+    return dashboard.participant_detail(session, participant_id)
 
 
 @router.delete("/participants/{participant_id}/exclusion", response_model=ParticipantDetail,
                responses={409: {"model": ErrorOut}}, summary="Lift an exclusion")
 def delete_exclusion(participant_id: RowId, session: SessionDep) -> ParticipantDetail:
     """The participant counts in the results again."""
-    try:
-        participant_admin.include(session, participant_id)
-        return dashboard.participant_detail(session, participant_id)
-    except DashboardError as exc:
-        raise _fail(exc) from None
+    participant_admin.include(session, participant_id)
+    return dashboard.participant_detail(session, participant_id)
 
 
 @router.delete("/participants/{participant_id}", response_model=WithdrawalOut,
@@ -229,10 +205,7 @@ def delete_participant(participant_id: RowId, session: SessionDep, settings: Set
     """Erase the participant's throws, ratings, learner states, recordings, answers, events,
     client context and external id; keep a stub and one ``withdrawn`` event without personal
     data (:mod:`server.experimenter.participants`). 409 if already withdrawn."""
-    try:
-        return participant_admin.withdraw(session, participant_id, settings.recordings_dir)
-    except DashboardError as exc:
-        raise _fail(exc) from None
+    return participant_admin.withdraw(session, participant_id, settings.recordings_dir)
 
 
 class PausedRunOut(BaseModel):
@@ -282,10 +255,7 @@ def resume_run(run_id: RowId, session: SessionDep) -> ResumedOut:
             summary="A throw's 3D recording")
 def get_recording(throw_id: RowId, session: SessionDep, settings: SettingsDep) -> FileResponse:
     """The ``.viser`` recording of any throw (for the replay in the dashboard)."""
-    try:
-        rel = dashboard.throw_recording_path(session, throw_id)
-    except DashboardError as exc:
-        raise _fail(exc) from None
+    rel = dashboard.throw_recording_path(session, throw_id)
     root = settings.recordings_dir.resolve()
     path = (root / rel).resolve()
     if not path.is_relative_to(root) or not path.is_file():
@@ -311,8 +281,6 @@ def get_results(
         study = dashboard.study_by_slug(session, slug)
         res = results.study_results(session, study, request.app.state.baseline_cache,
                                     config_version, include_test)
-    except DashboardError as exc:
-        raise _fail(exc) from None
     except LookupError as exc:
         raise HTTPException(404, str(exc)) from None
     finally:
@@ -345,8 +313,6 @@ def _make_report(slug: str, request: Request, session: SessionDep, settings: Set
         study = dashboard.study_by_slug(session, slug)
         return report.make_study_report(session, study, request.app.state.baseline_cache,
                                         settings.data_dir)
-    except DashboardError as exc:
-        raise _fail(exc) from None
     except LookupError as exc:
         raise HTTPException(404, str(exc)) from None
     finally:
@@ -467,7 +433,7 @@ def _safe_next(target: str | None) -> str:
 
 
 def login_page(next_path: str, error: str | None = None, status_code: int = 200) -> HTMLResponse:
-    """The login form (also the body of every refused page, with status 401)."""
+    """The login form, then ``next_path``; 401 only after a wrong token."""
     text = (WEB_ADMIN / "login.html").read_text(encoding="utf-8")
     text = text.replace("{{next}}", html.escape(_safe_next(next_path), quote=True))
     text = text.replace("{{error}}", html.escape(error) if error else "")
@@ -479,9 +445,11 @@ def login_page(next_path: str, error: str | None = None, status_code: int = 200)
 
 
 def _page(request: Request, name: str) -> Response:
+    """A dashboard page, or (without the token) a redirect to the login form and back."""
     if not auth.is_admin(request):
         path = request.url.path + (f"?{request.url.query}" if request.url.query else "")
-        return login_page(path, status_code=401)
+        return RedirectResponse(f"/admin/login?{urlencode({'next': _safe_next(path)})}",
+                                status_code=303, headers={"Cache-Control": "no-store"})
     return FileResponse(WEB_ADMIN / name, media_type="text/html", headers=PAGE_HEADERS)
 
 
@@ -554,6 +522,7 @@ def install(app: FastAPI, settings: Settings) -> None:
     simulated-baseline cache in the data directory.
     """
     auth.install(app, settings)
+    app.add_exception_handler(DashboardError, _dashboard_error)
     app.state.baseline_cache = results.BaselineCache(settings.data_dir / "baselines")
     app.include_router(router)
     app.include_router(pages)

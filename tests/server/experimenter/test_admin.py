@@ -142,12 +142,25 @@ def test_cookie_requests_from_another_origin_cannot_change_anything(settings: Se
         assert r.status_code == 200 and r.json()["is_open"] is False
 
 
-def test_refused_pages_answer_with_the_login_form(settings: Settings) -> None:
+def test_refused_pages_send_the_browser_to_the_login_form_and_back(settings: Settings) -> None:
+    """A page without the token redirects to the log-in form, which answers 200 (a 401 page
+    would be an error in the browser's console) and then leads back to the page asked for."""
     with admin_client(settings) as c:
-        r = c.get("/admin/studies/demo/results?config_version=1")
-        assert r.status_code == 401 and 'name="token"' in r.text
-        assert 'value="/admin/studies/demo/results?config_version=1"' in r.text
-        assert "frame-ancestors 'none'" in r.headers["content-security-policy"]
+        r = c.get("/admin/studies/demo/results?config_version=1", follow_redirects=False)
+        assert r.status_code == 303 and r.headers["cache-control"] == "no-store"
+        assert r.headers["location"] == (
+            "/admin/login?next=%2Fadmin%2Fstudies%2Fdemo%2Fresults%3Fconfig_version%3D1")
+        assert "set-cookie" not in r.headers
+        form = c.get(r.headers["location"])
+        assert form.status_code == 200 and 'name="token"' in form.text
+        assert 'value="/admin/studies/demo/results?config_version=1"' in form.text
+        assert "frame-ancestors 'none'" in form.headers["content-security-policy"]
+        assert "www-authenticate" not in form.headers
+        logged_in = c.post("/admin/login", data={"token": TOKEN, "next": "/admin/studies/demo/"
+                                                 "results?config_version=1"},
+                           follow_redirects=False)
+        assert logged_in.headers["location"] == "/admin/studies/demo/results?config_version=1"
+        c.cookies.clear()
         ok = c.get("/admin/studies/demo/results", headers=BEARER)
         assert ok.status_code == 200 and 'data-page="results"' in ok.text
         assert "frame-ancestors 'none'" in ok.headers["content-security-policy"]
@@ -290,5 +303,5 @@ def test_no_participant_reaches_another_participants_data(settings: Settings) ->
                          headers={"Authorization": f"Bearer {token}"}).status_code == 401
             c.cookies.set(auth.COOKIE_NAME, token)
             assert c.get("/api/admin/studies").status_code == 401
-            assert c.get("/admin/").status_code == 401
+            assert c.get("/admin/", follow_redirects=False).status_code == 303  # to the login
             c.cookies.clear()

@@ -3,8 +3,9 @@
 The routes are enumerated from the app itself, so an endpoint added later under ``/api/admin/``
 or ``/admin/`` is covered without touching this test. Each is called with no credentials, with a
 wrong token, with a participant's token (as a bearer token and as the dashboard cookie), and with
-a forged or expired session cookie: all are 401. With the experimenter token each answers (not
-401), which shows the refusals above are about the token and not a broken route.
+a forged or expired session cookie: all are refused, the API with 401, the pages with a redirect
+to the log-in form (303). With the experimenter token each answers (neither), which shows the
+refusals above are about the token and not a broken route.
 """
 
 from __future__ import annotations
@@ -66,9 +67,19 @@ BODIES = {
 }
 
 
-def call(c: TestClient, method: str, path: str, template: str, **kw: Any) -> int:
+REFUSED = "refused"
+"""What :func:`call` answers for a refused request: 401 from the API, or a page's redirect to the
+log-in form (and back)."""
+
+
+def call(c: TestClient, method: str, path: str, template: str, **kw: Any) -> int | str:
+    """The status of the request, or :data:`REFUSED`."""
     body = BODIES.get(f"{method} {template}")
-    return c.request(method, path, json=body, follow_redirects=False, **kw).status_code
+    r = c.request(method, path, json=body, follow_redirects=False, **kw)
+    if template.startswith("/api/"):
+        return REFUSED if r.status_code == 401 else r.status_code
+    to_login = r.status_code == 303 and r.headers["location"].startswith("/admin/login?next=")
+    return REFUSED if to_login else r.status_code
 
 
 def test_every_experimenter_endpoint_refuses_without_the_token(settings: Settings) -> None:
@@ -100,15 +111,15 @@ def test_every_experimenter_endpoint_refuses_without_the_token(settings: Setting
             }
             for why, kw in attempts.items():
                 status = call(c, method, path, template, **kw)
-                assert status == 401, (method, path, why, status)
+                assert status == REFUSED, (method, path, why, status)
             for why, cookie in {"participant token cookie": token, "expired session": expired,
                                 "forged session": forged}.items():
                 c.cookies.set(auth.COOKIE_NAME, cookie)
                 status = call(c, method, path, template)
                 c.cookies.clear()
-                assert status == 401, (method, path, why, status)
+                assert status == REFUSED, (method, path, why, status)
             ok = call(c, method, path, template, headers=BEARER)
-            assert ok != 401, (method, path)
+            assert ok != REFUSED, (method, path)
             refused.append(f"{method} {template}")
         # the answers that carried data were refused before any data was read
         r = c.get(fill("/api/admin/participants/{participant_id}", values))
