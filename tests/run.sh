@@ -9,10 +9,12 @@ export PATH="$PATH:/usr/sbin:/sbin"
 as_root() { if [ "$(id -u)" = 0 ]; then "$@"; else sudo "$@"; fi; }
 
 # System packages: Debian's Chromium drives the browser tests (Playwright cannot download a browser
-# here); PostgreSQL is the second database every database test also runs against.
+# here); PostgreSQL is the second database every database test also runs against; npm installs
+# axe-core, which the accessibility test injects into every page.
 missing=()
 [ -x /usr/bin/chromium ] || missing+=(chromium)
 command -v pg_ctlcluster >/dev/null || missing+=(postgresql)
+command -v npm >/dev/null || missing+=(npm)
 if [ ${#missing[@]} -gt 0 ]; then
   echo "== installing system packages: ${missing[*]}"
   as_root env DEBIAN_FRONTEND=noninteractive apt-get update -qq
@@ -21,6 +23,8 @@ fi
 
 [ -x .venv/bin/python ] || python3 -m venv .venv
 .venv/bin/python -m pip install -q --disable-pip-version-check -e '.[test]'
+# The browser tests' JavaScript (axe-core), exactly as the lock file pins it.
+npm ci --prefix tests/browser/axe --no-audit --no-fund --silent
 
 # PostgreSQL: start the machine's cluster and make a throwaway test database.
 if command -v pg_lsclusters >/dev/null; then

@@ -233,12 +233,17 @@
     text.textContent = label.text;
     const key = document.createElement("kbd");
     key.textContent = label.key.toUpperCase();
+    key.setAttribute("aria-hidden", "true"); // announced by aria-keyshortcuts
     button.append(text, key);
     if (preview) {
       button.tabIndex = -1;
     } else {
-      button.setAttribute("aria-label", t("rating.button_name",
-        { name: labelName(label, condition), key: label.key.toUpperCase() }));
+      // Stars are shown as symbols: they get a spoken name. A worded label keeps its visible
+      // words as its name (a different aria-label would not match what a voice user says).
+      if (condition === "unsigned") {
+        button.setAttribute("aria-label", t("rating.button_name",
+          { name: labelName(label, condition), key: label.key.toUpperCase() }));
+      }
       button.setAttribute("aria-keyshortcuts", label.key.toUpperCase());
       button.addEventListener("click", () => rate(label.value));
     }
