@@ -20,10 +20,12 @@ import re
 import threading
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 from urllib.parse import urlparse
 
 import httpx
 import pytest
+from axe_helpers import VIEWER_IFRAME, check_accessible
 from browser_helpers import OpenPage, shot_path
 from sqlalchemy import select
 
@@ -33,6 +35,7 @@ from server.core.studyconfig import default_config_toml, rater_factory
 from server.experimenter import export
 from server.loadtest.bots import BotsReport, run_bots
 from server.loadtest.live import live_server
+from server.participants.recording import HOLD_SECONDS
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -76,22 +79,107 @@ def in_thread(url: str, n: int, think: float, seed: int) -> tuple[threading.Thre
     return thread, out
 
 
+# The viser client's own playback bar in the replay's iframe: its time and length.
+CLIENT_CLOCK = """() => { const d = document.getElementById('viewer').contentDocument;
+  const s = d && d.querySelector('[role=slider]');
+  return s ? [parseFloat(s.getAttribute('aria-valuenow')),
+              parseFloat(s.getAttribute('aria-valuemax')),
+              getComputedStyle(s.closest('.mantine-Paper-root')).display] : null; }"""
+
+
+def _replay_bar(page: Any) -> tuple[float, float, str]:
+    """Our replay bar: its time, its end (s) and the clock it shows."""
+    value, top = page.eval_on_selector("#replay-time", "el => [el.value, el.max]")
+    return float(value), float(top), page.inner_text("#replay-clock")
+
+
+def _check_replay_bar(page: Any) -> None:
+    """The replay's bar spans the throw (the recording without its 60 s hold on the landing),
+    plays to the landing and stops there, seeks, and plays again from the start."""
+    page.wait_for_selector("#replay-bar:not([hidden])", timeout=TIMEOUT_MS)
+    page.wait_for_function(f"() => {{ const c = ({CLIENT_CLOCK})(); return c && c[1] > 0; }}",
+                           timeout=TIMEOUT_MS)
+    now, length, display = page.evaluate(CLIENT_CLOCK)
+    assert display == "none"  # the client's own bar (the throw in its first 5 %) is hidden
+    _, end, _ = _replay_bar(page)
+    assert end == pytest.approx(length - HOLD_SECONDS, abs=0.01)
+    assert 1.0 < end < 6.0, end  # lead-in and one throw
+    # It plays to the landing and stops there (not into the hold).
+    page.wait_for_function("() => { const r = document.getElementById('replay-time');"
+                           " return parseFloat(r.value) >= parseFloat(r.max); }",
+                           timeout=TIMEOUT_MS)
+    page.wait_for_selector("#replay-play:text-is('Play')", timeout=TIMEOUT_MS)
+    stopped = page.evaluate(CLIENT_CLOCK)[0]
+    assert end + 0.4 <= stopped < end + 2.0, (stopped, end)
+    page.wait_for_timeout(500)
+    assert page.evaluate(CLIENT_CLOCK)[0] == stopped
+    assert _replay_bar(page)[2] == f"{end:.1f} / {end:.1f} s"
+    # Dragging our bar seeks the client (and pauses it).
+    page.fill("#replay-time", f"{end / 2:.2f}")
+    page.wait_for_function(f"() => Math.abs(({CLIENT_CLOCK})()[0] - {end / 2:.2f}) < 0.02")
+    page.wait_for_timeout(400)
+    assert abs(page.evaluate(CLIENT_CLOCK)[0] - end / 2) < 0.02
+    # Play goes on from there; at the end, Play starts the throw again.
+    page.click("#replay-play")
+    page.wait_for_function(f"() => ({CLIENT_CLOCK})()[0] > {end / 2 + 0.2:.2f}", timeout=TIMEOUT_MS)
+    page.wait_for_selector("#replay-play:text-is('Play')", timeout=TIMEOUT_MS)
+    page.click("#replay-play")
+    page.wait_for_function(f"() => ({CLIENT_CLOCK})()[0] < {end / 2:.2f}", timeout=TIMEOUT_MS)
+
+
+def _check_proposal_in_words(page: Any, url: str, data: Path) -> None:
+    """A throw shown after the robot could not execute its iteration's first proposal reads
+    "iteration i, proposal k" in the throws table (attempt counts from 0)."""
+    engine = make_engine(f"sqlite:///{data / 'throwlab.sqlite3'}")
+    try:
+        with make_sessionmaker(engine)() as s:
+            found = s.execute(
+                select(Throw.id, Throw.iteration, Throw.attempt, Participant.id)
+                .join(Run, Throw.run_id == Run.id).join(Participant)
+                .join(Study, Participant.study_id == Study.id)
+                .where(Study.slug == SLUG, Throw.attempt > 0, Throw.recording_path.is_not(None))
+                .order_by(Throw.id)).first()
+    finally:
+        engine.dispose()
+    assert found is not None, "no re-proposal among the bots' throws: nothing to show in words"
+    throw_id, iteration, attempt, participant_id = found
+    page.goto(f"{url}/admin/participants/{participant_id}")
+    cell = page.locator(f"tr[data-throw='{throw_id}'] td").first
+    cell.wait_for(timeout=TIMEOUT_MS)
+    assert cell.inner_text() == f"iteration {iteration}, proposal {attempt + 1}"
+    first = page.locator("tr[data-throw] td:first-child").first.inner_text()
+    assert re.fullmatch(r"\d+|iteration \d+, proposal \d+", first), first
+    assert not page.locator("tr[data-throw] td:first-child", has_text=re.compile(r"^\d+\.\d+$")
+                            ).count()
+
+
 def test_dashboard(server: tuple[str, Path], open_page: OpenPage, tmp_path: Path) -> None:
     url, data = server
-    tab = open_page(1440, 900, accept_downloads=True)
+    # bypass_csp: axe's script tag gets in (the pages allow only their own scripts)
+    tab = open_page(1440, 900, accept_downloads=True, bypass_csp=True)
     context, page, errors = tab.context, tab.page, tab.errors
     requests: list[str] = []
     context.on("request", lambda req: requests.append(req.url))
 
-    # -- log in: a dashboard page without the token answers with the log-in form
+    # -- log in: a dashboard page without the token sends the browser to the log-in form, which
+    #    answers 200: the browser's console stays free of errors
     response = page.goto(f"{url}/admin/")
-    assert response is not None and response.status == 401
+    assert response is not None and response.status == 200
+    assert page.url == f"{url}/admin/login?next=%2Fadmin%2F"
+    page.wait_for_load_state("load")
+    assert tab.console_errors == [], tab.console_errors
+    check_accessible(page, "log-in page")
     page.fill("#token", "not the token")
     page.click("#login-button")
     page.wait_for_selector("#login-error:not([hidden])")
+    check_accessible(page, "log-in page, wrong token")
+    wrong_token_errors = list(tab.console_errors)
     page.fill("#token", TOKEN)
     page.click("#login-button")
     page.wait_for_selector("tr[data-slug=demo]")
+    page.wait_for_timeout(500)
+    assert tab.console_errors == wrong_token_errors, tab.console_errors
+    check_accessible(page, "studies page")
     cookies = {c["name"]: c for c in context.cookies()}
     session = cookies["throwlab_admin"]
     assert session["httpOnly"] and session["sameSite"] == "Strict" and TOKEN not in session["value"]
@@ -117,6 +205,7 @@ def test_dashboard(server: tuple[str, Path], open_page: OpenPage, tmp_path: Path
     assert httpx.post(f"{url}/api/studies/{SLUG}/participants").status_code == 409
     page.click(f"{row} button.toggle")
     page.wait_for_function(f"() => !document.querySelector('{row}').textContent.includes('Closed')")
+    check_accessible(page, "studies page with a new study")
 
     # -- participants: some finish, two are still rating while we watch
     fast_thread, fast = in_thread(url, FINISHED_BOTS, 0.0, seed=11)
@@ -140,6 +229,7 @@ def test_dashboard(server: tuple[str, Path], open_page: OpenPage, tmp_path: Path
             "([sel, old]) => { const c = document.querySelector(sel);"
             " return !c || c.textContent !== old; }", arg=[cell, before], timeout=TIMEOUT_MS)
         assert page.inner_text("#live").startswith("Live")
+        check_accessible(page, "participants page")
         page.wait_for_timeout(300)
         page.screenshot(path=str(shot_path("dashboard-participants.png", tmp_path)),
                         full_page=True)
@@ -172,15 +262,11 @@ def test_dashboard(server: tuple[str, Path], open_page: OpenPage, tmp_path: Path
     src = page.get_attribute("#viewer", "src") or ""
     assert src.startswith("/viser/?playbackPath=") and "hideViserLogo" in src
     assert f"%2Fapi%2Fadmin%2Fthrows%2F{throw_id}%2Frecording" in src
-    frame = page.frame_locator("#viewer")
-    frame.locator("[role=slider]").first.wait_for(state="attached", timeout=TIMEOUT_MS)
-    page.wait_for_function(
-        "() => { const d = document.getElementById('viewer').contentDocument;"
-        " const s = d && d.querySelector('[role=slider]');"
-        " return s && parseFloat(s.getAttribute('aria-valuemax')) > 0"
-        " && parseFloat(s.getAttribute('aria-valuenow')) > 0; }", timeout=TIMEOUT_MS)
+    _check_replay_bar(page)
     assert page.locator(f"tr[data-throw='{throw_id}'].selected").count() == 1
+    check_accessible(page, "participant page with a replay", exclude=[VIEWER_IFRAME])
     page.screenshot(path=str(tmp_path / "dashboard-participant.png"), full_page=True)
+    _check_proposal_in_words(page, url, data)
 
     # -- download throws.csv from the participants page and parse it
     page.goto(f"{url}/admin/studies/{SLUG}")
@@ -228,6 +314,11 @@ def test_dashboard(server: tuple[str, Path], open_page: OpenPage, tmp_path: Path
     assert page.locator("#order-chart svg rect").count() >= 4
     page.wait_for_timeout(300)
     page.screenshot(path=str(shot_path("dashboard-results.png", tmp_path)), full_page=True)
+    check_accessible(page, "results page")
+    page.click("#report-make")  # the report: the paper's figures from this study
+    page.wait_for_selector("#report-figures img", timeout=TIMEOUT_MS)
+    page.wait_for_timeout(300)
+    check_accessible(page, "results page with the report")
 
     assert not errors, errors
     hosts = {urlparse(u).netloc for u in requests if urlparse(u).scheme in ("http", "https",

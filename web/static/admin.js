@@ -98,6 +98,9 @@
     1: "★", 2: "★★", 3: "★★★", 4: "★★★★", 5: "★★★★★",
     too_short: "Too short", short: "Short", hit: "Hit", long: "Long", too_long: "Too long",
   };
+  // Which throw of a run, in words: the proposal only when the robot could not execute the
+  // iteration's first (attempt counts from 0).
+  const throwName = (t) => (t.attempt ? `iteration ${t.iteration}, proposal ${t.attempt + 1}` : `iteration ${t.iteration}`);
   const labelText = (l) => (l === null || l === undefined ? "–" : LABEL_TEXT[l] || l);
 
   const PHASES = {
@@ -452,51 +455,24 @@
 
   // ---- one participant ---------------------------------------------------------------------
 
-  function viewerUrl(recordingUrl) {
-    // The same viser client and flags as the participant page (web/static/participant.js).
-    return `/viser/?playbackPath=${encodeURIComponent(recordingUrl)}&hideViserLogo`;
-  }
-
   async function participantPage() {
     const pid = pathPart(3);
     let lastJson = "";
     let selected = null;
+    const controls = window.ThrowReplay.controls($("viewer"));
 
     function replay(run, t) {
       selected = t.id;
       $("viewer-placeholder").hidden = true;
       const viewer = $("viewer");
       viewer.removeAttribute("src");
-      viewer.src = viewerUrl(t.recording_url);
+      viewer.src = window.ThrowReplay.viewerUrl(t.recording_url);
       viewer.dataset.throwId = String(t.id);
-      $("replay-caption").textContent = `Throw ${t.id}: ${condName(run.condition)} run, iteration ${t.iteration}; `
+      $("replay-caption").textContent = `Throw ${t.id}: ${condName(run.condition)} run, ${throwName(t)}; `
         + `rated ${labelText(t.label)}; landed ${num(t.distance)} m from the target centre (signed error ${num(t.signed_error)} m).`;
       for (const tr of document.querySelectorAll("tr[data-throw]")) tr.classList.toggle("selected", tr.dataset.throw === String(t.id));
-      adoptViewer(viewer);
+      controls.start();
       if (window.innerWidth < 1100) $("replay").scrollIntoView({ behavior: "smooth", block: "start" });
-    }
-
-    // The viewer is the same-origin viser client: hide its notifications (e.g. "software WebGL")
-    // as the participant page does; its playback bar stays, to scrub through the throw.
-    function adoptViewer(viewer) {
-      const tries = setInterval(() => {
-        let doc = null;
-        try {
-          doc = viewer.contentDocument;
-        } catch (err) {
-          clearInterval(tries);
-          return;
-        }
-        if (!doc || !doc.head || doc.location.href === "about:blank") return;
-        if (!doc.getElementById("throwlab-admin-style")) {
-          const style = doc.createElement("style");
-          style.id = "throwlab-admin-style";
-          style.textContent = ".mantine-Notifications-root { display: none !important; }";
-          doc.head.append(style);
-        }
-        clearInterval(tries);
-      }, 100);
-      setTimeout(() => clearInterval(tries), 20000);
     }
 
     function render(d) {
@@ -548,12 +524,13 @@
           h("h2", {}, condDot(r.condition, i), `Part ${r.condition_index + 1}: ${condName(r.condition)}`),
           h("span", { class: "muted small" }, `${endText(r)} · target ${num(r.target[0], 2)} m`)),
         h("div", { class: "table-wrap table-scroll" }, h("table", { class: "throws" },
-          h("thead", {}, h("tr", {}, [["It.", "Iteration (.n: proposal n of the iteration)"], ["Label", "The rating"], ["Reward", "PoWER reward of the label"],
+          h("thead", {}, h("tr", {}, [["It.", "Iteration, and which proposal of it when the robot could not execute the first"], ["Label", "The rating"], ["Reward", "PoWER reward of the label"],
             ["Dist. (m)", "Distance of the landing from the target centre (m)"], ["Signed (m)", "Signed error along the throw: − short, + long (m)"],
-            ["Resp. (s)", "Response time: throw shown → rating click (s)"], ["Repl.", "Replays"], ["Rated", "Rated at (local time)"], ["", ""]]
-            .map(([c, title], j) => h("th", { class: j >= 2 && j <= 6 ? "num" : "", title }, c)))),
+            ["Resp. (s)", "Response time: throw shown → rating click (s)"], ["Repl.", "Replays"], ["Rated", "Rated at (local time)"], ["", "3D replay"]]
+            .map(([c, title], j) => h("th", { class: j >= 2 && j <= 6 ? "num" : "", title: c ? title : null },
+              c || h("span", { class: "visually-hidden" }, title))))),
           h("tbody", {}, r.throws.filter((t) => showRejected || t.recording_url).map((t) => h("tr", { "data-throw": t.id, "data-kind": t.kind, class: `${t.recording_url ? "" : "dim"} ${t.id === selected ? "selected" : ""}` },
-            h("td", { class: "num", title: t.attempt ? `proposal ${t.attempt + 1} of iteration ${t.iteration}` : "" }, t.attempt ? `${t.iteration}.${t.attempt}` : t.iteration),
+            h("td", { class: t.attempt ? "small" : "num" }, t.attempt ? throwName(t) : t.iteration),
             t.recording_url
               ? h("td", { class: "label nowrap" }, labelText(t.label), t.kind === "mean" ? h("span", { class: "muted small" }, " (mean θ)") : null)
               : h("td", { class: "small", title: t.violation || "" }, t.kind === "infeasible" ? "not executed: outside the limits" : "no landing"),
@@ -726,8 +703,9 @@
         tests.push(`Conditions within participants: ${res.paired.test.split(",")[0]}, n = ${res.paired.n}, mean difference ${num(res.paired.mean_difference, 1)} iterations, p = ${res.paired.p === null ? "n/a" : res.paired.p.toFixed(3)}`);
       }
       $("order-caption").textContent = `Runs without a success count as their maximum iterations (censored). Median (mean). ${tests.join(". ")}.`;
-      $("notes").replaceChildren(...res.notes.map((n) => h("li", {}, n)),
-        b.status === "ready" ? h("li", {}, `Baseline computed in ${num(b.seconds, 1)} s with the batch runner (cached per configuration, ${b.fingerprint}).`) : null);
+      const notes = res.notes.map((n) => h("li", {}, n));
+      if (b.status === "ready") notes.push(h("li", {}, `Baseline computed in ${num(b.seconds, 1)} s with the batch runner (cached per configuration, ${b.fingerprint}).`));
+      $("notes").replaceChildren(...notes);
     }
 
     async function load() {

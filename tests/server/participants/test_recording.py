@@ -226,10 +226,13 @@ def test_bad_frames_are_refused(recorder: ThrowRecorder) -> None:
 
 
 def test_page_knows_the_hold() -> None:
-    """participant.js finds the landing moment as duration - HOLD: the constants must agree."""
-    js = (ROOT / "web" / "static" / "participant.js").read_text()
-    m = re.search(r"const VIEW_HOLD_SECONDS = ([0-9.]+);", js)
-    assert m is not None and float(m.group(1)) == HOLD_SECONDS
+    """participant.js and the dashboard's replay (admin.replay.js) find the landing moment as
+    duration - HOLD: the constants must agree."""
+    for name, constant in (("participant.js", "VIEW_HOLD_SECONDS"),
+                           ("admin.replay.js", "REPLAY_HOLD_SECONDS")):
+        js = (ROOT / "web" / "static" / name).read_text()
+        m = re.search(rf"const {constant} = ([0-9.]+);", js)
+        assert m is not None and float(m.group(1)) == HOLD_SECONDS, name
 
 
 def test_close_releases_the_port() -> None:
