@@ -162,7 +162,7 @@ def test_whole_session(server: LiveServer, open_page: OpenPage, tmp_path: Path) 
                 page.wait_for_function("() => window.throwlab.view.replaying",
                                        timeout=THROW_TIMEOUT_MS)
                 assert page.locator("#label-buttons button:not([disabled])").count() == 0
-                _wait_rateable(page)
+                wait_rateable(page)
                 page.keyboard.press(_key_of(state, label))
             elif part == 0 and it == 2:
                 # Reload in the middle of the run: the same throw comes back, ready to rate.

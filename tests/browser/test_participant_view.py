@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import base64
 import io
-import re
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -23,6 +22,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from browser_helpers import join_and_consent
 
 from server.loadtest.live import live_server
 from tests.browser.view_pixels import census
@@ -31,9 +31,6 @@ pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
 ROOT = Path(__file__).resolve().parents[2]
 PROBE = ROOT / "server" / "loadtest" / "view_probe.js"
-CHROMIUM = Path("/usr/bin/chromium")
-CHROMIUM_ARGS = ["--no-sandbox", "--enable-unsafe-swiftshader", "--disable-background-networking",
-                 "--disable-component-update", "--disable-sync", "--no-first-run"]
 TIMEOUT_MS = 90_000  # software WebGL on a shared machine
 
 # Every 50 ms: the element in front of the view, its picture, the controls, the playback clock.
@@ -68,26 +65,10 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
         yield url
 
 
-@pytest.fixture(scope="module")
-def browser() -> Iterator[Any]:
-    from playwright.sync_api import sync_playwright
-
-    assert CHROMIUM.exists(), "Debian's chromium is needed (tests/run.sh installs it)"
-    with sync_playwright() as pw:
-        b = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
-        try:
-            yield b
-        finally:
-            b.close()
-
-
 def _start_rating(context: Any, server: str, pid: str) -> Any:
     context.add_init_script(PROBE.read_text())
     page = context.new_page()
-    page.goto(f"{server}/join/demo?PROLIFIC_PID={pid}")
-    page.wait_for_url(re.compile(r".*/p/[A-Za-z0-9_-]{16,}$"))
-    page.locator("#consent-checkbox").check()
-    page.locator("#consent-button").click()
+    join_and_consent(page, server, "demo", PROLIFIC_PID=pid)
     page.locator("#instructions-button").click()
     _wait_rateable(page)
     return page
