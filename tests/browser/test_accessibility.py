@@ -83,10 +83,13 @@ def _axe_page(open_page: OpenPage, width: int = 1366, height: int = 768) -> Tab:
 
 
 def _check_throw_page(page: Any, where: str) -> None:
-    """The page around the 3D view, then the view's own document (every viser frame loaded)."""
+    """The page around the 3D view, then the view's own document: the viewer in front. The one
+    behind it (loading the next throw) is ``inert`` and ``aria-hidden``, so no assistive
+    technology reaches it; its viser client shows a loading bar without a name there."""
     check_accessible(page, where, exclude=[VIEWER_IFRAME])
-    frames = [f for f in page.frames if "/viser/" in f.url]
-    assert frames, "no viser client on the throw page"
+    frames = [f for f in page.frames if "/viser/" in f.url
+              and f.frame_element().get_attribute("aria-hidden") != "true"]
+    assert len(frames) == 1, "not exactly one viser client in front on the throw page"
     for frame in frames:
         check_accessible(frame, f"{where}, the viser client")
 
