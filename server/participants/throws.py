@@ -250,7 +250,6 @@ def _earlier_runs(session: Session, cur: _Current) -> list[RunSummary]:
 
 def _state_after(
     cur: _Current,
-    token: str,
     params: StudyParams,
     earlier: list[RunSummary],
     run: RunSummary,
@@ -321,7 +320,7 @@ def shown(session: Session, token: str, throw_id: int) -> ParticipantState:
     # It was not shown until now, so not rated either: it is still the current throw and
     # nothing else of the participant has changed (only rating it moves them on).
     return _state_after(
-        cur, token, params, earlier,
+        cur, params, earlier,
         RunSummary(condition=cur.condition, iterations=cur.iterations, status=cur.status,
                    end_reason=cur.end_reason),
         Phase.rating,
@@ -459,8 +458,9 @@ def rate(
             phase = phase_after_run(cur.condition_index, len(cur.condition_order))
             events.append(event_row(pid, "phase", now, previous=Phase.rating.value,
                                      phase=phase.value))
-        if conn.execute(_UPDATE_RUN, run_values).rowcount != 1:  # pragma: no cover
-            # the throw guard above already serialises the ratings of a run
+        if conn.execute(_UPDATE_RUN, run_values).rowcount != 1:
+            # the throw guard above already serialises the ratings of a run: only another kind
+            # of write to the run meanwhile gets here (test_rating_transaction.py injects one)
             raise ProtocolError(409, "the run changed concurrently; fetch the state again")
         if reason is None:
             conn.execute(_TOUCH_PARTICIPANT, {"b_participant": pid, "last_activity_at": now})
@@ -468,7 +468,7 @@ def rate(
             _MOVE_PARTICIPANT,
             {"b_participant": pid, "b_phase": Phase.rating.value, "phase": phase.value,
              "current_run": None, "last_activity_at": now},
-        ).rowcount != 1:  # pragma: no cover - as above
+        ).rowcount != 1:  # as above: the participant's phase changed meanwhile
             raise ProtocolError(409, "participant moved on concurrently")
         conn.execute(INSERT_EVENTS, events)
         pause_point(ctx.test_pause_dir, RATING_BEFORE_COMMIT, str(cur.throw_id))
@@ -490,7 +490,7 @@ def rate(
     run = RunSummary(condition=cur.condition, iterations=iteration,
                      status="finished" if reason is not None else cur.status,
                      end_reason=reason if reason is not None else cur.end_reason)
-    out = _state_after(cur, token, params, earlier, run, phase, throw_out)
+    out = _state_after(cur, params, earlier, run, phase, throw_out)
     timings["state"] = elapsed_ms(t2)
     return out
 
