@@ -10,7 +10,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from study.dmp import DMP, ParameterLayout, forcing_basis, kernel_centres, kernel_widths, phase
+from study.dmp import (
+    ALPHA_X,
+    ALPHA_Z,
+    DMP,
+    ParameterLayout,
+    forcing_basis,
+    kernel_centres,
+    kernel_widths,
+    phase,
+)
 
 DURATION = 1.5
 RATE = 240.0
@@ -178,3 +187,155 @@ def test_operator_equals_the_rollout_and_is_batch_independent(dmp: DMP) -> None:
     np.testing.assert_array_equal(lean.q, fast.q[:5])
     np.testing.assert_array_equal(lean.qd, fast.qd[:5])
     assert np.isnan(lean.qdd).all()
+
+
+# ---- found by mutation testing (docs/mutation.md): what the tests above left open
+
+
+def test_fit_starts_at_the_first_sample_and_ends_at_the_last(dmp: DMP) -> None:
+    t, Y = demonstration()
+    np.testing.assert_array_equal(dmp.start, Y[0])  # y0 = Y(t_0), g = Y(t_end), exactly
+    np.testing.assert_array_equal(dmp.goal, Y[-1])
+    assert dmp.tau == DURATION
+
+
+def test_fit_measures_time_from_the_first_sample(dmp: DMP) -> None:
+    t, Y = demonstration()
+    late = DMP.fit(t + 2.0, Y)  # the same movement recorded from t = 2 s
+    assert late.tau == pytest.approx(DURATION, abs=1e-12)
+    # measured: 7e-14 of the largest weight (the shifted times' rounding)
+    np.testing.assert_allclose(late.weights, dmp.weights, rtol=0,
+                               atol=1e-11 * np.abs(dmp.weights).max())
+
+
+def test_fit_needs_at_least_as_many_samples_as_kernels() -> None:
+    t = np.linspace(0.0, 1.0, 25)
+    Y = np.stack([t**3 * (10 - 15 * t + 6 * t**2), 0.5 * t], axis=1)
+    fitted = DMP.fit(t, Y, n_kernels=25)  # exactly K samples: a square least-squares problem
+    assert fitted.weights.shape == (2, 25)
+    with pytest.raises(ValueError) as refused:
+        DMP.fit(t[:24], Y[:24], n_kernels=25)
+    assert str(refused.value) == "t must be strictly increasing with at least 25 samples"
+
+
+def test_given_derivatives_enter_the_forcing_target_of_eq_1(dmp: DMP) -> None:
+    """f_target = τ²Ÿ − α_z(β_z(g − Y) − τẎ): a velocity larger by δ adds α_z·τ·δ to the target,
+    an acceleration larger by δ adds τ²·δ, and the least-squares weights follow linearly."""
+    t, Y = demonstration()
+    Yd = np.gradient(Y, t, axis=0, edge_order=2)
+    Ydd = np.gradient(Yd, t, axis=0, edge_order=2)
+    basis = forcing_basis(phase(t, DURATION, ALPHA_X), 25, ALPHA_X)
+    delta = np.sin(np.pi * t / DURATION)[:, None] * np.linspace(0.1, 0.7, N_JOINTS)
+    for given, gain in (({"Yd": Yd + delta, "Ydd": Ydd}, ALPHA_Z * DURATION),
+                        ({"Yd": Yd, "Ydd": Ydd + delta}, DURATION**2)):
+        moved = DMP.fit(t, Y, **given)
+        expected = np.linalg.lstsq(basis, gain * delta, rcond=None)[0].T
+        # measured: agree to 6e-13 of the change's largest weight (166 and 5.2)
+        np.testing.assert_allclose(moved.weights - dmp.weights, expected, rtol=0,
+                                   atol=1e-10 * np.abs(expected).max())
+        assert np.abs(expected).max() > 1.0  # a change the check can see
+
+
+def test_non_default_constants_are_kept_by_fit_and_with_theta() -> None:
+    t, Y = demonstration()
+    slow = DMP.fit(t, Y, alpha_z=30.0, alpha_x=3.0)
+    assert (slow.alpha_z, slow.alpha_x, slow.beta_z) == (30.0, 3.0, 7.5)
+    assert rms(slow.rollout(dt=1 / RATE).q - Y) <= 1e-4  # its own constants (measured 2.3e-5)
+    moved = slow.theta + 0.01
+    again = slow.with_theta(moved)
+    assert (again.alpha_z, again.alpha_x, again.tau) == (30.0, 3.0, DURATION)
+    np.testing.assert_array_equal(again.rollout().q, slow.rollout(theta=moved).q)
+
+
+def test_rollout_satisfies_eq_1_at_every_sample(dmp: DMP) -> None:
+    """τ²q̈ = α_z(β_z(g − q) − τq̇) + f(x), f = forcing_basis·w: the accelerations returned are
+    the equation's, with the signs of the spring and the damper."""
+    traj = dmp.rollout(dt=1 / RATE)
+    f = forcing_basis(phase(traj.t, dmp.tau, dmp.alpha_x), dmp.n_kernels, dmp.alpha_x) \
+        @ dmp.weights.T
+    rhs = dmp.alpha_z * (dmp.beta_z * (dmp.goal - traj.q) - dmp.tau * traj.qd) + f
+    # measured: 1.5e-14 of the largest term
+    np.testing.assert_allclose(dmp.tau**2 * traj.qdd, rhs, rtol=0, atol=1e-12 * np.abs(rhs).max())
+    # …and they are the derivative of the velocities (measured: 0.66 % of the largest, the
+    # finite differences' error)
+    np.testing.assert_allclose(traj.qdd, np.gradient(traj.qd, traj.t, axis=0, edge_order=2),
+                               rtol=0, atol=0.02 * np.abs(traj.qdd).max())
+
+
+def test_rollout_refuses_a_bad_time_grid_with_its_message(dmp: DMP) -> None:
+    message = "dt and tau must be positive and duration not negative"
+    for bad in ({"dt": 0.0}, {"dt": -0.01}, {"tau": 0.0}, {"tau": -1.0}, {"duration": -0.01},
+                {"tau": 0.0, "duration": 1.0}):
+        with pytest.raises(ValueError) as refused:
+            dmp.rollout(**bad)
+        assert str(refused.value) == message, bad
+    at_once = dmp.rollout(duration=0.0)  # just the start
+    assert at_once.q.shape == (1, N_JOINTS)
+    np.testing.assert_array_equal(at_once.q[0], dmp.start)
+    quick = dmp.rollout(dt=1 / RATE, tau=0.5)  # a τ under 1 s is fine
+    # measured: ends 5.4e-5 rad from the goal, as the 1.5 s demonstration does
+    assert len(quick.t) == 121 and np.abs(quick.q[-1] - dmp.goal).max() <= 1e-3
+
+
+def test_operator_takes_the_rollouts_time_grid(dmp: DMP) -> None:
+    grid = {"dt": 1 / 120, "tau": 2.0, "duration": 2.5}
+    operator = dmp.operator(**grid)
+    slow = dmp.rollout(theta=dmp.theta, **grid)
+    assert len(operator.t) == 301
+    np.testing.assert_array_equal(operator.t, slow.t)
+    fast = operator(dmp.theta)
+    for name in ("q", "qd", "qdd"):  # measured: 1.3e-14 of the largest
+        np.testing.assert_allclose(getattr(fast, name), getattr(slow, name), rtol=0,
+                                   atol=1e-12 * np.abs(getattr(slow, name)).max())
+
+
+def test_operator_of_one_theta_returns_its_times_and_accelerations(dmp: DMP) -> None:
+    operator = dmp.operator(dt=1 / RATE)
+    one, batch = operator(dmp.theta), operator(dmp.theta[None, :])
+    assert one.t is operator.t
+    np.testing.assert_array_equal(one.qdd, batch.qdd[0])
+    for array in (operator.t, operator.matrix):  # documented read-only: shared by all rollouts
+        assert not array.flags.writeable
+        with pytest.raises(ValueError, match="read-only"):
+            array[0] = 0.0
+
+
+def test_any_numeric_input_gives_the_float64_result_of_the_same_values(dmp: DMP) -> None:
+    """float32 logs or integer lists are converted first: the DMP, θ and the rollouts are the
+    float64 ones of the same values, bit for bit (numpy would otherwise compute in float32)."""
+    t, Y = demonstration()
+    t32, Y32 = t.astype(np.float32), Y.astype(np.float32)
+    Yd = np.gradient(Y, t, axis=0, edge_order=2)
+    Ydd = np.gradient(Yd, t, axis=0, edge_order=2)
+    for given in ({}, {"Yd": Yd.astype(np.float32), "Ydd": Ydd.astype(np.float32)}):
+        low = DMP.fit(t32, Y32, **given)
+        same = DMP.fit(t32.astype(float), Y32.astype(float),
+                       **{k: v.astype(float) for k, v in given.items()})
+        for name in ("weights", "goal", "start"):
+            assert getattr(low, name).dtype == np.float64
+            np.testing.assert_array_equal(getattr(low, name), getattr(same, name))
+        assert low.tau == same.tau
+    x = phase(t32, DURATION, ALPHA_X)
+    assert x.dtype == np.float64
+    np.testing.assert_array_equal(x, phase(t32.astype(float), DURATION, ALPHA_X))
+    theta32 = dmp.theta.astype(np.float32)
+    parts = dmp.slices.unpack(theta32)
+    assert [p.dtype for p in parts] == [np.float64] * 3
+    for name in ("q", "qd", "qdd"):
+        np.testing.assert_array_equal(getattr(dmp.rollout(theta=theta32), name),
+                                      getattr(dmp.rollout(theta=theta32.astype(float)), name))
+    layout = ParameterLayout(n_joints=2, n_kernels=2)
+    packed = layout.pack([[1, 2], [3, 4]], [5, 6], np.array([7, 8], dtype=np.float32))
+    assert packed.dtype == np.float64
+    np.testing.assert_array_equal(packed, [1, 2, 3, 4, 5, 6, 7, 8])
+
+
+def test_pack_refuses_each_part_of_the_wrong_shape_with_the_shapes() -> None:
+    layout = ParameterLayout(n_joints=3, n_kernels=4)
+    w, g, y0 = np.zeros((3, 4)), np.zeros(3), np.zeros(3)
+    for bad, got in (((np.zeros((2, 4)), g, y0), "(2, 4), (3,), (3,)"),
+                     ((w, np.zeros(2), y0), "(3, 4), (2,), (3,)"),
+                     ((w, g, np.zeros(4)), "(3, 4), (3,), (4,)")):
+        with pytest.raises(ValueError) as refused:
+            layout.pack(*bad)
+        assert str(refused.value) == f"expected w (..., 3, 4), g and y0 (..., 3); got {got}"
