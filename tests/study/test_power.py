@@ -388,8 +388,8 @@ def test_the_sides_of_a_signed_reward() -> None:
 
 
 def test_a_corrupt_state_is_refused() -> None:
-    """Lists of different lengths, or a rollout at or past the history's length, are no PoWER
-    state (never silently truncated or accepted)."""
+    """Lists of different lengths (one short or one too long), or a rollout at or past the
+    history's length, are no PoWER state (never silently truncated or accepted)."""
     power = PoWER(np.zeros(LAYOUT.size), LAYOUT, sigma_w=1.0, sigma_g=0.1, sigma_y0=0.0, seed=8)
     for r in (0.3, -0.4, 0.6):
         power.update(power.propose(), r)
@@ -397,6 +397,11 @@ def test_a_corrupt_state_is_refused() -> None:
     for field in ("index", "theta", "reward"):
         state = json.loads(json.dumps(good))
         state["kept"][field] = state["kept"][field][:-1]
+        with pytest.raises(ValueError):
+            PoWER.from_json(json.dumps(state))
+    for field in ("theta", "reward"):  # one too many: a θ or a reward without its rollout
+        state = json.loads(json.dumps(good))
+        state["kept"][field].append(state["kept"][field][0])
         with pytest.raises(ValueError):
             PoWER.from_json(json.dumps(state))
     state = json.loads(json.dumps(good))
