@@ -30,6 +30,7 @@ from typing import Any
 
 import httpx
 import pytest
+from durability_helpers import RATING_COLUMNS, check_consistent, recording_files
 from live_helpers import LiveServer
 from server_helpers import prepare
 from sqlalchemy import func, select
@@ -43,7 +44,6 @@ pytestmark = pytest.mark.slow
 KILLS_PER_POINT = 3  # the last of them with a run-ending rating
 PLAIN_LABEL = {"signed": "short", "unsigned": "3"}
 ENDING_LABEL = {"signed": "hit", "unsigned": "5"}
-RATING_COLUMNS = ("rated_at", "label", "reward", "response_time_ms", "server_response_ms")
 
 
 def rate_in_background(url: str, label: str, response_time_ms: float) -> threading.Thread:
@@ -72,30 +72,6 @@ def wait_reached(pause_dir: Path, point: str, timeout: float = 120.0) -> int:
         assert time.monotonic() < deadline, f"no rating reached {point} within {timeout} s"
         time.sleep(0.01)
     return int(reached.read_text())
-
-
-def recording_files(data_dir: Path) -> set[str]:
-    root = data_dir / "recordings"
-    return {p.relative_to(root).as_posix() for p in root.rglob("*.viser")}
-
-
-def check_consistent(s: Any, data_dir: Path, orphans_allowed: set[str]) -> None:
-    """No half-written row, no throw without its event or its recording, no recording without a
-    throw beyond ``orphans_allowed``."""
-    throws = s.scalars(select(Throw)).all()
-    for t in throws:
-        set_columns = [c for c in RATING_COLUMNS if getattr(t, c) is not None]
-        assert set_columns in ([], list(RATING_COLUMNS)), (t.id, set_columns)
-        created = s.scalar(select(func.count()).select_from(Event).where(
-            Event.throw_id == t.id, Event.kind.in_(("throw_created", "throw_rejected"))))
-        assert created == 1, (t.id, created)
-        rated = s.scalar(select(func.count()).select_from(Event).where(
-            Event.throw_id == t.id, Event.kind == "rated"))
-        assert rated == (1 if t.rated_at is not None else 0), (t.id, rated)
-    owned = {t.recording_path for t in throws if t.recording_path is not None}
-    on_disk = recording_files(data_dir)
-    assert owned <= on_disk, owned - on_disk  # every throw's recording is there
-    assert on_disk - owned <= orphans_allowed, on_disk - owned - orphans_allowed
 
 
 def test_a_kill_inside_a_ratings_write_loses_or_keeps_it_whole(

@@ -9,7 +9,14 @@ recording) on a loopback port, on SQLite and on PostgreSQL (the ``database_url``
   Then: every rating the server acknowledged (answered 200) is in the database with its label and
   one ``rated`` event; every participant is where it was: the throw it was shown before the kill is
   still its current throw, or, if its rating of that throw was cut off by the kill and had
-  already committed, the next one; the bots then finish the whole protocol from there.
+  already committed, the next one (each bot's case is asserted by
+  :func:`check_resumed_at_the_right_throw`); nothing is half-written (``check_consistent``:
+  the checks of ``test_kill_mid_rating.py``); the bots then finish the whole protocol from there.
+  Where the kill lands is chance: in practice while a next throw is simulated, before the
+  rating's transaction, so a cut rating is "not committed". The kill *inside* the write
+  transaction and between its commit and the answer, each asserted, is
+  ``test_kill_mid_rating.py``'s (pause points); this test adds the load: several participants
+  at once, every acknowledged rating kept, and each resuming by their external id.
 - **Concurrent ratings.** Several clients (threads, each its own connection) rate one throw at
   the same instant, over and over: exactly one update each time (one rated row, one ``rated``
   event, one new throw), every client gets the same answer; with different labels one wins and
@@ -27,6 +34,7 @@ from typing import Any
 
 import httpx
 import pytest
+from durability_helpers import check_consistent, recording_files
 from live_helpers import LiveServer
 from server_helpers import prepare
 from sqlalchemy import func, select
@@ -124,6 +132,7 @@ def test_sigkill_mid_run_loses_no_acknowledged_rating(database_url: str, data_di
 
         server.start()  # same database, same port
         outcomes: Counter[str] = Counter()
+        unowned_dirs: set[str] = set()
         with _db(database_url) as s:
             # every acknowledged rating is stored, with one 'rated' event
             for a in acked:
@@ -135,9 +144,17 @@ def test_sigkill_mid_run_loses_no_acknowledged_rating(database_url: str, data_di
             for b in before:
                 assert b.result.token is not None
                 state = httpx.get(f"{server.url}/api/participants/{b.result.token}").json()
-                outcomes[check_resumed_at_the_right_throw(b, state, s)] += 1
+                outcome = check_resumed_at_the_right_throw(b, state, s)
+                outcomes[outcome] += 1
+                if outcome in ("not committed", "phase call cut"):
+                    # its recordings are written before its transaction: left behind, unowned
+                    pid = s.scalar(select(Participant.id).where(
+                        Participant.token == b.result.token))
+                    unowned_dirs.add(f"p{pid}")
                 s.rollback()
-        print(f"\nbefore the kill: {len(acked)} acknowledged ratings; after it: {outcomes}")
+            assert outcomes.total() == len(before), outcomes  # each bot's state was checked
+            check_consistent(s, data_dir, {f for f in recording_files(data_dir)
+                                           if f.split("/", 1)[0] in unowned_dirs})
 
         # the same bots (same external ids: joining again resumes them) finish from there
         after = asyncio.run(drive(server.url, 4, seed=11))
