@@ -192,11 +192,12 @@ def test_operator_equals_the_rollout_and_is_batch_independent(dmp: DMP) -> None:
 # ---- found by mutation testing (docs/mutation.md): what the tests above left open
 
 
-def test_fit_starts_at_the_first_sample_and_ends_at_the_last(dmp: DMP) -> None:
+def test_fit_starts_at_the_first_sample_and_ends_at_the_last() -> None:
     t, Y = demonstration()
-    np.testing.assert_array_equal(dmp.start, Y[0])  # y0 = Y(t_0), g = Y(t_end), exactly
-    np.testing.assert_array_equal(dmp.goal, Y[-1])
-    assert dmp.tau == DURATION
+    fitted = DMP.fit(t, Y)  # not the module's fixture: mutmut credits a fit to its caller
+    np.testing.assert_array_equal(fitted.start, Y[0])  # y0 = Y(t_0), g = Y(t_end), exactly
+    np.testing.assert_array_equal(fitted.goal, Y[-1])
+    assert fitted.tau == DURATION
 
 
 def test_fit_measures_time_from_the_first_sample(dmp: DMP) -> None:
