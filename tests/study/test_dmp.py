@@ -326,9 +326,11 @@ def test_any_numeric_input_gives_the_float64_result_of_the_same_values(dmp: DMP)
         np.testing.assert_array_equal(getattr(dmp.rollout(theta=theta32), name),
                                       getattr(dmp.rollout(theta=theta32.astype(float)), name))
     layout = ParameterLayout(n_joints=2, n_kernels=2)
-    packed = layout.pack([[1, 2], [3, 4]], [5, 6], np.array([7, 8], dtype=np.float32))
-    assert packed.dtype == np.float64
-    np.testing.assert_array_equal(packed, [1, 2, 3, 4, 5, 6, 7, 8])
+    for kind in (int, np.float32):  # all parts integer, or all float32
+        packed = layout.pack(np.array([[1, 2], [3, 4]], dtype=kind), np.array([5, 6], dtype=kind),
+                             np.array([7, 8], dtype=kind))
+        assert packed.dtype == np.float64
+        np.testing.assert_array_equal(packed, [1, 2, 3, 4, 5, 6, 7, 8])
 
 
 def test_pack_refuses_each_part_of_the_wrong_shape_with_the_shapes() -> None:
