@@ -5,14 +5,20 @@ ephemeral loopback port (viser makes its scene messages through a live server; n
 to it: participants' browsers play recordings through the viser client that *our* FastAPI app
 serves at ``/viser/``), loads the PA-10 URDF once with :class:`viser.extras.ViserUrdf` (the same
 file PyBullet simulates; it carries the floor slab and the 1 m stand) and adds the ball with a
-blob shadow, the target disc and the landing marker. Those static parts stay in the server's
+blob shadow, the target disc and the landing mark. Those static parts stay in the server's
 scene; every recording starts from a snapshot of them (``get_scene_serializer()``), so a
-recording is self-contained and replays anywhere, and sets the initial camera itself.
+recording is self-contained and replays anywhere, and moves the camera itself (the overview until
+the release, then to the landing shot: :mod:`server.participants.camera`).
+
+Colour is never the only cue: the target is a round red disc, the landing mark a dark cross
+(a "+" along and across the throw) drawn on top of it, centred where the ball came down.
 
 Timeline of a recording (real time, seconds)::
 
     0 ............ LEAD_IN_SECONDS ......... + throw (sim frames) ...... landing + HOLD_SECONDS
-    start pose, still        robot moves, ball released and flies    ball at rest, marker shown
+    start pose, still        robot moves, ball released and flies    ball at rest, mark shown
+    overview camera          overview until the release, then the    landing shot
+                             camera moves to the landing shot
 
 The viser client loops a recording when it reaches its end, so the hold is long
 (:data:`HOLD_SECONDS`): the view stays on the landing while the participant rates. The page knows
@@ -22,7 +28,8 @@ the constant; a test keeps the two equal).
 Hot path
 --------
 ``record()`` runs after every rating, so it sends per frame only what moves: the orientation of
-each revolute joint frame whose angle changed, the ball and its shadow, never meshes. Joint-frame
+each revolute joint frame whose angle changed, the ball and its shadow, the camera during the
+flight, never meshes. Joint-frame
 orientations for all frames and joints are computed at once in numpy (closed form for revolute
 joints, the same transform ``ViserUrdf.update_cfg`` computes through yourdfpy, far slower per
 frame), and the pose messages go straight into the recording (not through the idle live server)
@@ -69,25 +76,21 @@ from viser.infra._infra import (
     _remap_binary_placeholder_indices,
 )
 
+from server.participants import camera
+
 LEAD_IN_SECONDS: Final = 0.4
 """Still start pose before the robot moves, so the eye can find the scene."""
 
 HOLD_SECONDS: Final = 60.0
 """How long the view holds on the landing (the client loops a recording only after this)."""
 
-CAMERA_POSITION: Final = (1.8, -4.6, 2.8)
-"""Initial camera position (m): to the robot's right, looking across the throw."""
-
-CAMERA_LOOK_AT: Final = (2.15, 0.0, 1.2)
-"""Initial camera target (m): between the robot and the far targets, at about hand height."""
-
-CAMERA_FOV_DEGREES: Final = 42.0
-"""Vertical field of view of the initial camera (narrower than three.js' 75° default, so
-distances along the throw are less distorted)."""
-
 BALL_COLOR: Final = (230, 215, 40)
 TARGET_COLOR: Final = (205, 45, 45)
 MARKER_COLOR: Final = (25, 30, 45)
+MARKER_ARM: Final = 0.16
+"""Length (m) of each bar of the landing cross: about 2.4 ball diameters, so it shows around the
+ball that rests on it."""
+MARKER_BAR_WIDTH: Final = 0.022
 
 _ROBOT_ROOT: Final = "/robot"
 _BALL: Final = "/ball"
@@ -99,12 +102,13 @@ _DISC_HEIGHT: Final = 0.004
 # first becomes visible mid-playback makes a software-WebGL browser compile its shaders then,
 # which froze headless Chromium for seconds right at the landing.
 _PARKED: Final = (0.0, 0.0, -0.5)
-# Flat discs on the floor, stacked so that the target is never hidden: the ball's shadow (top at
-# 1 mm) under the landing marker (2 mm) under the target disc (4 mm). A ball that lands on the
-# target leaves a dark ring around the red disc.
+# Flat shapes on the floor, stacked: the ball's shadow (top at 1 mm) under the target disc (4 mm)
+# under the landing cross (4 to 6 mm), so the cross shows exactly where the ball came down even
+# on the target, and the red disc shows between its bars.
 _SHADOW_HEIGHT: Final = _DISC_HEIGHT / 4
 _SHADOW_Z: Final = _SHADOW_HEIGHT / 2
 _MARKER_HEIGHT: Final = _DISC_HEIGHT / 2
+_MARKER_Z: Final = _DISC_HEIGHT + _MARKER_HEIGHT / 2
 _ANGLE_EPS: Final = 1e-5  # rad: joint changes below this are not re-sent
 
 ZSTD_LEVEL: Final = 3
@@ -226,10 +230,10 @@ class ThrowRecorder:
         scene.configure_default_lights(enabled=True, cast_shadow=False)
         scene.add_light_ambient("/fill", intensity=0.6)
         scene.add_light_directional("/key", intensity=1.5, position=(1.0, -4.0, 3.0))
-        server.initial_camera.position = CAMERA_POSITION
-        server.initial_camera.look_at = CAMERA_LOOK_AT
+        server.initial_camera.position = camera.START_POSITION
+        server.initial_camera.look_at = camera.START_LOOK_AT
         server.initial_camera.up = (0.0, 0.0, 1.0)
-        server.initial_camera.fov = float(np.deg2rad(CAMERA_FOV_DEGREES))
+        server.initial_camera.fov = float(np.deg2rad(camera.FOV_DEGREES))
 
         urdf = yourdfpy.URDF.load(
             str(urdf_path),
@@ -304,16 +308,12 @@ class ThrowRecorder:
             position=(3.0, 0.0, self._target_height + _DISC_HEIGHT / 2),
         )
         self._target_radius = 0.05
-        self._marker = scene.add_cylinder(
-            _MARKER,
-            radius=1.0,
-            height=_MARKER_HEIGHT,
-            color=MARKER_COLOR,
-            radial_segments=32,
-            cast_shadow=False,
-            scale=(0.075, 0.075, 1.0),
-            position=_PARKED,
-        )
+        # The cross: a frame that moves, two bars that never do (so no per-bar pose to send).
+        self._marker = scene.add_frame(_MARKER, show_axes=False, position=_PARKED)
+        for bar, dims in (("along", (MARKER_ARM, MARKER_BAR_WIDTH, _MARKER_HEIGHT)),
+                          ("across", (MARKER_BAR_WIDTH, MARKER_ARM, _MARKER_HEIGHT))):
+            scene.add_box(f"{_MARKER}/{bar}", color=MARKER_COLOR, dimensions=dims,
+                          cast_shadow=False, receive_shadow=False)
 
     # -- per throw --------------------------------------------------------------------------
 
@@ -366,7 +366,8 @@ class ThrowRecorder:
 
         Args:
             result: a ``sim.ThrowResult``; uses ``.frames`` (``times`` (F,), ``joint_angles``
-                (F, 7), ``ball_positions`` (F, 3)) and ``.landing`` ((x, y) or None).
+                (F, 7), ``ball_positions`` (F, 3), ``ball_held`` (F,) if it has them) and
+                ``.landing`` ((x, y) or None).
             target: target centre (x, y) on the target plane.
             target_radius: radius (m) of the target disc.
             ball_radius: radius (m) of the ball.
@@ -378,7 +379,7 @@ class ThrowRecorder:
         f = result.frames
         return self.record_arrays(
             f.times, f.joint_angles, f.ball_positions, result.landing, target, target_radius,
-            ball_radius,
+            ball_radius, held=getattr(f, "ball_held", None),
         )
 
     def record_arrays(
@@ -390,9 +391,11 @@ class ThrowRecorder:
         target: tuple[float, float] | Sequence[float],
         target_radius: float,
         ball_radius: float,
+        held: npt.ArrayLike | None = None,
     ) -> bytes:
         """:meth:`record` from plain arrays: times (F,), joint angles (F, n) in
-        :attr:`joint_names` order, ball centres (F, 3)."""
+        :attr:`joint_names` order, ball centres (F, 3); ``held`` (F,) True while the ball is in
+        the hand (the camera moves from the first frame where it is not; None: from frame 0)."""
         times = np.asarray(t, dtype=np.float64).reshape(-1)
         ball_xyz = np.asarray(ball, dtype=np.float64).reshape(-1, 3)
         qa = np.asarray(q, dtype=np.float64).reshape(len(times), -1)
@@ -405,9 +408,15 @@ class ThrowRecorder:
         floor = self._target_height + ball_radius
         ball_xyz = ball_xyz.copy()
         ball_xyz[:, 2] = np.maximum(ball_xyz[:, 2], floor)
+        in_hand = np.zeros(len(times), dtype=bool) if held is None \
+            else np.asarray(held, dtype=bool).reshape(-1)
+        if len(in_hand) != len(times):
+            raise ValueError("held needs one value per frame")
+        flight_start = int(np.argmin(in_hand)) if not in_hand.all() else len(times) - 1
+        cam_path = camera.camera_path(times, ball_xyz, flight_start, target, landing)
         with self._lock:
             return self._record_locked(
-                times, poses, ball_xyz, landing, target, target_radius, ball_radius
+                times, poses, ball_xyz, landing, target, target_radius, ball_radius, cam_path
             )
 
     def _record_locked(
@@ -419,6 +428,7 @@ class ThrowRecorder:
         target: tuple[float, float] | Sequence[float],
         target_radius: float,
         ball_radius: float,
+        cam_path: tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]],
     ) -> bytes:
         # 1. The throw's start state through the public handles (few messages), so the
         #    snapshot below holds it and the live scene stays consistent with the handles.
@@ -448,6 +458,11 @@ class ThrowRecorder:
             serializer = _Recording(self._compressor)
             self._snapshot(serializer)
         out = _PoseWriter(serializer, fast=self.fast_messages)
+        # The camera of the first frame, not only as the initial camera (which a viewer applies
+        # once): a seek back to the start, or a loop, brings the overview back too.
+        cam_positions, cam_look_ats = (rows.tolist() for rows in cam_path)
+        cam_send = _changed_rows(np.concatenate(cam_path, axis=1), 1e-6).tolist()
+        out.camera(tuple(cam_positions[0]), tuple(cam_look_ats[0]))
         serializer.insert_sleep(LEAD_IN_SECONDS)
         # Which rows change (decided in numpy for all joints at once, not per frame in Python):
         # a joint frame is re-sent when its orientation moved more than _ANGLE_EPS since it was
@@ -467,7 +482,7 @@ class ThrowRecorder:
         ball_send = _changed_rows(ball_xyz, 1e-6).tolist()
         dts = np.diff(times).tolist()
         orientation, position, sleep = out.orientation, out.position, serializer.insert_sleep
-        n_messages = len(joint_sends)
+        n_messages = len(joint_sends) + 2
         for i in range(1, n_frames):
             sleep(dts[i - 1])
             for node, w in joint_sends[bounds[i]:bounds[i + 1]]:
@@ -480,13 +495,16 @@ class ThrowRecorder:
                 position(_BALL, (bx, by, bz))
                 position(_SHADOW, (bx, by, _SHADOW_Z))
                 n_messages += 2
+            if cam_send[i]:
+                out.camera(tuple(cam_positions[i]), tuple(cam_look_ats[i]))
+                n_messages += 2
 
-        # 3. The landing: ball at rest on the plane, marker under it, then hold.
+        # 3. The landing: ball at rest on the plane, the cross under it, then hold.
         if landing is not None:
             lx, ly = float(landing[0]), float(landing[1])
             position(_BALL, (lx, ly, self._target_height + ball_radius))
             position(_SHADOW, (lx, ly, _SHADOW_Z))
-            position(_MARKER, (lx, ly, self._target_height + _MARKER_HEIGHT / 2))
+            position(_MARKER, (lx, ly, self._target_height + _MARKER_Z))
             n_messages += 3
         serializer.insert_sleep(HOLD_SECONDS)
         data = serializer.serialize()
@@ -567,11 +585,18 @@ class _PoseWriter:
     _POSITION = viser_messages.SetPositionMessage("", (0.0, 0.0, 0.0))
     _orientation_dict = _ORIENTATION.as_serializable_dict([])
     _position_dict = _POSITION.as_serializable_dict([])
+    _camera_position_dict = viser_messages.SetCameraPositionMessage(
+        (0.0, 0.0, 0.0)).as_serializable_dict([])
+    _camera_look_at_dict = viser_messages.SetCameraLookAtMessage(
+        (0.0, 0.0, 0.0)).as_serializable_dict([])
     _layout_ok = (
         set(_orientation_dict) == {"type", "name", "wxyz", "owner"}
         and set(_position_dict) == {"type", "name", "position", "owner"}
         and isinstance(_orientation_dict["wxyz"], tuple)
         and isinstance(_position_dict["position"], tuple)
+        and set(_camera_position_dict) == {"type", "position", "initial"}
+        and set(_camera_look_at_dict) == {"type", "look_at", "initial"}
+        and _camera_position_dict["initial"] is False
     )
 
     def __init__(self, serializer: Any, *, fast: bool = True) -> None:
@@ -598,6 +623,18 @@ class _PoseWriter:
         else:
             self._serializer._insert_message(
                 viser_messages.SetPositionMessage(name, xyz))  # type: ignore[arg-type]
+
+    def camera(self, position: tuple[float, ...], look_at: tuple[float, ...]) -> None:
+        """Move the viewer's camera (not the initial camera: every viewer applies it)."""
+        if self._fast:
+            time = self._serializer._time
+            self._messages.append((time, {**self._camera_position_dict, "position": position}))
+            self._messages.append((time, {**self._camera_look_at_dict, "look_at": look_at}))
+        else:
+            self._serializer._insert_message(
+                viser_messages.SetCameraPositionMessage(position))  # type: ignore[arg-type]
+            self._serializer._insert_message(
+                viser_messages.SetCameraLookAtMessage(look_at))  # type: ignore[arg-type]
 
 
 class _Recording:

@@ -14,6 +14,7 @@ import pytest
 import zstandard
 
 import sim
+from server.participants import camera
 from server.participants.recording import (
     HOLD_SECONDS,
     LEAD_IN_SECONDS,
@@ -88,9 +89,11 @@ def test_recording_timeline_and_contents(recorder: ThrowRecorder) -> None:
     assert all(t == 0.0 for t, m in msgs if m["type"] in ("GlbMessage", "IcosphereMessage"))
     robot_meshes = [m for _, m in msgs if m["type"] == "GlbMessage"]
     assert len(robot_meshes) >= 10
-    # Per frame: only orientations of moving joints and the ball position.
+    # Per frame: only orientations of moving joints, the ball position and the camera.
     moving = [(t, m) for t, m in msgs if t > 0]
-    assert {m["type"] for _, m in moving} == {"SetOrientationMessage", "SetPositionMessage"}
+    assert {m["type"] for _, m in moving} == {"SetOrientationMessage", "SetPositionMessage",
+                                              "SetCameraPositionMessage",
+                                              "SetCameraLookAtMessage"}
     joint_nodes = {m["name"] for _, m in moving if m["type"] == "SetOrientationMessage"}
     assert len(joint_nodes) == 3  # S2, E1, W1 move in the fake throw; the roll joints don't
     ball = [(t, m["position"]) for t, m in moving if m.get("name") == "/ball"]
@@ -340,3 +343,43 @@ def test_generic_joint_path_sends_positions_every_frame(recorder: ThrowRecorder)
     for node in nodes:
         e, g = np.array(expect[node]), np.array(got[node])
         assert min(np.abs(e - g).max(), np.abs(e + g).max()) < 1e-9
+
+
+def _camera_messages(data: bytes) -> list[tuple[float, str, list[float]]]:
+    return [(t, m["type"], m.get("position", m.get("look_at"))) for t, m in messages_of(data)
+            if m["type"] in ("SetCameraPositionMessage", "SetCameraLookAtMessage")
+            and not m["initial"]]
+
+
+def test_camera_holds_the_overview_until_the_release_then_ends_on_the_landing_shot(
+        recorder: ThrowRecorder) -> None:
+    throw = fake_throw(landing=(3.3, 0.0))
+    held = np.arange(61) < 30  # released at frame 30 (t = 0.5 s of the throw)
+    throw.frames.ball_held = held
+    data = recorder.record(throw, (3.1, 0.0), 0.05, 0.0335)
+    cams = _camera_messages(data)
+    positions = [(t, p) for t, kind, p in cams if kind == "SetCameraPositionMessage"]
+    look_ats = [(t, p) for t, kind, p in cams if kind == "SetCameraLookAtMessage"]
+    # At t = 0 the overview (so a seek to the start shows it again), nothing more until the
+    # release, then a move every frame to the landing shot, which holds.
+    assert positions[0] == (0.0, pytest.approx(list(camera.START_POSITION)))
+    assert look_ats[0] == (0.0, pytest.approx(list(camera.START_LOOK_AT)))
+    t_release = LEAD_IN_SECONDS + 0.5
+    assert all(t >= t_release - 1e-9 for t, _ in positions[1:])
+    assert len(positions) == 1 + 30
+    end_position, end_look_at = camera.landing_shot((3.1, 0.0), (3.3, 0.0))
+    t_land = LEAD_IN_SECONDS + 1.0
+    assert positions[-1] == (pytest.approx(t_land), pytest.approx(list(end_position)))
+    assert look_ats[-1] == (pytest.approx(t_land), pytest.approx(list(end_look_at)))
+    assert end_look_at == pytest.approx((3.1, 0.0, 0.0))  # within reach: centred on the target
+
+
+def test_landing_mark_is_a_cross_not_a_disc(recorder: ThrowRecorder) -> None:
+    """Colour is not the only cue: the target is a disc, the landing mark two crossed bars."""
+    msgs = messages_of(recorder.record(fake_throw(), (3.1, 0.0), 0.05, 0.0335))
+    created = {m["name"]: m for t, m in msgs if t == 0.0 and "props" in m and "name" in m}
+    assert created["/target"]["type"] == "CylinderMessage"
+    bars = [created[n]["props"]["dimensions"] for n in ("/landing/along", "/landing/across")]
+    assert all(created[n]["type"] == "BoxMessage" for n in ("/landing/along", "/landing/across"))
+    (l0, w0, _), (w1, l1, _) = bars
+    assert l0 == l1 > 4 * w0 and w0 == w1  # long thin bars, one along and one across the throw

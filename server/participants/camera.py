@@ -1,0 +1,121 @@
+"""Where the 3D view's camera looks: the whole scene while the robot winds up, the landing zone
+from the release on.
+
+One static camera cannot do both at a laptop's view size (1138 × 518 px at 1366 × 768): the
+robot with its wind-up is 2.85 m tall and reaches back to x = -0.95 m, the targets lie from 2.4 to
+4.0 m, and a 10 cm target must be at least 30 px wide, 300 px per metre there. The best fixed
+camera that keeps the arm, the flight and the landing zone in view gives the target about 20 px
+(a search over camera position, look-at and field of view). So a recording moves the camera:
+
+- **overview** (:data:`START_POSITION`, :data:`START_LOOK_AT`) from the start until the release:
+  the robot, its wind-up, the target, across the throw from the robot's right;
+- **landing shot** (:func:`landing_shot`) at the landing and through the hold while the
+  participant rates: :data:`LANDING_OFFSET` from the target, looking down on it at about 35°,
+  :data:`LANDING_REACH` m of floor either side of it in view (a 10 cm target is about 37 px wide
+  at 1138 × 518 px, and empty background about a seventh to a quarter of the view);
+- in between, during the flight, an eased move from one to the other that turns towards the ball
+  on the way (the landing shot alone would lose it above the view: it comes down from 2.8 m), so
+  the ball stays in view all the way (at least 44 px inside the edge over 60 simulated throws at
+  the nearest and the farthest target).
+
+The field of view stays :data:`FOV_DEGREES` (vertical, as three.js and the viser client take it)
+throughout; the page widens it on a view narrower than :data:`DESIGN_ASPECT` (a phone held upright)
+so the same width of the scene stays in view (``web/static/view_camera.js``, :func:`fov_for_aspect`
+is the same rule).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Final
+
+import numpy as np
+import numpy.typing as npt
+
+START_POSITION: Final = (1.8, -4.6, 2.8)
+"""Overview camera position (m): to the robot's right, looking across the throw."""
+
+START_LOOK_AT: Final = (2.15, 0.0, 1.2)
+"""Overview camera target (m): between the robot and the far targets, at about hand height."""
+
+FOV_DEGREES: Final = 42.0
+"""Vertical field of view (narrower than three.js' 75° default, so distances along the throw are
+less distorted)."""
+
+DESIGN_ASPECT: Final = 2.2
+"""Width / height of the view the shots are framed for (the participant page at 1366 × 768)."""
+
+LANDING_OFFSET: Final = (0.0, -1.5, 1.05)
+"""Landing-shot camera position relative to the point it looks at on the floor (m)."""
+
+LANDING_REACH: Final = 1.3
+"""Floor (m) along the throw that the landing shot keeps in view either side of its centre (with
+a margin at the edge of the view)."""
+
+
+def landing_shot(target: Sequence[float], landing: Sequence[float] | None
+                 ) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """Camera position and look-at (m) of the landing shot of one throw.
+
+    Centred on the target when the landing is within :data:`LANDING_REACH` of it, so every throw
+    at a target is seen from the same place at the same scale; a landing farther away moves the
+    centre towards it just enough, and beyond twice the reach the camera backs off to keep both.
+
+    Args:
+        target: target centre (x, y) on the floor.
+        landing: where the ball came down (x, y), or None.
+    """
+    t = np.array([float(target[0]), float(target[1])])
+    d = np.zeros(2) if landing is None else np.array([float(landing[0]), float(landing[1])]) - t
+    dist = float(np.hypot(*d))
+    scale = max(1.0, dist / (2 * LANDING_REACH))
+    shift = max(0.0, dist - LANDING_REACH * scale)
+    centre = t + (d / dist * shift if dist > 0 else 0.0)
+    ox, oy, oz = LANDING_OFFSET
+    position = (float(centre[0] + scale * ox), float(centre[1] + scale * oy), float(scale * oz))
+    return position, (float(centre[0]), float(centre[1]), 0.0)
+
+
+def camera_path(times: npt.ArrayLike, ball: npt.ArrayLike, flight_start: int,
+                target: Sequence[float], landing: Sequence[float] | None
+                ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """Camera position and look-at at every frame of a throw: the overview until frame
+    ``flight_start`` (the release), then a smoothstep move that reaches the landing shot at the
+    last frame (the landing), its look-at drawn towards the ball most at mid-flight.
+
+    Args:
+        times: frame times (F,).
+        ball: ball centres (F, 3).
+        flight_start: first frame of the flight.
+        target, landing: as for :func:`landing_shot`.
+
+    Returns:
+        ``(positions, look_ats)``, each (F, 3).
+    """
+    t = np.asarray(times, dtype=np.float64).reshape(-1)
+    start = max(0, min(int(flight_start), len(t) - 1))
+    span = t[-1] - t[start]
+    s = np.clip((t - t[start]) / span, 0.0, 1.0) if span > 0 else (t >= t[start]).astype(float)
+    s = s * s * (3.0 - 2.0 * s)  # smoothstep: no jerk when the move starts or ends
+    end_position, end_look_at = landing_shot(target, landing)
+    positions = _lerp(START_POSITION, end_position, s)
+    look_ats = _lerp(START_LOOK_AT, end_look_at, s)
+    follow = np.sin(np.pi * s)[:, None]  # 0 at the release and at the landing
+    ball_xyz = np.asarray(ball, dtype=np.float64).reshape(-1, 3)
+    return positions, look_ats + follow * (ball_xyz - look_ats)
+
+
+def fov_for_aspect(aspect: float) -> float:
+    """Vertical field of view (degrees) for a view of ``aspect`` (width / height): the designed
+    one, widened on a narrower view so the designed width of the scene stays in view."""
+    if not aspect > 0:
+        raise ValueError(f"aspect must be positive, got {aspect}")
+    half = math.tan(math.radians(FOV_DEGREES) / 2) * max(1.0, DESIGN_ASPECT / aspect)
+    return math.degrees(2 * math.atan(half))
+
+
+def _lerp(a: Sequence[float], b: Sequence[float], s: npt.NDArray[np.float64]
+          ) -> npt.NDArray[np.float64]:
+    a_, b_ = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    return a_[None, :] + s[:, None] * (b_ - a_)[None, :]
