@@ -23,7 +23,15 @@ from typing import Annotated, Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    StrictBool,
+    ValidationError,
+    model_validator,
+)
 from pydantic_core import ErrorDetails
 
 from sim.demonstration import Demonstration, choose_demonstration
@@ -296,6 +304,17 @@ class EnrolmentSettings(_Section):
     participant, so the orders stay balanced among those who finish."""
 
 
+class ViewSettings(_Section):
+    """``[view]``: what the participant's 3D view shows besides the throw."""
+
+    landing_inset: StrictBool = False
+    """A small top-down picture of the landing zone over the 3D view, shown once the ball has
+    landed: the target and where the ball came down, nothing else (no rings or scale that would
+    suggest where a rating's borders lie). Off by default: it makes the error easier to read than
+    the paper's participants had it, so a study opts in (and says so), and a stored
+    configuration keeps showing what its participants saw."""
+
+
 class StudyConfig(_Section):
     """A whole study configuration (the TOML file's top level)."""
 
@@ -334,6 +353,7 @@ class StudyConfig(_Section):
     rewards: RewardSettings = RewardSettings()
     raters: RaterSettings = RaterSettings()
     enrolment: EnrolmentSettings = EnrolmentSettings()
+    view: ViewSettings = ViewSettings()
 
     @model_validator(mode="after")
     def _consistent(self) -> StudyConfig:

@@ -52,6 +52,9 @@ EN: dict[str, str] = {
     "rating.replay": "Replay",
     "rating.target": "Target: {distance} m from the robot",
     "rating.button_name": "{name} (key {key})",
+    "inset.caption": "From above",
+    "inset.label": "The landing seen from above: the round target and a cross where the ball "
+                   "came down",
     "label.1": "★",
     "label.2": "★★",
     "label.3": "★★★",

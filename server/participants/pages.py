@@ -18,6 +18,7 @@ from markupsafe import Markup
 
 from server.core.strings import EN
 from server.core.studyconfig import StudyParams
+from server.participants import camera
 from server.participants.texts import render_text
 
 PAGES_DIR = Path(__file__).resolve().parent.parent.parent / "web" / "participant"
@@ -43,7 +44,8 @@ def _keys(params: StudyParams, condition: str) -> str:
 
 def participant_page(params: StudyParams, title: str) -> str:
     """The participant page in the language and with the texts of ``params`` (the participant's
-    configuration version), under the study's ``title``."""
+    configuration version), under the study's ``title``; with its ``[view] landing_inset``, the
+    inset's script and style (``web/static/landing_inset.js``)."""
     config, n = params.config, params.max_iterations
     texts = config.texts
     rendered = {
@@ -56,9 +58,12 @@ def participant_page(params: StudyParams, title: str) -> str:
                        for c in params.conditions},
     }
     safe = {k: (Markup(v) if isinstance(v, str) else v) for k, v in rendered.items()}
+    # For the page's scripts: the camera's designed shape (view_camera.js) and the study's [view].
+    view = {"fov_degrees": camera.FOV_DEGREES, "design_aspect": camera.DESIGN_ASPECT,
+            "landing_inset": config.view.landing_inset}
     return _environment().get_template("index.html").render(
         lang=config.language, title=title, texts=safe, strings=params.strings,
-        t=_translator(params.strings), return_url=config.return_url)
+        t=_translator(params.strings), return_url=config.return_url, view=view)
 
 
 JOIN_SCRIPT = "document.forms[0].submit()"

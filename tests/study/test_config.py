@@ -30,6 +30,8 @@ def test_default_file_is_the_papers_simulated_setup() -> None:
     assert config.external_id_params == ("PROLIFIC_PID",)
     assert config.throw.release_time is None  # the demonstration's
     assert config.throw.dt == 1 / 240
+    assert config.view.landing_inset is False  # a study opts in to the top-down inset
+    assert parse_config("[view]\nlanding_inset = true\n").view.landing_inset is True
 
 
 def test_real_preset_is_the_basket_and_its_ball() -> None:
@@ -81,6 +83,9 @@ def test_to_toml_reads_back_equal() -> None:
     ("targets = 3\n", "targets: must be a valid dictionary"),
     ("[dmp]\nn_kernels = 2.5\n", "dmp.n_kernels: must be a valid integer"),
     ('external_id_params = ["PROLIFIC PID"]\n', "external_id_params[0]: must match pattern"),
+    ('[view]\nlanding_inset = "yes"\n', 'view.landing_inset: must be a valid boolean (got "yes")'),
+    ("[view]\nlanding_inset = 1\n", "view.landing_inset: must be a valid boolean (got 1)"),
+    ("[view]\ninset = true\n", "view.inset: unknown key; allowed: landing_inset"),
 ])
 def test_bad_values_name_the_field_and_the_reason(text: str, message: str) -> None:
     with pytest.raises(ConfigError) as raised:

@@ -389,7 +389,8 @@
   // ---- the 3D view -----------------------------------------------------------------------
 
   function viewerUrl(recordingUrl) {
-    return `/viser/?playbackPath=${encodeURIComponent(recordingUrl)}&hideViserLogo`;
+    return `/viser/?playbackPath=${encodeURIComponent(recordingUrl)}&hideViserLogo`
+      + window.throwlabViewCamera.query(viewer); // view_camera.js: field of view for the view's shape
   }
 
   function stopView() {
@@ -504,6 +505,8 @@
       $("viewer-status").hidden = true;
     }
     const landing = max > VIEW_HOLD_SECONDS ? max - VIEW_HOLD_SECONDS : max;
+    document.dispatchEvent(new CustomEvent("throwlab:playback", // for landing_inset.js
+      { detail: { throw: state.throw, landed: now >= landing } }));
     const looped = v.lastTime > 0 && now + 0.5 < v.lastTime;
     v.lastTime = now;
     const shownNow = now >= landing + SHOWN_AFTER_LANDING_S || looped;

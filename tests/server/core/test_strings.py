@@ -23,6 +23,7 @@ from study.rewards import labels
 ROOT = Path(__file__).resolve().parents[3]
 TEMPLATES = [ROOT / "web" / "participant" / name for name in ("index.html", "message.html")]
 SCRIPT = ROOT / "web" / "static" / "participant.js"
+VIEW_SCRIPTS = [ROOT / "web" / "static" / name for name in ("landing_inset.js", "view_camera.js")]
 PAGE_MODULES = [ROOT / "server" / "api" / "pages.py", ROOT / "server" / "participants" / "pages.py"]
 
 JINJA = re.compile(r"\{\{.*?\}\}|\{%.*?%\}|\{#.*?#\}", re.S)
@@ -99,6 +100,12 @@ def test_the_script_writes_no_words_of_its_own() -> None:
     assert shown == [], f"participant.js: strings outside the table: {shown}"
 
 
+@pytest.mark.parametrize("script", VIEW_SCRIPTS, ids=lambda p: p.name)
+def test_the_view_scripts_write_no_words_of_their_own(script: Path) -> None:
+    shown = [lit for lit in _script_literals(script.read_text("utf-8")) if _looks_shown(lit)]
+    assert shown == [], f"{script.name}: strings outside the table: {shown}"
+
+
 def test_the_checks_would_catch_a_string_written_in_the_page() -> None:
     assert _looks_shown("Rate this throw.") and _looks_shown("Copied")
     assert not _looks_shown("rating.rate") and not _looks_shown("Content-Type")
@@ -125,8 +132,8 @@ def _used_keys() -> set[str]:
     for template in TEMPLATES:
         used |= set(re.findall(r"""t\(["']([a-z_]+\.[a-z_]+)["']\)""",
                                template.read_text("utf-8")))
-    script = SCRIPT.read_text("utf-8")
-    used |= set(re.findall(r'"([a-z_]+\.[a-z_0-9]+)"', script))
+    for script in (SCRIPT, *VIEW_SCRIPTS):
+        used |= set(re.findall(r'"([a-z_]+\.[a-z_0-9]+)"', script.read_text("utf-8")))
     for module in PAGE_MODULES:
         used |= set(re.findall(r'"((?:message|join)\.(?!html")[a-z_]+)"',
                                module.read_text("utf-8")))
