@@ -54,7 +54,7 @@ LANDING_REACH: Final = 1.3
 a margin at the edge of the view)."""
 
 
-def landing_shot(target: Sequence[float], landing: Sequence[float] | None
+def landing_shot(target: Sequence[float], landing: Sequence[float] | npt.ArrayLike | None
                  ) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
     """Camera position and look-at (m) of the landing shot of one throw.
 
@@ -67,7 +67,7 @@ def landing_shot(target: Sequence[float], landing: Sequence[float] | None
         landing: where the ball came down (x, y), or None.
     """
     t = np.array([float(target[0]), float(target[1])])
-    d = np.zeros(2) if landing is None else np.array([float(landing[0]), float(landing[1])]) - t
+    d = np.zeros(2) if landing is None else np.asarray(landing, dtype=np.float64).reshape(2) - t
     dist = float(np.hypot(*d))
     scale = max(1.0, dist / (2 * LANDING_REACH))
     shift = max(0.0, dist - LANDING_REACH * scale)
@@ -78,7 +78,7 @@ def landing_shot(target: Sequence[float], landing: Sequence[float] | None
 
 
 def camera_path(times: npt.ArrayLike, ball: npt.ArrayLike, flight_start: int,
-                target: Sequence[float], landing: Sequence[float] | None
+                target: Sequence[float], landing: Sequence[float] | npt.ArrayLike | None
                 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     """Camera position and look-at at every frame of a throw: the overview until frame
     ``flight_start`` (the release), then a smoothstep move that reaches the landing shot at the

@@ -15,7 +15,6 @@ import math
 import os
 import re
 from collections.abc import Iterator
-from pathlib import Path
 from typing import Any
 
 import httpx
@@ -100,6 +99,7 @@ class Session:
         token = httpx.post(f"{server.url}/api/studies/{slug}/participants", json={}).json()["token"]
         httpx.post(f"{server.url}/api/participants/{token}/consent").raise_for_status()
         self.context = browser.new_context(viewport=viewport, is_mobile=phone, has_touch=phone)
+        self.context.set_default_timeout(120_000)  # software WebGL on a loaded machine
         self.page = self.context.new_page()
         self.errors: list[str] = []
         self.page.on("pageerror", lambda exc: self.errors.append(str(exc)))
@@ -119,6 +119,11 @@ class Session:
                 return
             self.page.clock.run_for(STEP_MS)
         raise AssertionError("the page did not get there in time")
+
+    def wait_rateable(self) -> None:
+        """Advance until the throw has played and the rating buttons are on."""
+        buttons = self.page.locator("#label-buttons button:not([disabled])")
+        self.until(lambda: buttons.count() > 0)
 
     def step(self) -> None:
         self.page.clock.run_for(STEP_MS)
@@ -178,7 +183,7 @@ def test_the_rating_view_shows_the_target_large_and_little_empty_sky(server: Liv
     for _ in FRAMED_DISTANCES:
         s = Session(browser, server, FRAMED, {"width": 1366, "height": 768})
         target = s.throw["target"][0]
-        s.until(lambda: s.page.locator("#label-buttons button:not([disabled])").count() > 0)
+        s.wait_rateable()
         img = s.view(f"after-1366x768-target-{target:.1f}" if target != 3.1 else None)
         red = _red(img)
         cols = np.nonzero(red.any(axis=0))[0]
@@ -210,16 +215,17 @@ def test_the_whole_arm_stays_in_view_through_the_wind_up_on_a_phone(server: Live
     box = s.page.locator("#viewer").bounding_box()
     assert box is not None and box["width"] < box["height"] * camera.DESIGN_ASPECT
     assert "initialCameraFov=" in (s.page.locator("#viewer").get_attribute("src") or "")
-    samples, blank, blues = 0, 0, []
+    samples, blank, blues, shot = 0, 0, [], False
     while (now := s.playback_time()) is not None and now <= LEAD_IN_SECONDS + release:
-        img = s.view("after-375x812-wind-up" if samples == 12 else None)
-        if s.page.locator("#viewer-status").is_visible() or _background(img).all():
-            blank += 1  # not drawn yet: no picture to check (the loading is view15's)
+        img = s.view(None if shot or now < 1.0 else "after-375x812-wind-up")
+        shot = shot or now >= 1.0
+        blue, tip = _arm_pixels(img)
+        if not samples and (blue.sum() <= 20 or tip.sum() <= 3):
+            # The scene is not drawn yet (the viewer draws the floor before the robot's meshes
+            # are decoded): the checks start at the first picture with the robot. An arm out of
+            # view from the start leaves no samples, and fails below.
+            blank += 1
         else:
-            blue, tip = _arm_pixels(img)
-            if blue.sum() <= 20 or tip.sum() <= 3:
-                from PIL import Image
-                Image.fromarray(img.astype(np.uint8)).save(f"/tmp/frame15/fail-{now:.2f}.png")
             assert blue.sum() > 20 and tip.sum() > 3, f"t = {now:.2f} s: arm not drawn"
             h, w = blue.shape
             for name, mask in (("joints", blue), ("tip", tip)):
@@ -230,12 +236,13 @@ def test_the_whole_arm_stays_in_view_through_the_wind_up_on_a_phone(server: Live
             samples += 1
         s.step()
     # A joint wholly out of view would drop its blue from the count.
-    assert samples >= 15, (samples, blank)
+    window = (LEAD_IN_SECONDS + release) / (STEP_MS / 1000)
+    assert samples >= 0.7 * window, (samples, blank)  # most of the wind-up was checked
     assert min(blues) >= 0.6 * max(blues), blues
     # No inset where the study does not ask for one, not even after the landing.
     assert s.page.locator("#landing-inset").count() == 0
     assert "landing_inset.js" not in s.page.content()
-    s.until(lambda: s.page.locator("#label-buttons button:not([disabled])").count() > 0)
+    s.wait_rateable()
     s.view("after-375x812-landing")
     assert s.page.locator("#landing-inset").count() == 0
     # The page's rule for the field of view is the server's (camera.fov_for_aspect).
@@ -259,7 +266,7 @@ def test_the_inset_shows_the_landing_relative_to_the_target_once_the_ball_has_la
                 and now < s.landing_time - 0.05:
             assert inset.is_hidden(), f"inset shown at t = {now:.2f} s, before the landing"
             s.step()
-        s.until(lambda: s.page.locator("#label-buttons button:not([disabled])").count() > 0)
+        s.wait_rateable()
         assert inset.is_visible()
         state = s.page.evaluate("() => window.throwlab.state")
         landing, target = state["throw"]["landing"], state["throw"]["target"]
