@@ -8,7 +8,7 @@ page shows "Reconnecting" and the rating arrives once), the questionnaire and th
 code; then the database rows are checked, and that the browser fetched nothing from any host but
 our server. A screenshot of the throw page is written (to ``docs/throw-page.png`` when
 ``THROWLAB_UPDATE_SCREENSHOT=1``, else to the test's temporary directory) and checked to show the
-robot, the ball and the target.
+landing shot: the target, the ball and the landing cross.
 """
 
 from __future__ import annotations
@@ -186,25 +186,25 @@ def _key_of(state: dict[str, Any], label: str) -> str:
 
 
 def _check_screenshot(path: Path, box: dict[str, float]) -> None:
-    """The 3D view shows the robot (blue joints), the yellow ball and the red target.
-
-    Thresholds are loose: the target disc is 10 cm across, a few dozen pixels at 4 m."""
+    """The 3D view holds on the landing shot: the red target, the yellow ball and the dark
+    landing cross under it (the robot is out of this shot; tests/browser/test_view_framing.py
+    checks the framing itself)."""
     from PIL import Image
 
     img = np.asarray(Image.open(path).convert("RGB")).astype(int)
     x0, y0 = int(box["x"]), int(box["y"])
     view = img[y0 : y0 + int(box["height"]), x0 : x0 + int(box["width"])]
     r, g, b = view[..., 0], view[..., 1], view[..., 2]
-    blue = (b > r + 40) & (b > g + 15)  # the PA-10's blue joint housings
     red = (r > 150) & (g < 110) & (b < 110)  # the target disc
     yellow = (r > 170) & (g > 150) & (b < 110)  # the ball
-    assert blue.sum() > 300, f"robot not drawn ({blue.sum()} blue pixels)"
-    assert red.sum() > 5, f"target not drawn ({red.sum()} red pixels)"
-    assert yellow.sum() > 4, f"ball not drawn ({yellow.sum()} yellow pixels)"
-    # The robot stands in the left part of the view, the target right of it.
-    cols_blue = np.nonzero(blue.any(axis=0))[0]
-    cols_red = np.nonzero(red.any(axis=0))[0]
-    assert cols_blue.mean() < cols_red.mean()
+    dark = (r < 70) & (g < 70) & (b < 90)  # the landing cross
+    assert red.sum() > 200, f"target not drawn large ({red.sum()} red pixels)"
+    assert yellow.sum() > 50, f"ball not drawn ({yellow.sum()} yellow pixels)"
+    assert dark.sum() > 50, f"landing cross not drawn ({dark.sum()} dark pixels)"
+    # The cross lies under the ball.
+    ys, xs = np.nonzero(yellow)
+    dys, dxs = np.nonzero(dark)
+    assert abs(np.median(dxs) - np.median(xs)) < 40 and abs(np.median(dys) - np.median(ys)) < 40
 
 
 def test_whole_session(server: LiveServer, browser: Any, tmp_path: Path) -> None:
@@ -247,7 +247,7 @@ def test_whole_session(server: LiveServer, browser: Any, tmp_path: Path) -> None
 
             if part == 0 and it == 1:
                 # The screenshot: the throw page as the participant rates, the view holding on
-                # the landing (ball at rest on the dark landing marker, the red target).
+                # the landing shot (ball at rest on the dark landing cross, the red target).
                 shot.parent.mkdir(parents=True, exist_ok=True)
                 page.screenshot(path=str(shot))
                 _check_screenshot(shot, page.locator(".viewer-wrap").bounding_box())
