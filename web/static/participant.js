@@ -404,6 +404,12 @@
       $("viewer-status").hidden = true;
     },
     onLanded: () => {},
+    // for landing_inset.js: the throw in front and whether it has come down
+    onClock: (slot, landed) => {
+      const thrown = view && view.slot === slot ? view.thrown : null;
+      document.dispatchEvent(new CustomEvent("throwlab:playback",
+        { detail: { throw: thrown, landed } }));
+    },
     onShown: (slot) => {
       if (view && view.slot === slot) throwShown(view);
     },
@@ -420,6 +426,7 @@
     if (view) clearTimeout(view.watchdog);
     view = {
       id: thrown.id,
+      thrown,
       url: thrown.recording_url,
       reported: thrown.shown,
       // After a reload the response time runs from the moment the throw has been shown again,

@@ -57,8 +57,10 @@
     return blue >= Math.max(3, n * 0.0002) && floor >= n * 0.08;
   }
 
-  function viewerUrl(recordingUrl) {
-    return `/viser/?playbackPath=${encodeURIComponent(recordingUrl)}&hideViserLogo`;
+  // view_camera.js widens the field of view for a view narrower than the recordings' design.
+  function viewerUrl(recordingUrl, frame) {
+    return `/viser/?playbackPath=${encodeURIComponent(recordingUrl)}&hideViserLogo`
+      + window.throwlabViewCamera.query(frame);
   }
 
   // The viewer's document in a frame, or null while it is not (yet) the viser client.
@@ -109,7 +111,8 @@
 
   /**
    * The view. options: frames (two iframes), holdSeconds, shownAfterLandingS, onKey (keydown in a
-   * viewer), and callbacks onFront(slot) (a throw is in view), onLanded(slot), onShown(slot)
+   * viewer), and callbacks onFront(slot) (a throw is in view), onClock(slot, landed) (each frame of the
+   * throw in view), onLanded(slot), onShown(slot)
    * (the landing has been in view shownAfterLandingS, or the playback looped).
    */
   function create(options) {
@@ -145,7 +148,7 @@
       const s = { frame, doc: null, gate: null };
       standby = s;
       const old = frame.contentDocument;
-      frame.src = viewerUrl(PLACEHOLDER);
+      frame.src = viewerUrl(PLACEHOLDER, frame);
       const wrap = () => {
         if (standby !== s) return;
         const doc = viewerDocument(frame);
@@ -199,7 +202,7 @@
         standby = null;
         slot.frame = standbyFrame();
         slot.oldDoc = slot.frame.contentDocument;
-        slot.frame.src = viewerUrl(url);
+        slot.frame.src = viewerUrl(url, slot.frame);
       }
       schedule();
       return slot;
@@ -222,7 +225,7 @@
         standby = null;
         slot.standby = null;
         slot.oldDoc = slot.frame.contentDocument;
-        slot.frame.src = viewerUrl(slot.url);
+        slot.frame.src = viewerUrl(slot.url, slot.frame);
         return;
       }
       const doc = slot.standby ? slot.standby.doc : viewerDocument(slot.frame);
@@ -288,6 +291,7 @@
       if (!slot.shown && slot.lastTime === c.now && isPaused(doc)) setPaused(doc, false);
       const looped = slot.lastTime > 0 && c.now + 0.5 < slot.lastTime;
       slot.lastTime = c.now;
+      options.onClock(slot, c.now >= landing);
       if (!slot.landed && c.now >= landing) {
         slot.landed = true;
         if (!standby && !loading) startStandby();

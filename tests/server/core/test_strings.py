@@ -22,8 +22,11 @@ from study.rewards import labels
 
 ROOT = Path(__file__).resolve().parents[3]
 TEMPLATES = [ROOT / "web" / "participant" / name for name in ("index.html", "message.html")]
-SCRIPTS = sorted((ROOT / "web" / "static").glob("participant*.js"))
+PAGE_SCRIPTS = sorted((ROOT / "web" / "static").glob("participant*.js"))
 """The participant page's script: participant.js and its modules (participant.*.js)."""
+VIEW_SCRIPTS = [ROOT / "web" / "static" / name for name in ("landing_inset.js", "view_camera.js")]
+"""The 3D view's helpers on the same page: the camera's field of view and the landing inset."""
+SCRIPTS = PAGE_SCRIPTS + VIEW_SCRIPTS
 PAGE_MODULES = [ROOT / "server" / "api" / "pages.py", ROOT / "server" / "participants" / "pages.py"]
 
 JINJA = re.compile(r"\{\{.*?\}\}|\{%.*?%\}|\{#.*?#\}", re.S)
@@ -103,7 +106,7 @@ def test_the_script_writes_no_words_of_its_own(script: Path) -> None:
 
 
 def test_the_script_modules_are_all_checked() -> None:
-    names = {p.name for p in SCRIPTS}
+    names = {p.name for p in PAGE_SCRIPTS}
     assert {"participant.js", "participant.viewer.js"} <= names
     page = TEMPLATES[0].read_text("utf-8")
     assert sorted(re.findall(r'src="/static/(participant[^"]*\.js)"', page)) == sorted(names)
