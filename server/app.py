@@ -17,7 +17,7 @@ from typing import Any
 
 import anyio.to_thread
 from fastapi import FastAPI, Request
-from fastapi.responses import JSONResponse
+from fastapi.responses import HTMLResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 from uvicorn.middleware.proxy_headers import ProxyHeadersMiddleware
 
@@ -47,6 +47,20 @@ def viser_client_dir() -> Path:
     import viser
 
     return Path(viser.__file__).resolve().parent / "client" / "build"
+
+
+VIEWER_GATE = '<script src="/static/viewer_gate.js"></script>'
+"""Put first in the viser client's ``<head>``: it holds a standby viewer's recording fetch until
+the participant page names the recording (``web/static/viewer_gate.js``)."""
+
+
+@lru_cache(maxsize=1)
+def viser_index_html() -> str:
+    """The viser client's ``index.html`` with :data:`VIEWER_GATE` before the client's own code
+    (the client's inline code, which the viewer policy allows by hash, is unchanged)."""
+    html = (viser_client_dir() / "index.html").read_text("utf-8")
+    assert "<head>" in html, "the viser client's index.html has no <head>"
+    return html.replace("<head>", "<head>" + VIEWER_GATE, 1)
 
 
 def policy_for(path: str) -> str:
@@ -158,6 +172,8 @@ def create_app(
     docs.install(app)
     admin.install(app, settings)  # experimenter API and dashboard
     app.mount("/static", StaticFiles(directory=WEB_DIR / "static", check_dir=False), "static")
+    app.add_api_route("/viser/", lambda: HTMLResponse(viser_index_html()), methods=["GET"],
+                      include_in_schema=False)
     app.mount("/viser", StaticFiles(directory=viser_client_dir(), html=True, check_dir=False),
               "viser")
     app.add_middleware(

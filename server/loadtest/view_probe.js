@@ -9,28 +9,31 @@
 //   started    the viewer of the next throw has its playback running (viser's slider exists in
 //              the frame that fetched the recording)
 //   playing    that viewer is the front of the view (not covered by another frame or a loading
-//              notice), its picture is complete (the robot's blue joints and the floor drawn)
+//              notice), its picture is complete (the floor and the robot, ball or target drawn)
 //              and its playback clock has moved: the participant sees the next throw play.
 //
 // The page exposes its state as window.throwlab.state (both versions); nothing else of the page
 // is used. Times are performance.now() of the top page (frames' clocks are converted).
 (() => {
   if (window.top !== window) return;
-  // front() and complete() are exposed for the browser tests of the view, which sample with them.
-  const probe = { ratings: [], current: null, front: (box) => front(box), complete: (doc) => complete(doc) };
+  // front(), complete() and census() are exposed for the browser tests of the view, which sample
+  // with them.
+  const probe = { ratings: [], current: null, front: (box) => front(box),
+    complete: (doc) => complete(doc), census: (doc) => census(doc) };
   window.__viewProbe = probe;
 
   // The pixel rule (the same as tests/browser/view_pixels.py): a picture is complete when it
-  // shows the robot (its blue joint housings) and the floor (light neutral grey).
+  // shows the robot (its blue joint housings: the overview, the start of the flight), or the
+  // floor (light neutral grey) with the yellow ball or the red target (the landing shot).
   const SAMPLE_WIDTH = 240;
   let sampler = null;
-  function complete(doc) {
+  function census(doc) {
     // The 3D canvas is the largest (viser also has an empty 2D canvas for labels).
     let canvas = null;
     for (const c of doc.querySelectorAll("canvas")) {
       if (!canvas || c.width * c.height > canvas.width * canvas.height) canvas = c;
     }
-    if (!canvas || !canvas.width || !canvas.height) return false;
+    if (!canvas || !canvas.width || !canvas.height) return null;
     const w = Math.min(SAMPLE_WIDTH, canvas.width);
     const h = Math.max(1, Math.round((canvas.height * w) / canvas.width));
     sampler = sampler || document.createElement("canvas");
@@ -42,13 +45,23 @@
     const px = ctx.getImageData(0, 0, w, h).data;
     let blue = 0;
     let floor = 0;
+    let red = 0;
+    let yellow = 0;
     for (let i = 0; i < px.length; i += 4) {
       const r = px[i], g = px[i + 1], b = px[i + 2];
       if (b > r + 40 && b > g + 15) blue += 1;
       else if (r >= 190 && r <= 245 && Math.max(r, g, b) - Math.min(r, g, b) <= 14) floor += 1;
+      else if (r > 150 && g < 110 && b < 110) red += 1;
+      else if (r > 170 && g > 150 && b < 110) yellow += 1;
     }
-    const n = w * h;
-    return blue >= Math.max(3, n * 0.0002) && floor >= n * 0.08;
+    return { n: w * h, blue, floor, red, yellow };
+  }
+
+  function complete(doc) {
+    const c = census(doc);
+    if (!c) return false;
+    const robot = c.blue >= Math.max(3, c.n * 0.0002);
+    return robot || (c.floor >= c.n * 0.08 && (c.yellow >= 2 || c.red >= 8));
   }
 
   // The element the participant sees on top in the view box: among the box's children that are

@@ -135,8 +135,10 @@ def test_own_consent_questionnaire_and_completion_redirect(
                                  .map((a) => el.tagName + ' ' + a.name))""")
     assert handlers == []
     scripts = page.evaluate("() => [...document.scripts].map((s) => s.type || s.src)")
-    assert scripts == ["application/json", *(f"{server.url}/static/participant{m}.js" for m in
-                                             (".text", ".questionnaire", ".viewer", ""))]
+    assert scripts == ["application/json", "application/json",
+                       f"{server.url}/static/view_camera.js",
+                       *(f"{server.url}/static/participant{m}.js" for m in
+                         (".text", ".questionnaire", ".viewer", ""))]
     link = consent.get_by_role("link", name="information sheet")
     assert link.get_attribute("href") == "https://example.org/sheet"
     assert link.get_attribute("rel") == "noopener noreferrer"

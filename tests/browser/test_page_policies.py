@@ -117,7 +117,8 @@ class Watched:
 
 
 def _check_scene(png: bytes) -> None:
-    """The viewer drew the robot (blue joint housings), the yellow ball and the red target."""
+    """The viewer drew its landing shot: the red target, the yellow ball and the dark landing
+    cross (the robot is out of this shot)."""
     import io
 
     import numpy as np
@@ -125,9 +126,9 @@ def _check_scene(png: bytes) -> None:
 
     img = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)
     r, g, b = img[..., 0], img[..., 1], img[..., 2]
-    assert ((b > r + 40) & (b > g + 15)).sum() > 300, "robot not drawn"
-    assert ((r > 150) & (g < 110) & (b < 110)).sum() > 5, "target not drawn"
-    assert ((r > 170) & (g > 150) & (b < 110)).sum() > 4, "ball not drawn"
+    assert ((r > 150) & (g < 110) & (b < 110)).sum() > 200, "target not drawn"
+    assert ((r > 170) & (g > 150) & (b < 110)).sum() > 50, "ball not drawn"
+    assert ((r < 70) & (g < 70) & (b < 90)).sum() > 50, "landing cross not drawn"
 
 
 def test_pages_and_the_viewer_run_under_their_policies(server: str, open_page: OpenPage,

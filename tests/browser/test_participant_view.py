@@ -47,6 +47,7 @@ SAMPLER = """() => {
       d.__sampleId = d.__sampleId || Math.random();
       s.doc = d.__sampleId;
       s.complete = probe.complete(d);
+      if (!s.complete) s.census = probe.census(d);
       const slider = d.querySelector('[role="slider"]');
       s.clock = slider ? parseFloat(slider.getAttribute('aria-valuenow')) : null;
     }

@@ -20,13 +20,14 @@ from typing import Any
 import httpx
 import numpy as np
 import pytest
-from test_participant_session import CHROMIUM, CHROMIUM_ARGS, ROOT, LiveServer, _free_port
+from browser_helpers import ROOT, LiveServer, server_env
 
 from server.cli.serve import prepare_database
 from server.core.db import make_engine, make_sessionmaker
 from server.core.settings import Settings
 from server.core.studyconfig import default_config_toml
 from server.experimenter.studies import create_study
+from server.loadtest.live import free_port
 from server.participants import camera
 from server.participants.recording import LEAD_IN_SECONDS
 from study.config import parse_config
@@ -67,28 +68,13 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
             create_study(session, PLAIN, "Framing", _toml((2.4,), inset=False))
     finally:
         engine.dispose()
-    env = {k: v for k, v in os.environ.items() if not k.startswith("THROWLAB_")}
-    env.update(THROWLAB_DATA_DIR=str(data), THROWLAB_DATABASE_URL=settings.database_url,
-               THROWLAB_HOST="127.0.0.1")
-    live = LiveServer(settings=settings, port=_free_port(), log=data / "server.log", env=env)
+    live = LiveServer(settings=settings, port=free_port(), log=data / "server.log",
+                      env=server_env(settings))
     live.start()
     try:
         yield live
     finally:
         live.stop()
-
-
-@pytest.fixture(scope="module")
-def browser() -> Iterator[Any]:
-    from playwright.sync_api import sync_playwright
-
-    assert CHROMIUM.exists(), "Debian's chromium is needed (tests/run.sh installs it)"
-    with sync_playwright() as pw:
-        b = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
-        try:
-            yield b
-        finally:
-            b.close()
 
 
 class Session:
@@ -130,7 +116,7 @@ class Session:
 
     def playback_time(self) -> float | None:
         """The viewer's playback time (its slider), None before the recording plays."""
-        slider = self.page.frame_locator("#viewer").locator('[role="slider"]')
+        slider = self.page.frame_locator("iframe.viewer-frame.front").locator('[role="slider"]')
         if slider.count() == 0:
             return None
         now = slider.first.get_attribute("aria-valuenow")
@@ -142,7 +128,7 @@ class Session:
 
     def view(self, name: str | None = None) -> np.ndarray:
         """A screenshot of the 3D view (RGB, ints), the inset masked out (as background)."""
-        box = self.page.locator("#viewer").bounding_box()
+        box = self.page.locator("iframe.viewer-frame.front").bounding_box()
         assert box is not None
         png = self.page.screenshot(clip=box)
         if SHOTS is not None and name:
@@ -212,9 +198,10 @@ def test_the_whole_arm_stays_in_view_through_the_wind_up_on_a_phone(server: Live
     of the arm are drawn and none of them touches the edge of the view."""
     release = parse_config(_toml((2.4,), inset=False)).demonstration().release_time
     s = Session(browser, server, PLAIN, {"width": 375, "height": 812}, phone=True)
-    box = s.page.locator("#viewer").bounding_box()
+    front = s.page.locator("iframe.viewer-frame.front")
+    box = front.bounding_box()
     assert box is not None and box["width"] < box["height"] * camera.DESIGN_ASPECT
-    assert "initialCameraFov=" in (s.page.locator("#viewer").get_attribute("src") or "")
+    assert "initialCameraFov=" in (front.get_attribute("src") or "")
     samples, blank, blues, shot = 0, 0, [], False
     while (now := s.playback_time()) is not None and now <= LEAD_IN_SECONDS + release:
         img = s.view(None if shot or now < 1.0 else "after-375x812-wind-up")

@@ -30,11 +30,17 @@ def test_half_built_pictures_are_not_complete() -> None:
     view = _view("after-desktop-rating.png").copy()
     no_robot = view.copy()
     robot = (no_robot[..., 2].astype(int) > no_robot[..., 0].astype(int) + 40)
-    no_robot[robot] = 255  # the robot's blue joints gone: ball, marks and floor only
+    grey = (np.ptp(view.astype(int), axis=-1) <= 14) & (view[..., 0] >= 190) & (view[..., 0] <= 245)
+    no_robot[robot | grey] = 255  # the robot's joints and the floor slab gone: ball and marks only
     assert not census(no_robot).complete
-    no_floor = view.copy()
-    grey = (np.ptp(no_floor.astype(int), axis=-1) <= 14) & (no_floor[..., 0] >= 190) & \
-        (no_floor[..., 0] <= 245)
-    no_floor[grey] = 255  # the floor slab gone
-    assert not census(no_floor).complete
     assert not census(np.full((300, 500, 3), 255, np.uint8)).complete  # white
+
+
+def test_the_landing_shot_is_complete_by_its_target_ball_and_floor() -> None:
+    landing = census(_view("after-1366x768-target-2.4.png"))  # the robot is out of this shot
+    assert landing.blue == 0 and landing.red >= 12 and landing.complete
+    no_target = _view("after-1366x768-target-2.4.png").copy()
+    px = no_target.astype(int)
+    no_target[(px[..., 0] > 150) & (px[..., 1] < 110) & (px[..., 2] < 110)] = 255  # the target
+    no_target[(px[..., 0] > 170) & (px[..., 1] > 150) & (px[..., 2] < 110)] = 255  # the ball
+    assert not census(no_target).complete  # floor alone: no robot, ball or target drawn

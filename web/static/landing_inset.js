@@ -30,7 +30,7 @@
   svg.setAttribute("role", "img");
   svg.setAttribute("aria-label", t("inset.label"));
   box.append(caption, svg);
-  document.getElementById("viewer").after(box);
+  document.getElementById("viewer-b").after(box); // over both viewer frames
 
   let drawn = null; // id of the throw drawn
 

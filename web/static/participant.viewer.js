@@ -23,13 +23,15 @@
 "use strict";
 
 (() => {
-  const PLACEHOLDER = "/viser/throwlab-standby.viser"; // never served: the wrapped fetch answers it
+  const PLACEHOLDER = "/viser/throwlab-standby.viser"; // never fetched: viewer_gate.js holds it
   const SAMPLE_WIDTH = 240; // the picture is judged on a copy this wide (px)
   const COMPLETE_TIMEOUT_MS = 8000; // a picture never judged complete is shown anyway after this
   const SEEK_TIMEOUT_MS = 3000; // a replay whose seek never shows is given up after this
 
-  // True when the viewer's 3D canvas shows the robot (its blue joint housings) and the floor
-  // (light neutral grey). The same rule as tests/browser/view_pixels.py and the benchmark's probe.
+  // True when the viewer's opening picture (the overview) is complete: its 3D canvas shows the
+  // robot (its blue joint housings) and the floor (light neutral grey). The strict half of the
+  // rule in tests/browser/view_pixels.py and the benchmark's probe (which also accept the ball in
+  // flight or the target of the landing shot, where the camera has left the robot).
   let sampler = null;
   function viewComplete(doc) {
     let canvas = null; // the largest canvas is the 3D one (viser also has an empty 2D canvas)
@@ -119,7 +121,7 @@
     const frames = options.frames;
     let front = null; // the slot in view: {url, frame, doc, landed, shown, replaying, ...}
     let loading = null; // the slot being loaded in the standby frame
-    let standby = null; // the started standby: {frame, doc, gate: {resolve, url}}
+    let standby = null; // the started standby: {frame, doc, url (once load() names it)}
     let timer = null;
 
     const standbyFrame = () => (front && front.frame === frames[0] ? frames[1] : frames[0]);
@@ -142,47 +144,31 @@
       }, true);
     }
 
-    // Start the viser client in the standby frame, its recording fetch held until load().
+    // Start the viser client in the standby frame on the placeholder path: viewer_gate.js, in the
+    // client's document, holds its recording fetch until load() opens the gate.
     function startStandby() {
       const frame = standbyFrame();
-      const s = { frame, doc: null, gate: null };
+      const s = { frame, doc: null, url: null };
       standby = s;
       const old = frame.contentDocument;
       frame.src = viewerUrl(PLACEHOLDER, frame);
-      const wrap = () => {
+      const find = () => {
         if (standby !== s) return;
         const doc = viewerDocument(frame);
-        if (!doc || doc === old) {
-          setTimeout(wrap, 2);
+        if (!doc || doc === old || !doc.defaultView.throwlabOpenGate) {
+          setTimeout(find, 2);
           return;
         }
         s.doc = doc;
         adopt(doc);
-        const win = doc.defaultView;
-        const realFetch = win.fetch.bind(win);
-        let release;
-        const ready = new Promise((resolve) => { release = resolve; });
-        s.gate = { resolve: release, url: null };
-        win.fetch = (input, init) => {
-          const url = typeof input === "string" ? input : input && input.url;
-          if (url && url.includes(PLACEHOLDER)) return ready.then((real) => realFetch(real, init));
-          return realFetch(input, init);
-        };
-        if (loading && loading.standby === s) openGate(s, loading.url);
+        if (s.url) doc.defaultView.throwlabOpenGate(s.url);
       };
-      wrap();
+      find();
     }
 
     function openGate(s, url) {
-      s.gate.url = url;
-      s.gate.resolve(url);
-    }
-
-    // The placeholder was fetched from the network: the wrapper came too late.
-    function missedGate(s) {
-      if (!s.doc) return false;
-      const entries = s.doc.defaultView.performance.getEntriesByType("resource");
-      return entries.some((e) => e.name.includes(PLACEHOLDER));
+      s.url = url;
+      if (s.doc) s.doc.defaultView.throwlabOpenGate(url);
     }
 
     /** Load the recording at `url` behind the current picture; it comes to the front when its
@@ -194,10 +180,10 @@
       const slot = { url, frame: null, doc: null, since: performance.now(), pausing: false,
         landed: false, shown: false, replaying: false, lastTime: -1 };
       loading = slot;
-      if (standby && !(standby.gate && standby.gate.url)) {
+      if (standby && !standby.url) {
         slot.standby = standby;
         slot.frame = standby.frame;
-        if (standby.gate) openGate(standby, url);
+        openGate(standby, url);
       } else {
         standby = null;
         slot.frame = standbyFrame();
@@ -220,14 +206,6 @@
     }
 
     function watchLoading(slot) {
-      if (slot.standby && missedGate(slot.standby)) {
-        // Start again without the gate, with the real URL.
-        standby = null;
-        slot.standby = null;
-        slot.oldDoc = slot.frame.contentDocument;
-        slot.frame.src = viewerUrl(slot.url, slot.frame);
-        return;
-      }
       const doc = slot.standby ? slot.standby.doc : viewerDocument(slot.frame);
       if (!doc || doc === slot.oldDoc) return;
       if (!slot.doc) {

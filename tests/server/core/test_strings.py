@@ -24,8 +24,9 @@ ROOT = Path(__file__).resolve().parents[3]
 TEMPLATES = [ROOT / "web" / "participant" / name for name in ("index.html", "message.html")]
 PAGE_SCRIPTS = sorted((ROOT / "web" / "static").glob("participant*.js"))
 """The participant page's script: participant.js and its modules (participant.*.js)."""
-VIEW_SCRIPTS = [ROOT / "web" / "static" / name for name in ("landing_inset.js", "view_camera.js")]
-"""The 3D view's helpers on the same page: the camera's field of view and the landing inset."""
+VIEW_SCRIPTS = [ROOT / "web" / "static" / name
+                for name in ("landing_inset.js", "view_camera.js", "viewer_gate.js")]
+"""The 3D view's helpers: the camera's field of view, the landing inset, the standby gate."""
 SCRIPTS = PAGE_SCRIPTS + VIEW_SCRIPTS
 PAGE_MODULES = [ROOT / "server" / "api" / "pages.py", ROOT / "server" / "participants" / "pages.py"]
 
