@@ -1,4 +1,5 @@
-"""Before/after screenshots of the throw page: ``python -m server.loadtest.view_shots [REV]``.
+"""Before/after screenshots of the throw page:
+``python -m server.loadtest.view_shots [--baseline REV]``.
 
 For this checkout ("after") and a baseline revision ("before", default ``main``, checked out into
 a temporary git worktree), at 1366×768 and at 375×812 (a phone: touch, no hover), three pictures
@@ -15,6 +16,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+import typer
 
 from server.loadtest.live import live_server
 from server.loadtest.view import CHROMIUM, CHROMIUM_ARGS, ROOT, TIMEOUT_MS, baseline_checkout
@@ -69,4 +72,4 @@ def main(baseline: str = "main") -> None:
 
 
 if __name__ == "__main__":
-    main(*sys.argv[1:2])
+    typer.run(main)

@@ -49,6 +49,8 @@ def _toml(distances: tuple[float, ...], inset: bool) -> str:
         (r"(?m)^max_iterations\s*=.*$", "max_iterations = 3"),
         (r"(?m)^distances\s*=.*$", f"distances = {list(distances)}"),
         (r"(?m)^landing_inset\s*=.*$", f"landing_inset = {'true' if inset else 'false'}"),
+        # a base learner seed: the same first throws every time, one of them beyond the inset
+        (r"(?m)^\[power\]$", "[power]\nseed = 3"),
     ]
     for pattern, text in replacements:
         toml, n = re.subn(pattern, text, toml)

@@ -54,6 +54,7 @@ PUBLIC = {
     ("GET", "/api/health"),
     ("GET", "/openapi.json"),
     ("GET", "/docs"),
+    ("GET", "/viser/"),  # the 3D viewer's client (with the standby gate), no data of its own
     ("GET", "/admin"),  # redirects to /admin/
     ("GET", "/admin/login"),
     ("POST", "/admin/login"),
@@ -249,6 +250,14 @@ def live(database_url: str, data_dir: Path) -> Iterator[LiveServer]:
         yield server
 
 
+def _refused(r: httpx.Response, template: str) -> bool:
+    """Refused without the experimenter's token: 401 from the API, a dashboard page's redirect
+    to the log-in form."""
+    if template.startswith("/api/"):
+        return r.status_code == 401
+    return r.status_code == 303 and r.headers["location"].startswith("/admin/login?next=")
+
+
 def check_experimenter_routes_cookie_and_body_limits(live: LiveServer) -> None:
     app = create_app(Settings(data_dir=live.data_dir / "doc", database_url="sqlite://",
                               admin_token=SecretStr(ADMIN_TOKEN)),
@@ -264,9 +273,9 @@ def check_experimenter_routes_cookie_and_body_limits(live: LiveServer) -> None:
             path = re.sub(r"\{[^}]+\}", "1", template)
             for headers in ({}, {"Authorization": f"Bearer {token}"}):
                 r = c.request(method, path, headers=headers, follow_redirects=False)
-                assert r.status_code == 401, (method, path, headers, r.status_code)
+                assert _refused(r, template), (method, path, headers, r.status_code)
             c.cookies.set(auth.COOKIE_NAME, token)
-            assert c.request(method, path, follow_redirects=False).status_code == 401
+            assert _refused(c.request(method, path, follow_redirects=False), template)
             c.cookies.clear()
 
         # the dashboard's session cookie: HttpOnly, SameSite=Strict, Secure behind https

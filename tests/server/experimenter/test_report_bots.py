@@ -33,9 +33,12 @@ def _config() -> str:
     # far and near targets (longer runs than mid-range ones), kinematic throws (fast)
     # the short demonstration: runs long enough (several ratings before the first success) for
     # the per-run models, whatever the shipped learner's speed
-    text = small_config(max_iterations=30, distances="[2.4, 2.8]", slug="rep").replace(
+    text = small_config(max_iterations=30, distances="[2.6, 3.0]", slug="rep").replace(
         'demonstration = "centre"', 'demonstration = "short"')
     assert 'demonstration = "short"' in text
+    # a base learner seed: the runs (and so the per-run models' data) are the same every time
+    text = text.replace("[power]\n", "[power]\nseed = 1\n", 1)
+    assert "seed = 1" in text
     return re.sub(r'(?m)^mode = "dynamic"', 'mode = "kinematic"', text)
 
 
