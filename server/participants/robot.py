@@ -175,7 +175,7 @@ def report(session: Session, throw_id: int, body: RobotReportRequest,
         session.rollback()
     if row is None:
         raise ProtocolError(404, f"no throw {throw_id} was queued for the robot")
-    if row.lease is None or not hmac.compare_digest(row.lease, body.lease):
+    if row.lease is None or not hmac.compare_digest(row.lease.encode(), body.lease.encode()):
         raise ProtocolError(409, f"stale lease: throw {throw_id} is not held under this lease "
                             "(it expired and the throw was handed out again, or the run was "
                             "resumed); this report changes nothing")
