@@ -113,7 +113,10 @@ def _check_replay_bar(page: Any) -> None:
     assert end + 0.4 <= stopped < end + 2.0, (stopped, end)
     page.wait_for_timeout(500)
     assert page.evaluate(CLIENT_CLOCK)[0] == stopped
-    assert _replay_bar(page)[2] == f"{end:.1f} / {end:.1f} s"
+    # the clock shows the landing to 0.1 s (the page rounds its unrounded time, `end` is the
+    # bar's 0.01 s value, so a half-way value may round either way)
+    at, _, landing, unit = _replay_bar(page)[2].split()
+    assert at == landing and unit == "s" and abs(float(landing) - end) <= 0.05 + 1e-9, (at, end)
     # Dragging our bar seeks the client (and pauses it).
     page.fill("#replay-time", f"{end / 2:.2f}")
     page.wait_for_function(f"() => Math.abs(({CLIENT_CLOCK})()[0] - {end / 2:.2f}) < 0.02")
