@@ -12,6 +12,8 @@ import re
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -90,6 +92,34 @@ def server_env(settings: Settings, **extra: str) -> dict[str, str]:
     env.update(THROWLAB_DATA_DIR=str(settings.data_dir),
                THROWLAB_DATABASE_URL=settings.database_url, THROWLAB_HOST="127.0.0.1", **extra)
     return env
+
+
+@contextmanager
+def study_server(data: Path, studies: dict[str, tuple[str, str]],
+                 **env: str) -> Iterator[LiveServer]:
+    """A live server on a fresh SQLite database in ``data`` with ``studies`` (slug → (title,
+    configuration TOML)) created, and ``env`` added to its environment; stopped on exit."""
+    from server.cli.serve import prepare_database
+    from server.core.db import make_engine, make_sessionmaker
+    from server.experimenter.studies import create_study
+    from server.loadtest.live import free_port
+
+    settings = Settings(data_dir=data, database_url=f"sqlite:///{data / 'throwlab.sqlite3'}")
+    prepare_database(settings)
+    engine = make_engine(settings.database_url)
+    try:
+        with make_sessionmaker(engine)() as session:
+            for slug, (title, toml) in studies.items():
+                create_study(session, slug, title, toml)
+    finally:
+        engine.dispose()
+    live = LiveServer(settings=settings, port=free_port(), log=data / "server.log",
+                      env=server_env(settings, **env))
+    live.start()
+    try:
+        yield live
+    finally:
+        live.stop()
 
 
 def shot_path(name: str, tmp_path: Path) -> Path:

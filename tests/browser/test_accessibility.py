@@ -27,17 +27,12 @@ from browser_helpers import (
     consent,
     join,
     page_state,
-    server_env,
+    study_server,
     wait_phase,
     wait_rateable,
 )
 
-from server.cli.serve import prepare_database
-from server.core.db import make_engine, make_sessionmaker
-from server.core.settings import Settings
 from server.core.studyconfig import default_config_toml
-from server.experimenter.studies import create_study
-from server.loadtest.live import free_port
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -58,22 +53,9 @@ def _study_toml() -> str:
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
-    data = tmp_path_factory.mktemp("data")
-    settings = Settings(data_dir=data, database_url=f"sqlite:///{data / 'throwlab.sqlite3'}")
-    prepare_database(settings)
-    engine = make_engine(settings.database_url)
-    try:
-        with make_sessionmaker(engine)() as session:
-            create_study(session, SLUG, "Accessibility study", _study_toml())
-    finally:
-        engine.dispose()
-    live = LiveServer(settings=settings, port=free_port(), log=data / "server.log",
-                      env=server_env(settings))
-    live.start()
-    try:
+    studies = {SLUG: ("Accessibility study", _study_toml())}
+    with study_server(tmp_path_factory.mktemp("data"), studies) as live:
         yield live
-    finally:
-        live.stop()
 
 
 def _axe_page(open_page: OpenPage, width: int = 1366, height: int = 768) -> Tab:

@@ -29,21 +29,17 @@ from browser_helpers import (
     join,
     join_and_consent,
     page_state,
-    server_env,
     shot_path,
+    study_server,
     wait_next_throw,
     wait_phase,
     wait_rateable,
 )
 from sqlalchemy import select
 
-from server.cli.serve import prepare_database
 from server.core.db import make_engine, make_sessionmaker
 from server.core.models import Event, Participant, Run, Throw
-from server.core.settings import Settings
 from server.core.studyconfig import default_config_toml
-from server.experimenter.studies import create_study
-from server.loadtest.live import free_port
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -64,22 +60,9 @@ def _study_toml() -> str:
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
-    data = tmp_path_factory.mktemp("data")
-    settings = Settings(data_dir=data, database_url=f"sqlite:///{data / 'throwlab.sqlite3'}")
-    prepare_database(settings)
-    engine = make_engine(settings.database_url)
-    try:
-        with make_sessionmaker(engine)() as session:
-            create_study(session, SLUG, "Browser test study", _study_toml())
-    finally:
-        engine.dispose()
-    live = LiveServer(settings=settings, port=free_port(), log=data / "server.log",
-                      env=server_env(settings))
-    live.start()
-    try:
+    studies = {SLUG: ("Browser test study", _study_toml())}
+    with study_server(tmp_path_factory.mktemp("data"), studies) as live:
         yield live
-    finally:
-        live.stop()
 
 
 def _label_for(state: dict[str, Any]) -> str:

@@ -19,16 +19,12 @@ from typing import Any
 
 import httpx
 import pytest
-from browser_helpers import LiveServer, OpenPage, consent, server_env
+from browser_helpers import LiveServer, OpenPage, consent, study_server
 from sqlalchemy import select
 
-from server.cli.serve import prepare_database
 from server.core.db import make_engine, make_sessionmaker
 from server.core.models import Event, RobotThrow, Throw
-from server.core.settings import Settings
 from server.core.studyconfig import default_config_toml
-from server.experimenter.studies import create_study
-from server.loadtest.live import free_port
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -64,23 +60,10 @@ def _toml() -> str:
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
-    data = tmp_path_factory.mktemp("data")
-    settings = Settings(data_dir=data, database_url=f"sqlite:///{data / 'throwlab.sqlite3'}")
-    prepare_database(settings)
-    engine = make_engine(settings.database_url)
-    try:
-        with make_sessionmaker(engine)() as session:
-            create_study(session, SLUG, "Robot page study", _toml())
-    finally:
-        engine.dispose()
-    env = server_env(settings, THROWLAB_ROBOT_TOKEN=ROBOT["Authorization"].split()[1],
-                     THROWLAB_ADMIN_TOKEN=ADMIN["Authorization"].split()[1])
-    live = LiveServer(settings=settings, port=free_port(), log=data / "server.log", env=env)
-    live.start()
-    try:
+    with study_server(tmp_path_factory.mktemp("data"), {SLUG: ("Robot page study", _toml())},
+                      THROWLAB_ROBOT_TOKEN=ROBOT["Authorization"].split()[1],
+                      THROWLAB_ADMIN_TOKEN=ADMIN["Authorization"].split()[1]) as live:
         yield live
-    finally:
-        live.stop()
 
 
 def _claim(c: httpx.Client) -> dict[str, Any]:

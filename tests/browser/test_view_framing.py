@@ -20,14 +20,9 @@ from typing import Any
 import httpx
 import numpy as np
 import pytest
-from browser_helpers import ROOT, LiveServer, server_env
+from browser_helpers import ROOT, LiveServer, study_server
 
-from server.cli.serve import prepare_database
-from server.core.db import make_engine, make_sessionmaker
-from server.core.settings import Settings
 from server.core.studyconfig import default_config_toml
-from server.experimenter.studies import create_study
-from server.loadtest.live import free_port
 from server.participants import camera
 from server.participants.recording import LEAD_IN_SECONDS
 from study.config import parse_config
@@ -60,23 +55,11 @@ def _toml(distances: tuple[float, ...], inset: bool) -> str:
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
-    data = tmp_path_factory.mktemp("data")
-    settings = Settings(data_dir=data, database_url=f"sqlite:///{data / 'throwlab.sqlite3'}")
-    prepare_database(settings)
-    engine = make_engine(settings.database_url)
-    try:
-        with make_sessionmaker(engine)() as session:
-            create_study(session, FRAMED, "Framing", _toml(FRAMED_DISTANCES, inset=True))
-            create_study(session, PLAIN, "Framing", _toml((2.4,), inset=False))
-    finally:
-        engine.dispose()
-    live = LiveServer(settings=settings, port=free_port(), log=data / "server.log",
-                      env=server_env(settings))
-    live.start()
-    try:
+    with study_server(tmp_path_factory.mktemp("data"), {
+        FRAMED: ("Framing", _toml(FRAMED_DISTANCES, inset=True)),
+        PLAIN: ("Framing", _toml((2.4,), inset=False)),
+    }) as live:
         yield live
-    finally:
-        live.stop()
 
 
 class Session:
