@@ -21,6 +21,9 @@ if [ ${#missing[@]} -gt 0 ]; then
   as_root env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
 fi
 
+# Python 3.11.4 or a later 3.11 (the backup restore relies on tarfile's extraction filters)
+python3 -c 'import sys; sys.exit(not ((3, 11, 4) <= sys.version_info[:3] < (3, 12)))' || {
+  echo "ThrowLab needs Python 3.11.4 or a later 3.11; python3 is $(python3 -V 2>&1)" >&2; exit 1; }
 [ -x .venv/bin/python ] || python3 -m venv .venv
 .venv/bin/python -m pip install -q --disable-pip-version-check -e '.[test]'
 # The browser tests' JavaScript (axe-core), exactly as the lock file pins it.

@@ -9,7 +9,10 @@ recording and reports it shown before rating.
 
 The latency measured is that of the rating POST: from sending the rating to holding the next
 state with the next throw ready (the server simulates and records the next throw before it
-answers). Bots run concurrently on one asyncio loop (httpx).
+answers). Bots run concurrently on one asyncio loop (httpx), but enrol one after another in
+index order: the study numbers its participants in the order they join, and the number chooses
+the condition order and, with a base seed (``[power] seed``), the learner's seeds, so on a seeded
+study the same ``throwlab bots --seed`` gives every bot the same runs each time.
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ import contextlib
 import math
 import random
 import time
-from collections.abc import Callable
+from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -119,6 +122,27 @@ def throw_errors(landing: tuple[float, float], target: tuple[float, float]) -> t
     return float(d @ u), float(u[0] * d[1] - u[1] * d[0])
 
 
+class EnrolmentOrder:
+    """Lets bots join a study in index order (bot ``i`` after bots ``0 … i−1`` have joined or
+    failed to), whatever order their other requests interleave in."""
+
+    def __init__(self) -> None:
+        self._next = 0
+        self._changed = asyncio.Condition()
+
+    @contextlib.asynccontextmanager
+    async def turn(self, index: int) -> AsyncIterator[None]:
+        """Wait for bot ``index``'s turn to join; the next bot's turn comes when the block ends."""
+        async with self._changed:
+            await self._changed.wait_for(lambda: self._next == index)
+        try:
+            yield
+        finally:
+            async with self._changed:
+                self._next = index + 1
+                self._changed.notify_all()
+
+
 class Bot:
     """One simulated participant against a server."""
 
@@ -135,8 +159,10 @@ class Bot:
         max_errors: int = 5,
         deadline: float | None = None,
         admin_token: str | None = None,
+        enrolment: EnrolmentOrder | None = None,
     ) -> None:
         self.client = client
+        self.enrolment = enrolment
         # With the experimenter token the bot enrols as a test participant (the dashboard's
         # Preview): it goes through the real protocol but stays out of the study's data.
         self.admin_token = admin_token
@@ -179,16 +205,9 @@ class Bot:
     async def run(self) -> BotResult:
         """Go through the whole protocol; errors are recorded and the bot re-reads its state."""
         try:
-            if self.admin_token is not None:
-                joined = await self._call(
-                    "POST", f"/api/admin/studies/{self.study}/preview",
-                    headers={"Authorization": f"Bearer {self.admin_token}"},
-                )
-            else:
-                joined = await self._call(
-                    "POST", f"/api/studies/{self.study}/participants",
-                    json={"external_id": f"bot-{self.seed}-{self.result.index}"},
-                )
+            async with (self.enrolment.turn(self.result.index) if self.enrolment is not None
+                        else contextlib.nullcontext()):
+                joined = await self._join()
         except (BotError, httpx.HTTPError) as exc:
             self.result.errors.append(str(exc))
             return self.result
@@ -217,6 +236,17 @@ class Bot:
                     and state["phase"] != "done"):
                 break
         return self.result
+
+    async def _join(self) -> dict[str, Any]:
+        if self.admin_token is not None:
+            return await self._call(
+                "POST", f"/api/admin/studies/{self.study}/preview",
+                headers={"Authorization": f"Bearer {self.admin_token}"},
+            )
+        return await self._call(
+            "POST", f"/api/studies/{self.study}/participants",
+            json={"external_id": f"bot-{self.seed}-{self.result.index}"},
+        )
 
     async def _step(self, base: str, state: dict[str, Any]) -> dict[str, Any]:
         phase = state["phase"]
@@ -312,12 +342,13 @@ async def run_bots(
     deadline = start + duration if duration is not None else None
     async with httpx.AsyncClient(base_url=url, timeout=timeout, limits=limits) as client:
         stagger = random.Random(seed)
+        enrolment = EnrolmentOrder()
 
         async def one(i: int) -> BotResult:
             await asyncio.sleep(stagger.uniform(0, think_time) if participants > 1 else 0)
             bot = Bot(client, study, i, think_time, make_rater, seed * 100_003 + i,
                       fetch_recordings=fetch_recordings, deadline=deadline,
-                      admin_token=admin_token)
+                      admin_token=admin_token, enrolment=enrolment)
             return await bot.run()
 
         results = await asyncio.gather(*(one(i) for i in range(participants)))

@@ -13,7 +13,7 @@ from sqlalchemy import func, select
 from server.core.db import make_engine, make_sessionmaker
 from server.core.models import Event, Participant, Run, Throw
 from server.core.studyconfig import rater_factory
-from server.loadtest.bots import Bot, BotResult, run_bots, throw_errors
+from server.loadtest.bots import Bot, BotResult, EnrolmentOrder, run_bots, throw_errors
 from server.loadtest.live import live_server
 
 pytestmark = pytest.mark.slow
@@ -43,6 +43,9 @@ def test_bots_complete_the_protocol_against_a_live_server(data_dir: Path) -> Non
     with make_sessionmaker(engine)() as s:
         ps = s.scalars(select(Participant)).all()
         assert len(ps) == 2 and all(p.phase == "done" and p.completion_code for p in ps)
+        # bots enrol in index order: bot i is the study's participant i
+        assert [p.external_id for p in sorted(ps, key=lambda p: p.seq)] == [
+            f"bot-{7 * 100_003 + i}-{i}" for i in range(2)]
         assert sorted(p.order_key for p in ps) == sorted(
             {",".join(p.condition_order) for p in ps})  # one of each order
         runs = s.scalars(select(Run)).all()
@@ -85,3 +88,33 @@ def test_a_bot_that_loses_its_connection_reads_its_state_again_and_goes_on() -> 
     assert len(result.errors) == 1 and "ReadError" in result.errors[0]
     read = "GET /api/participants/" + "t" * 43
     assert calls == ["POST /api/studies/demo/participants", read, read]
+
+
+def test_bots_enrol_in_index_order_whatever_the_server_answers_first() -> None:
+    """The study numbers participants as they join, and the number chooses condition order and
+    seeds: bot i joins after bots 0 … i−1, even when earlier joins are answered slowly, and a
+    join that fails still lets the next bot join."""
+    joined: list[str] = []
+
+    async def server(request: httpx.Request) -> httpx.Response:
+        if request.url.path.endswith("/participants"):
+            bot = json.loads(request.content)["external_id"].rsplit("-", 1)[1]
+            await asyncio.sleep(0.02 * (5 - int(bot)))  # later bots answered sooner
+            joined.append(bot)
+            if bot == "2":
+                return httpx.Response(503, json={"detail": "busy"})
+            return httpx.Response(200, json={"token": f"token{bot}"})
+        return httpx.Response(200, json={"phase": "done", "completion_code": "CODE"})
+
+    async def go() -> list[BotResult]:
+        order = EnrolmentOrder()
+        async with httpx.AsyncClient(transport=httpx.MockTransport(server),
+                                     base_url="http://test") as client:
+            bots = [Bot(client, "demo", i, 0.0, rater_factory(None), 1, enrolment=order)
+                    for i in reversed(range(5))]  # started last-first
+            return await asyncio.gather(*(b.run() for b in bots))
+
+    results = asyncio.run(go())
+    assert joined == ["0", "1", "2", "3", "4"]
+    assert sorted(r.index for r in results if r.completed) == [0, 1, 3, 4]
+    assert [r.errors for r in results if r.index == 2][0][0].startswith("POST studies/")
