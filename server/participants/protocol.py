@@ -264,14 +264,20 @@ def build_state(session: Session, participant: Participant) -> ParticipantState:
     throw_out: ThrowOut | None = None
     if phase is Phase.rating:
         run = next((r for r in runs if r.condition_index == participant.current_run), None)
-        throw = session.get(Throw, run.current_throw_id) if run and run.current_throw_id else None
-        if run is not None and throw is not None:
-            robot = session.get(RobotThrow, throw.id)
+        # the throw and its robot status in one statement: on PostgreSQL each statement of a
+        # read sees its own snapshot (begin_read), and a robot report sets both at once
+        row = session.execute(
+            select(Throw, RobotThrow.status)
+            .outerjoin(RobotThrow, RobotThrow.throw_id == Throw.id)
+            .where(Throw.id == run.current_throw_id)
+        ).first() if run is not None and run.current_throw_id else None
+        if run is not None and row is not None:
+            throw, robot_status = row
             throw_out = compose_throw(
                 params, participant.token, throw.id, throw.iteration,
                 (throw.landing_x, throw.landing_y), (run.target_x, run.target_y),
                 throw.shown_at is not None,
-                None if robot is None else ROBOT_STATUS[robot.status])
+                None if robot_status is None else ROBOT_STATUS[robot_status])
     return compose_state(
         params,
         phase,

@@ -20,12 +20,12 @@ from robot_helpers import (
     robot_config,
     start,
 )
-from sqlalchemy import select
+from sqlalchemy import Engine, event, select, update
 from typer.testing import CliRunner
 
 from server.cli import app as cli
 from server.core.db import make_engine, make_sessionmaker
-from server.core.models import Event, RobotThrow, Throw
+from server.core.models import Event, RobotThrow, Throw, utcnow
 from server.core.settings import Settings
 from server.experimenter import export
 from study.config import parse_config
@@ -148,6 +148,44 @@ def test_a_throw_goes_to_the_robot_and_its_rating_opens_when_executed(
     assert (by_id[throw["id"]]["robot_status"], by_id[throw["id"]]["measured_landing_x"],
             by_id[throw["id"]]["robot_handed_out"]) == ("executed", "3.05", "1")
     assert nxt["id"] not in by_id  # not rated yet: throws.csv holds the rated throws only
+
+
+def test_a_state_read_sees_the_throw_and_its_robot_status_from_one_moment(
+        robot_settings_db: Settings) -> None:
+    """A bridge's report sets the robot status and the throw's ``shown_at`` in one transaction;
+    a participant's state read while it commits must not see one without the other (on
+    PostgreSQL each statement of a read has its own snapshot). The report is committed right
+    after the read's first statement on the throws table."""
+    settings = robot_settings_db
+    writer = make_engine(settings.database_url)
+    committed: list[str] = []
+
+    def report_after_the_throw_read(conn: Any, cursor: Any, statement: str, *_: Any) -> None:
+        if committed or "FROM throws" not in statement or conn.engine is writer:
+            return
+        committed.append(statement)
+        with writer.begin() as w:
+            w.execute(update(RobotThrow).where(RobotThrow.throw_id == throw["id"])
+                      .values(status="executed", executed_at=utcnow()))
+            w.execute(update(Throw).where(Throw.id == throw["id"]).values(shown_at=utcnow()))
+
+    try:
+        with robot_client(settings) as client:
+            token, state = start(client)
+            throw = state["throw"]
+            job = _next(client)
+            assert job is not None and job["throw_id"] == throw["id"]
+            event.listen(Engine, "after_cursor_execute", report_after_the_throw_read)
+            try:
+                seen = _state(client, token)["throw"]
+            finally:
+                event.remove(Engine, "after_cursor_execute", report_after_the_throw_read)
+            assert len(committed) == 1  # the report landed inside the read
+            assert (seen["robot"], seen["shown"]) in (("executing", False), ("executed", True))
+            now = _state(client, token)["throw"]
+            assert (now["robot"], now["shown"]) == ("executed", True)
+    finally:
+        writer.dispose()
 
 
 def test_a_pybullet_study_queues_nothing_and_its_page_opens_the_rating(
