@@ -304,8 +304,21 @@ class EnrolmentSettings(_Section):
     participant, so the orders stay balanced among those who finish."""
 
 
+CameraMode = Literal["follow", "fixed"]
+"""How the participant's 3D view films a throw (``[view] camera``,
+:mod:`server.participants.camera`)."""
+
+
 class ViewSettings(_Section):
-    """``[view]``: what the participant's 3D view shows besides the throw."""
+    """``[view]``: how the participant's 3D view films the throw and what it shows besides."""
+
+    camera: CameraMode = "follow"
+    """``follow`` (default): the overview of the robot until the release, then the camera moves
+    to a close shot of the landing centred on the target (a 10 cm target about 36 px wide at
+    1366 × 768). ``fixed``: the whole throw from one camera, robot, flight and landing zone in
+    view, the plain simulation view a replication of the paper needs (the paper does not describe
+    a moving camera), at the price of a small target (about 12 px wide at 1366 × 768). A stored
+    configuration keeps the camera its participants saw."""
 
     landing_inset: StrictBool = False
     """A small top-down picture of the landing zone over the 3D view, shown once the ball has

@@ -18,6 +18,12 @@ camera that keeps the arm, the flight and the landing zone in view gives the tar
   the ball stays in view all the way (at least 44 px inside the edge over 60 simulated throws at
   the nearest and the farthest target).
 
+A study can ask for the paper's kind of view instead (``[view] camera = "fixed"``,
+:data:`CAMERA_MODES`): the overview for the whole throw, one camera that keeps the robot, the
+flight and the landing zone of every target from 2.4 to 4.0 m in view, at the price of a small
+target (a 10 cm target about 12 px wide at 1138 × 518 px; the best fixed camera found by the search
+above gets about 20 px).
+
 The field of view stays :data:`FOV_DEGREES` (vertical, as three.js and the viser client take it)
 throughout; the page widens it on a view narrower than :data:`DESIGN_ASPECT` (a phone held upright)
 so the same width of the scene stays in view (``web/static/view_camera.js``, :func:`fov_for_aspect`
@@ -28,10 +34,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Final
+from typing import Final, get_args
 
 import numpy as np
 import numpy.typing as npt
+
+from study.config import CameraMode
+
+CAMERA_MODES: Final[tuple[CameraMode, ...]] = get_args(CameraMode)
+"""The camera modes a study can choose (``[view] camera``), the default first."""
 
 START_POSITION: Final = (1.8, -4.6, 2.8)
 """Overview camera position (m): to the robot's right, looking across the throw."""
@@ -78,22 +89,30 @@ def landing_shot(target: Sequence[float], landing: Sequence[float] | npt.ArrayLi
 
 
 def camera_path(times: npt.ArrayLike, ball: npt.ArrayLike, flight_start: int,
-                target: Sequence[float], landing: Sequence[float] | npt.ArrayLike | None
+                target: Sequence[float], landing: Sequence[float] | npt.ArrayLike | None,
+                mode: CameraMode = "follow",
                 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
-    """Camera position and look-at at every frame of a throw: the overview until frame
-    ``flight_start`` (the release), then a smoothstep move that reaches the landing shot at the
-    last frame (the landing), its look-at drawn towards the ball most at mid-flight.
+    """Camera position and look-at at every frame of a throw. ``follow``: the overview until
+    frame ``flight_start`` (the release), then a smoothstep move that reaches the landing shot at
+    the last frame (the landing), its look-at drawn towards the ball most at mid-flight.
+    ``fixed``: the overview at every frame.
 
     Args:
         times: frame times (F,).
         ball: ball centres (F, 3).
         flight_start: first frame of the flight.
         target, landing: as for :func:`landing_shot`.
+        mode: one of :data:`CAMERA_MODES`.
 
     Returns:
         ``(positions, look_ats)``, each (F, 3).
     """
     t = np.asarray(times, dtype=np.float64).reshape(-1)
+    if mode == "fixed":
+        return (np.tile(np.asarray(START_POSITION, dtype=np.float64), (len(t), 1)),
+                np.tile(np.asarray(START_LOOK_AT, dtype=np.float64), (len(t), 1)))
+    if mode != "follow":
+        raise ValueError(f"camera mode must be one of {CAMERA_MODES}, got {mode!r}")
     start = max(0, min(int(flight_start), len(t) - 1))
     span = t[-1] - t[start]
     s = np.clip((t - t[start]) / span, 0.0, 1.0) if span > 0 else (t >= t[start]).astype(float)

@@ -175,8 +175,8 @@ class LearningEngine:
             if not self._closed:
                 self._setup(config)
 
-    def _next_throw(self, setup: _ThrowerSetup, learner: PoWER, target: tuple[float, float],
-                    timings: dict[str, float]) -> list[Attempt]:
+    def _next_throw(self, setup: _ThrowerSetup, config: StudyConfig, learner: PoWER,
+                    target: tuple[float, float], timings: dict[str, float]) -> list[Attempt]:
         """The rejected proposals of this iteration and, last, the throw to show (recorded)."""
         thrower = setup.thrower
         t0 = time.perf_counter()  # the mean policy's kinematic rollout counts as "rollout"
@@ -193,7 +193,8 @@ class LearningEngine:
         t0 = time.perf_counter()
         settings = thrower.settings
         recording = setup.recorder.record(result, target, settings.target_radius,
-                                          float(settings.ball_radius or 0.0))
+                                          float(settings.ball_radius or 0.0),
+                                          camera_mode=config.view.camera)
         timings["record"] = _ms(t0)
         attempts.append(Attempt(
             kind=str(selection.kind[0]),
@@ -220,7 +221,7 @@ class LearningEngine:
             dmp = setup.thrower.dmp
             learner = config.power.learner(dmp.theta, dmp.slices, seed)
             timings["learner"] = _ms(t0)
-            attempts = self._next_throw(setup, learner, target, timings)
+            attempts = self._next_throw(setup, config, learner, target, timings)
             t1 = time.perf_counter()
             state = learner.to_json()
             timings["learner"] += _ms(t1)
@@ -248,7 +249,7 @@ class LearningEngine:
         if propose:
             with self.lock:
                 setup = self._setup(config)
-                attempts = self._next_throw(setup, learner, target, timings)
+                attempts = self._next_throw(setup, config, learner, target, timings)
         t1 = time.perf_counter()
         state = learner.to_json()
         timings["learner"] += _ms(t1)

@@ -8,7 +8,8 @@ file PyBullet simulates; it carries the floor slab and the 1 m stand) and adds t
 blob shadow, the target disc and the landing mark. Those static parts stay in the server's
 scene; every recording starts from a snapshot of them (``get_scene_serializer()``), so a
 recording is self-contained and replays anywhere, and moves the camera itself (the overview until
-the release, then to the landing shot: :mod:`server.participants.camera`).
+the release, then to the landing shot: :mod:`server.participants.camera`; with the study's
+``[view] camera = "fixed"`` the overview throughout).
 
 Colour is never the only cue: the target is a round red disc, the landing mark a dark cross
 (a "+" along and across the throw) drawn on top of it, centred where the ball came down.
@@ -361,6 +362,7 @@ class ThrowRecorder:
         target: tuple[float, float] | Sequence[float],
         target_radius: float,
         ball_radius: float,
+        camera_mode: camera.CameraMode = "follow",
     ) -> bytes:
         """Record one throw.
 
@@ -371,6 +373,7 @@ class ThrowRecorder:
             target: target centre (x, y) on the target plane.
             target_radius: radius (m) of the target disc.
             ball_radius: radius (m) of the ball.
+            camera_mode: the study's ``[view] camera`` (:func:`camera.camera_path`).
 
         Returns:
             The ``.viser`` recording: lead-in, the throw in real time, the landing marked and
@@ -379,7 +382,7 @@ class ThrowRecorder:
         f = result.frames
         return self.record_arrays(
             f.times, f.joint_angles, f.ball_positions, result.landing, target, target_radius,
-            ball_radius, held=getattr(f, "ball_held", None),
+            ball_radius, held=getattr(f, "ball_held", None), camera_mode=camera_mode,
         )
 
     def record_arrays(
@@ -392,6 +395,7 @@ class ThrowRecorder:
         target_radius: float,
         ball_radius: float,
         held: npt.ArrayLike | None = None,
+        camera_mode: camera.CameraMode = "follow",
     ) -> bytes:
         """:meth:`record` from plain arrays: times (F,), joint angles (F, n) in
         :attr:`joint_names` order, ball centres (F, 3); ``held`` (F,) True while the ball is in
@@ -413,7 +417,8 @@ class ThrowRecorder:
         if len(in_hand) != len(times):
             raise ValueError("held needs one value per frame")
         flight_start = int(np.argmin(in_hand)) if not in_hand.all() else len(times) - 1
-        cam_path = camera.camera_path(times, ball_xyz, flight_start, target, landing)
+        cam_path = camera.camera_path(times, ball_xyz, flight_start, target, landing,
+                                      camera_mode)
         with self._lock:
             return self._record_locked(
                 times, poses, ball_xyz, landing, target, target_radius, ball_radius, cam_path

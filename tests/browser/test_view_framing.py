@@ -33,17 +33,19 @@ STEP_MS = 50
 MAX_STEPS = 1200  # 60 s of page time: a throw plays in about 3 s
 FRAMED = "framed"  # the nearest, the farthest and a middle target; the inset on
 PLAIN = "plain"  # the default [view]: no inset
+FIXED = "fixed"  # [view] camera = "fixed"
 FRAMED_DISTANCES = (2.4, 4.0, 3.1)
 SHOTS = ROOT / "docs" / "view" if os.environ.get("THROWLAB_UPDATE_SCREENSHOT") else None
 
 
-def _toml(distances: tuple[float, ...], inset: bool) -> str:
+def _toml(distances: tuple[float, ...], inset: bool, view_camera: str = "follow") -> str:
     toml = default_config_toml()
     replacements = [
         (r"(?m)^conditions\s*=.*$", 'conditions = ["unsigned"]'),
         (r"(?m)^max_iterations\s*=.*$", "max_iterations = 3"),
         (r"(?m)^distances\s*=.*$", f"distances = {list(distances)}"),
         (r"(?m)^landing_inset\s*=.*$", f"landing_inset = {'true' if inset else 'false'}"),
+        (r"(?m)^camera\s*=.*$", f'camera = "{view_camera}"'),
         # a base learner seed: the same first throws every time, one of them beyond the inset
         (r"(?m)^\[power\]$", "[power]\nseed = 3"),
     ]
@@ -58,6 +60,7 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
     with study_server(tmp_path_factory.mktemp("data"), {
         FRAMED: ("Framing", _toml(FRAMED_DISTANCES, inset=True)),
         PLAIN: ("Framing", _toml((2.4,), inset=False)),
+        FIXED: ("Framing", _toml((2.4, 4.0), inset=False, view_camera="fixed")),
     }) as live:
         yield live
 
@@ -221,6 +224,38 @@ def test_the_whole_arm_stays_in_view_through_the_wind_up_on_a_phone(server: Live
     for aspect in (0.5, 1.0, camera.DESIGN_ASPECT, 3.0):
         fov = s.page.evaluate("(a) => window.throwlabViewCamera.fovRadians(a)", aspect)
         assert fov == pytest.approx(math.radians(camera.fov_for_aspect(aspect)), rel=1e-9)
+    s.close()
+
+
+def test_the_fixed_camera_shows_the_robot_and_the_target_together_all_through(
+        server: LiveServer, browser: Any) -> None:
+    """``[view] camera = "fixed"`` at 1366 × 768, the nearest or the farthest target: in the
+    wind-up and while the participant rates, the arm's joints and the red target are in the same
+    picture, away from its edges (the default camera's landing shot leaves the robot out), and
+    the target is small: about 12 px wide."""
+    s = Session(browser, server, FIXED, {"width": 1366, "height": 768})
+    target = s.throw["target"][0]
+    assert target in (2.4, 4.0)
+    s.until(lambda: (s.playback_time() or 0.0) >= 1.0)
+    widths = []
+    for name in ("fixed-1366x768-wind-up", f"fixed-1366x768-target-{target:.1f}"):
+        if "target" in name:
+            s.wait_rateable()
+        img = s.view(name)
+        blue, _ = _arm_pixels(img)
+        red = _red(img)
+        assert blue.sum() > 20 and red.sum() > 10, (name, int(blue.sum()), int(red.sum()))
+        h, w = red.shape
+        for mask in (blue, red):
+            ys, xs = np.nonzero(mask)
+            assert min(xs.min(), w - 1 - xs.max(), ys.min(), h - 1 - ys.max()) >= 3, name
+        # The target's width: the red on the floor, the lower part of the picture (the arm's
+        # orange cup, up in the air, passes the red test too).
+        cols = np.nonzero(red[int(0.6 * h):].any(axis=0))[0]
+        widths.append(int(cols.max() - cols.min() + 1))
+    assert all(8 <= width < 30 for width in widths), widths
+    print(f"fixed camera, target {target} m: target width (px) in the wind-up, at the rating:",
+          widths)
     s.close()
 
 

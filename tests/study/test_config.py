@@ -32,6 +32,8 @@ def test_default_file_is_the_papers_simulated_setup() -> None:
     assert config.throw.dt == 1 / 240
     assert config.view.landing_inset is False  # a study opts in to the top-down inset
     assert parse_config("[view]\nlanding_inset = true\n").view.landing_inset is True
+    assert config.view.camera == "follow"  # the close landing shot unless a study asks otherwise
+    assert parse_config('[view]\ncamera = "fixed"\n').view.camera == "fixed"
 
 
 def test_real_preset_is_the_basket_and_its_ball() -> None:
@@ -85,7 +87,9 @@ def test_to_toml_reads_back_equal() -> None:
     ('external_id_params = ["PROLIFIC PID"]\n', "external_id_params[0]: must match pattern"),
     ('[view]\nlanding_inset = "yes"\n', 'view.landing_inset: must be a valid boolean (got "yes")'),
     ("[view]\nlanding_inset = 1\n", "view.landing_inset: must be a valid boolean (got 1)"),
-    ("[view]\ninset = true\n", "view.inset: unknown key; allowed: landing_inset"),
+    ("[view]\ninset = true\n", "view.inset: unknown key; allowed: camera, landing_inset"),
+    ('[view]\ncamera = "orbit"\n', "view.camera: must be 'follow' or 'fixed' (got \"orbit\")"),
+    ("[view]\ncamera = true\n", "view.camera: must be 'follow' or 'fixed' (got true)"),
 ])
 def test_bad_values_name_the_field_and_the_reason(text: str, message: str) -> None:
     with pytest.raises(ConfigError) as raised:

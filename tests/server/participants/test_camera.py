@@ -50,6 +50,51 @@ def test_camera_path_holds_until_the_release_and_ends_on_the_landing_shot() -> N
     assert np.abs(np.diff(positions, axis=0)).max() < 0.15
 
 
+def _view_coordinates(position: tuple[float, ...], look_at: tuple[float, ...],
+                      points: list[tuple[float, float, float]]) -> np.ndarray:
+    """Where ``points`` appear in a view of :data:`camera.DESIGN_ASPECT` filmed from ``position``
+    looking at ``look_at`` (z up, vertical field of view :data:`camera.FOV_DEGREES`): x and y from
+    -1 to 1 at the view's edges."""
+    eye = np.asarray(position)
+    forward = np.subtract(look_at, eye) / np.linalg.norm(np.subtract(look_at, eye))
+    right = np.cross(forward, (0.0, 0.0, 1.0))
+    right /= np.linalg.norm(right)
+    up = np.cross(right, forward)
+    half = math.tan(math.radians(camera.FOV_DEGREES) / 2)
+    d = np.asarray(points) - eye
+    depth = d @ forward
+    assert (depth > 0).all()
+    return np.column_stack([d @ right / depth / (half * camera.DESIGN_ASPECT),
+                            d @ up / depth / half])
+
+
+def test_fixed_camera_is_the_overview_at_every_frame() -> None:
+    t = np.linspace(0.0, 1.5, 91)
+    ball = np.column_stack([np.linspace(0, 3.2, 91), np.zeros(91), 1.0 + np.sin(t * 2)])
+    positions, look_ats = camera.camera_path(t, ball, 40, (3.0, 0.0), (3.2, 0.0), "fixed")
+    assert positions.shape == look_ats.shape == (91, 3)
+    assert np.array_equal(positions, np.tile(camera.START_POSITION, (91, 1)))
+    assert np.array_equal(look_ats, np.tile(camera.START_LOOK_AT, (91, 1)))
+    with pytest.raises(ValueError, match="camera mode"):
+        camera.camera_path(t, ball, 40, (3.0, 0.0), (3.2, 0.0), "orbit")  # type: ignore[arg-type]
+
+
+def test_fixed_camera_keeps_the_robot_the_flight_and_every_landing_zone_in_view() -> None:
+    """The robot (its stand's foot, its top at 2.85 m, its hand at the back of the wind-up), the
+    ball's highest point over the targets and the floor 0.5 m around the nearest and the farthest
+    target (2.4 and 4.0 m) all lie inside the view, 5 % in from its edges."""
+    robot = [(0.0, 0.0, 0.0), (0.0, 0.0, 2.85), (-0.95, 0.0, 1.8)]
+    flight = [(x, 0.0, 2.8) for x in (1.0, 2.0, 3.0)]
+    zone = [(x + dx, dy, 0.0) for x in (2.4, 4.0) for dx in (-0.5, 0.5) for dy in (-0.5, 0.5)]
+    xy = _view_coordinates(camera.START_POSITION, camera.START_LOOK_AT, robot + flight + zone)
+    assert np.abs(xy).max() < 0.95, xy
+    # ... and the price: a 10 cm target is small (pixels across it in the 1138 px wide view).
+    for x in (2.4, 4.0):
+        edges = _view_coordinates(camera.START_POSITION, camera.START_LOOK_AT,
+                                  [(x - 0.05, 0.0, 0.0), (x + 0.05, 0.0, 0.0)])
+        assert 11 < (edges[1, 0] - edges[0, 0]) / 2 * 1138 < 14
+
+
 def test_fov_widens_only_on_views_narrower_than_designed() -> None:
     assert camera.fov_for_aspect(camera.DESIGN_ASPECT) == pytest.approx(camera.FOV_DEGREES)
     assert camera.fov_for_aspect(3.0) == pytest.approx(camera.FOV_DEGREES)

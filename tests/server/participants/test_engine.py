@@ -136,6 +136,28 @@ def test_the_shown_throw_carries_where_the_mean_it_was_drawn_around_lands() -> N
     assert len(set(means)) > 1  # the mean moved with the updates, and the landing with it
 
 
+def test_the_studys_camera_setting_reaches_the_recording() -> None:
+    """``[view] camera = "fixed"``: the shown throw's recording sets the camera once (the
+    overview at t = 0); the default moves it every frame of the flight."""
+    from server.participants import camera
+    from study.config import parse_config
+
+    def camera_moves(config_text: str) -> list[tuple[float, list[float]]]:
+        config = parse_config(config_text)
+        engine = LearningEngine()
+        try:
+            shown = engine.start(config, (config.targets.distances[0], 0.0), 5).shown
+        finally:
+            engine.close()
+        assert shown is not None and shown.recording is not None
+        return [(t, m["position"]) for t, m in read_recording(shown.recording)["messages"]
+                if m["type"] == "SetCameraPositionMessage" and not m["initial"]]
+
+    assert camera_moves('[view]\ncamera = "fixed"\n') == [
+        (0.0, pytest.approx(list(camera.START_POSITION)))]
+    assert len(camera_moves("")) > 20
+
+
 def test_engine_tries_exactly_the_proposals_a_learner_draws_one_by_one() -> None:
     """Proposals are rolled out and limit-checked a few at a time; the attempts must be the
     learner's proposals in order, each infeasible one named with the violation the scene

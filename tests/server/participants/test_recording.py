@@ -377,6 +377,26 @@ def test_camera_holds_the_overview_until_the_release_then_ends_on_the_landing_sh
     assert end_look_at == pytest.approx((3.1, 0.0, 0.0))  # within reach: centred on the target
 
 
+def test_fixed_camera_films_the_whole_throw_from_the_overview(recorder: ThrowRecorder) -> None:
+    """``[view] camera = "fixed"``: one camera position and look-at, at t = 0, and no move after
+    it; everything else in the recording is what the default camera's recording holds."""
+    throw = fake_throw(landing=(3.3, 0.0))
+    throw.frames.ball_held = np.arange(61) < 30
+    fixed = recorder.record(throw, (3.1, 0.0), 0.05, 0.0335, camera_mode="fixed")
+    cams = _camera_messages(fixed)
+    assert cams == [(0.0, "SetCameraPositionMessage", pytest.approx(list(camera.START_POSITION))),
+                    (0.0, "SetCameraLookAtMessage", pytest.approx(list(camera.START_LOOK_AT)))]
+    follow = recorder.record(throw, (3.1, 0.0), 0.05, 0.0335)
+    assert len(_camera_messages(follow)) == 2 * (1 + 30)
+    assert recorder.record(throw, (3.1, 0.0), 0.05, 0.0335, camera_mode="follow") == follow
+
+    def without_camera(data: bytes) -> list[tuple[float, dict]]:
+        return [(t, m) for t, m in messages_of(data) if not m["type"].startswith("SetCamera")]
+
+    assert without_camera(fixed) == without_camera(follow)
+    assert read_recording(fixed)["durationSeconds"] == read_recording(follow)["durationSeconds"]
+
+
 def test_landing_mark_is_a_cross_not_a_disc(recorder: ThrowRecorder) -> None:
     """Colour is not the only cue: the target is a disc, the landing mark two crossed bars."""
     msgs = messages_of(recorder.record(fake_throw(), (3.1, 0.0), 0.05, 0.0335))
