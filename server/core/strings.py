@@ -34,6 +34,7 @@ EN: dict[str, str] = {
     "instructions.start": "Start",
     "progress.part_throw": "Part {part} of {parts} · Throw {iteration} of {max}",
     "progress.throw": "Throw {iteration} of {max}",
+    "rating.heading": "Watch the robot's throw and rate it",
     "rating.viewer_title": "3D view of the robot's throw",
     "robot.about_to_throw": "The robot is about to throw. Please watch it.",
     "robot.paused": "The robot is paused. Please wait: the experimenter will start it again.",

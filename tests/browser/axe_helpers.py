@@ -6,7 +6,10 @@ the file (nothing is fetched from a CDN). The pages' content security policies a
 own scripts, so the contexts that run axe bypass them (``bypass_csp=True``);
 ``test_page_policies.py`` checks the policies themselves.
 
-A serious or critical violation fails the check; the others (minor, moderate) are printed.
+In our own pages a moderate, serious or critical violation fails the check, a minor one is
+printed. In the viser client's document (a third-party React app in the 3D view's iframe, which
+we serve but do not write) only serious and critical ones fail; its moderate findings are
+printed: no ``main`` landmark, no level-one heading, content outside landmarks.
 """
 
 from __future__ import annotations
@@ -15,14 +18,17 @@ from pathlib import Path
 from typing import Any
 
 AXE_JS = Path(__file__).resolve().parent / "axe" / "node_modules" / "axe-core" / "axe.min.js"
-FAILING_IMPACTS = ("serious", "critical")
+FAILING_IMPACTS = ("moderate", "serious", "critical")
+"""What fails the check in our own pages."""
+THIRD_PARTY_FAILING_IMPACTS = ("serious", "critical")
+"""What fails the check in the viser client's document."""
 TAGS = ["wcag2a", "wcag2aa", "wcag21a", "wcag21aa", "best-practice"]
 """The rule sets: WCAG 2.1 A and AA, and axe's best practices."""
 
 VIEWER_IFRAME = "iframe[src*='/viser/']"
 """The 3D view: the viser client (a third-party React app) in an iframe. axe checks the page
-around it (the iframe's title); the client's own document is checked apart with
-:func:`check_viewer_frame`."""
+around it (the iframe's title); the client's own document is checked apart
+(``check_accessible(frame, ..., third_party=True)``)."""
 
 
 def run_axe(frame: Any, exclude: list[str] | None = None) -> list[dict[str, Any]]:
@@ -54,13 +60,15 @@ def describe(violations: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def check_accessible(frame: Any, where: str, exclude: list[str] | None = None
-                     ) -> list[dict[str, Any]]:
-    """Fail on any serious or critical violation in ``frame``; print the others. ``where`` names
+def check_accessible(frame: Any, where: str, exclude: list[str] | None = None, *,
+                     third_party: bool = False) -> list[dict[str, Any]]:
+    """Fail on any moderate, serious or critical violation in ``frame`` (with ``third_party``,
+    the viser client's document: any serious or critical one); print the others. ``where`` names
     the page in the messages. Returns every violation found."""
     violations = run_axe(frame, exclude)
-    failing = [v for v in violations if v["impact"] in FAILING_IMPACTS]
-    others = [v for v in violations if v["impact"] not in FAILING_IMPACTS]
+    impacts = THIRD_PARTY_FAILING_IMPACTS if third_party else FAILING_IMPACTS
+    failing = [v for v in violations if v["impact"] in impacts]
+    others = [v for v in violations if v["impact"] not in impacts]
     if others:
         print(f"\naxe, {where} (not failing):\n{describe(others)}")
     assert not failing, f"axe, {where}:\n{describe(failing)}"

@@ -1,15 +1,18 @@
-"""axe-core on every participant page, in headless Chromium: no serious or critical violation.
+"""axe-core on every participant page, in headless Chromium: no moderate, serious or critical
+violation in our pages, no serious or critical one in the viser client's document.
 
 A real server (the real engine and viser recordings) with the default study, two throws per run.
 One participant goes through the whole session and axe checks each page as it is shown: the join
 page (its form is held so the page stays), consent, instructions, the throw page while the throw
 loads and once it can be rated (at 1366×768 and on a phone, 375×812), the break, the
 questionnaire and the end with its code; a second participant declines; and the pages that say
-why not (the server's root, an unknown participant link, an unknown study). Minor and moderate
-findings are printed (``pytest -s``). The dashboard's pages are checked in ``test_dashboard.py``.
+why not (the server's root, an unknown participant link, an unknown study). The findings that
+do not fail are printed (``pytest -s``). The dashboard's pages are checked in ``test_dashboard.py``.
 
 The 3D view is the viser client in an iframe: the page around it is checked with the iframe
-(its title), and the client's own document on its own.
+(its title), and the client's own document on its own, as third-party content: its moderate
+findings (no ``main`` landmark, no level-one heading, content outside landmarks: viser's React
+app, which we do not write) are printed, not failed.
 """
 
 from __future__ import annotations
@@ -73,7 +76,7 @@ def _check_throw_page(page: Any, where: str) -> None:
               and f.frame_element().get_attribute("aria-hidden") != "true"]
     assert len(frames) == 1, "not exactly one viser client in front on the throw page"
     for frame in frames:
-        check_accessible(frame, f"{where}, the viser client")
+        check_accessible(frame, f"{where}, the viser client", third_party=True)
 
 
 def test_every_participant_page_passes_axe(server: LiveServer, open_page: OpenPage) -> None:
