@@ -27,10 +27,12 @@ EN: dict[str, str] = {
     "error.generic": "The study could not go on. Please reload the page; if that does not help, "
                      "contact the researchers.",
     # Consent
+    "consent.heading": "Information and consent",
     "consent.checkbox": "I have read the information above and I agree to take part.",
     "consent.agree": "I agree, start the study",
     "consent.decline": "I do not want to take part",
     # Instructions, rating, break
+    "instructions.heading": "How it works",
     "instructions.start": "Start",
     "progress.part_throw": "Part {part} of {parts} · Throw {iteration} of {max}",
     "progress.throw": "Throw {iteration} of {max}",
@@ -68,6 +70,7 @@ EN: dict[str, str] = {
     "label.too_long": "Too long",
     "label.stars_one": "1 star",
     "label.stars_many": "{n} stars",
+    "break.heading": "Part one is done",
     "break.start": "Start part two",
     # Questionnaire
     "questionnaire.heading": "A few last questions",
@@ -80,6 +83,7 @@ EN: dict[str, str] = {
     "questionnaire.skip": "Skip",
     "questionnaire.invalid": "Please check your answers: {problem}",
     # The end
+    "done.heading": "The end of the study",
     "done.code_intro": "Your completion code is:",
     "done.copy": "Copy",
     "done.copied": "Copied",
@@ -88,6 +92,7 @@ EN: dict[str, str] = {
     "done.close": "You can close this page now.",
     "done.redirect": "In a few seconds you are taken back to the platform with your code.",
     "done.continue": "Continue to the platform now",
+    "declined.heading": "Not taking part",
     "declined.return": "Back to the platform",
     # The join link and the message pages (server-rendered)
     "join.opening": "Opening the study…",

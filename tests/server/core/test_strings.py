@@ -169,6 +169,33 @@ def test_language_and_overrides_reach_the_page() -> None:
         "Part 1 of 2 · Throw 3 of 60"
 
 
+def test_every_step_has_one_level_one_heading() -> None:
+    """The throw page and the loading step have a visually hidden one; a study text brings its
+    own (the default texts do), and one without gets a visually hidden one naming the step."""
+    def h1s(page: str, phase: str) -> list[str]:
+        section = re.search(rf'<section [^>]*data-phase="{phase}".*?</section>', page, re.S)
+        assert section is not None, phase
+        return re.findall(r"<h1[^>]*>.*?</h1>", section.group(0), re.S)
+
+    default = participant_page(study_params(9002, ""), "Throwing")
+    plain = participant_page(study_params(9003, (
+        '[texts]\nconsent = "Please read this."\ninstructions = "## Rules\\n\\nWatch."\n'
+        'break = "Have a rest."\ndone = "Bye."\ndeclined = "OK."\n')), "Throwing")
+    for phase, own, fallback in (
+            ("consent", "Welcome", "consent.heading"),
+            ("instructions", "How it works", "instructions.heading"),
+            ("break", "Part one is done", "break.heading"),
+            ("done", "Thank you!", "done.heading"),
+            ("declined", "Thank you", "declined.heading")):
+        assert h1s(default, phase) == [f"<h1>{own}</h1>"], phase
+        assert h1s(plain, phase) == [f'<h1 class="visually-hidden">{EN[fallback]}</h1>'], phase
+    for page in (default, plain):
+        assert h1s(page, "rating") == [
+            f'<h1 class="visually-hidden">{EN["rating.heading"]}</h1>'.replace("'", "&#39;")]
+        assert h1s(page, "loading") == ['<h1 class="visually-hidden">Throwing</h1>']
+        assert len(h1s(page, "error")) == len(h1s(page, "questionnaire")) == 1
+
+
 def test_an_unknown_string_key_is_a_clear_error() -> None:
     with pytest.raises(ConfigError, match=r"strings\.consent\.agre: unknown string"):
         check_config('[strings]\n"consent.agre" = "Ja"\n')
