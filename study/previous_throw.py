@@ -58,9 +58,9 @@ GRADES: dict[str, dict[str, int]] = {
     "unsigned": {"1": 1, "2": 2, "3": 3, "4": 4, "5": 5},
     "signed": {"too_short": 1, "too_long": 1, "short": 2, "long": 2, "hit": 3},
 }
+"""The ordered grade of each label of a rating condition (signed: by quality, not by side)."""
 HIT_GRADE = {condition: max(labels.values()) for condition, labels in GRADES.items()}
 """The grade of a hit (5★, hit) per condition."""
-"""The ordered grade of each label of a rating condition (signed: by quality, not by side)."""
 
 MIN_THROWS = 6
 """A run needs at least this many throws with a previous one to be modelled."""
@@ -98,18 +98,30 @@ class RunFit:
         return self.p / 2 if self.beta_change < 0 else 1 - self.p / 2
 
 
-def _ordinal_nll(params: np.ndarray, x: np.ndarray, y: np.ndarray) -> float:
+def _ordinal_nll(params: np.ndarray, x: np.ndarray, y: np.ndarray) -> tuple[float, np.ndarray]:
+    """The penalised negative log-likelihood and its gradient (BFGS on finite differences took
+    four times as long)."""
     p = x.shape[1]
     beta = params[:p]
     # thresholds increasing: the first free, then positive steps
-    tau = np.cumsum(np.concatenate([params[p:p + 1], np.exp(params[p + 1:])]))
+    steps = np.concatenate([[1.0], np.exp(params[p + 1:])])
+    tau = np.cumsum(np.concatenate([params[p:p + 1], steps[1:]]))
+    k = len(tau) + 1
     eta = x @ beta
     upper = np.concatenate([[-np.inf], tau])[y]  # P(y ≥ its grade) uses τ_grade (−∞: the lowest)
     lower = np.concatenate([tau, [np.inf]])[y]
     p_at_least = _sigmoid(eta - upper)
     p_above = _sigmoid(eta - lower)
     prob = np.clip(p_at_least - p_above, 1e-300, None)
-    return float(-np.sum(np.log(prob)) + 0.5 * RIDGE * float(beta @ beta))
+    nll = float(-np.sum(np.log(prob)) + 0.5 * RIDGE * float(beta @ beta))
+    # d(−log prob) / dτ at each observation's two thresholds (σ' = σ(1 − σ), 0 at ±∞)
+    at_upper = p_at_least * (1 - p_at_least) / prob
+    at_lower = p_above * (1 - p_above) / prob
+    grad_beta = -x.T @ (at_upper - at_lower) + RIDGE * beta
+    grad_tau = (np.bincount(y[y > 0] - 1, at_upper[y > 0], minlength=k - 1)
+                - np.bincount(y[y < k - 1], at_lower[y < k - 1], minlength=k - 1))
+    grad_steps = np.cumsum(grad_tau[::-1])[::-1] * steps  # τ_j = Σ_{m ≤ j} step_m
+    return nll, np.concatenate([grad_beta, grad_steps])
 
 
 def _sigmoid(z: np.ndarray) -> np.ndarray:
@@ -128,7 +140,7 @@ def fit_ordinal(x: np.ndarray, y: np.ndarray) -> tuple[float, np.ndarray]:
     tau0 = np.log(np.clip(cum, 1e-3, 1 - 1e-3) / np.clip(1 - cum, 1e-3, 1))
     steps = np.log(np.clip(np.diff(tau0), 1e-2, None))
     start = np.concatenate([np.zeros(x.shape[1]), tau0[:1], steps])
-    res = optimize.minimize(_ordinal_nll, start, args=(x, y), method="BFGS")
+    res = optimize.minimize(_ordinal_nll, start, args=(x, y), method="BFGS", jac=True)
     return -float(res.fun), np.asarray(res.x[: x.shape[1]])
 
 
@@ -154,12 +166,16 @@ def fit_run(distances: Sequence[float] | np.ndarray, grades: Sequence[int | None
     used = np.unique(y_raw)
     if used.size < 2 or current.std() == 0 or change.std() == 0:
         return None
-    y = np.searchsorted(used, y_raw)
-    base = [_standardised(current)] + ([_standardised(before)] if before.std() > 0 else [])
+    y = np.asarray(np.searchsorted(used, y_raw))
+    base = np.column_stack(
+        [_standardised(current)] + ([_standardised(before)] if before.std() > 0 else []))
+    new = _beyond(change, base)
+    if new is None:
+        return None
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        ll0, _ = fit_ordinal(np.column_stack(base), y)
-        ll1, beta = fit_ordinal(np.column_stack([*base, _standardised(change)]), y)
+        ll0, _ = fit_ordinal(base, y)
+        ll1, beta = fit_ordinal(np.column_stack([base, new]), y)
     lr = max(0.0, 2.0 * (ll1 - ll0))
     return RunFit(n=len(y), grades=int(used.size), beta_distance=float(beta[0]),
                   beta_change=float(beta[-1]), lr=lr, p=float(stats.chi2.sf(lr, 1)))
@@ -168,6 +184,20 @@ def fit_run(distances: Sequence[float] | np.ndarray, grades: Sequence[int | None
 def _standardised(x: np.ndarray) -> np.ndarray:
     out: np.ndarray = (x - x.mean()) / x.std()
     return out
+
+
+def _beyond(change: np.ndarray, base: np.ndarray) -> np.ndarray | None:
+    """The change's part that the null model's columns do not explain linearly (least-squares
+    residual on them and an intercept), standardised; None if nothing is left.
+
+    The same column space as the change itself, so the hypothesis is the same; but the ridge can
+    no longer lower its penalty by spreading the distance's slope over the distance and the
+    change (both grow with d_t): that made β_Δ < 0 under the null (see the module docstring)."""
+    design = np.column_stack([np.ones(len(change)), base])
+    residual = change - design @ np.linalg.lstsq(design, change, rcond=None)[0]
+    if residual.std() <= 1e-9 * change.std():
+        return None
+    return _standardised(residual)
 
 
 @dataclass(frozen=True)
