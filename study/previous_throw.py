@@ -10,18 +10,29 @@ The model, per run (one participant in one condition)
     long 1, short / long 2, hit 3; :func:`grade`), for every rated throw that has a previous one,
     explained by an **ordinal logit** (proportional odds)::
 
-        P(y ≥ k) = σ(β_d·d_t + β_y·y_{t−1} + β_Δ·Δ_t − τ_k),   Δ_t = d_t − d_{t−1}
+        P(y ≥ k) = σ(β_d·d_t + β_y·y_{t−1} + β_Δ·Δ⊥_t − τ_k),   Δ_t = d_t − d_{t−1}
 
     with ``d_t`` the throw's distance from the target centre (m), and in both models the previous
     throw's grade ``y_{t−1}`` (a rater who anchors on the last rating without looking at the
     change is no gradient), all predictors standardised within the run, thresholds ``τ`` for
     the grades the run used, fitted by maximum likelihood
-    (``scipy.optimize``). An ordinal model because a grade is ordered but not interval-scaled and
-    the simulated absolute raters are exactly that: a grade is the distance against a few noisy
-    borders, an ordered model of the distance alone. A tiny ridge term (:data:`RIDGE`, the same in
-    both models) keeps the slopes finite when a run's grades are perfectly ordered by distance.
-    Whether the change adds is the likelihood-ratio test of ``β_Δ = 0`` (the model without the
-    change against the one with it; χ² with 1 degree of freedom).
+    (``scipy.optimize``, BFGS on the analytic gradient). An ordinal model because a grade is
+    ordered but not interval-scaled and the simulated absolute raters are exactly that: a grade
+    is the distance against a few noisy borders, an ordered model of the distance alone. A tiny
+    ridge term (:data:`RIDGE`, the same in both models) keeps the slopes finite when a run's
+    grades are perfectly ordered by distance. Whether the change adds is the likelihood-ratio
+    test of ``β_Δ = 0`` (the model without the change against the one with it; χ² with 1
+    degree of freedom).
+
+    The change enters as ``Δ⊥_t``, its part that the other columns do not explain: the
+    least-squares residual of ``Δ_t`` on an intercept, ``d_t`` and ``y_{t−1}``, standardised.
+    The two models are the same as with ``Δ_t`` itself (it spans the same columns), so is the
+    hypothesis, and without the ridge so would be the likelihood ratio. With the ridge they are
+    not: ``Δ_t`` grows with ``d_t``, and where the grades are perfectly ordered by distance (half
+    the runs of a simulated absolute rater) the model with ``Δ_t`` could spread the distance's
+    steep slope over both columns and so pay a smaller penalty for it. That alone won it a
+    likelihood ratio, mostly with ``β_Δ < 0``, the direction the explanation predicts: on null
+    runs (below) 65–80 % of the slopes came out negative, where half should.
 
     Written on numpy/scipy rather than statsmodels' ``OrderedModel`` to keep the default install
     lean: the likelihood is ten lines and the test is one χ² tail.
@@ -32,11 +43,38 @@ Across participants
     likelihood-ratio p-values in the direction the paper's explanation predicts, ``β_Δ < 0``:
     a throw that got worse than the one before is rated lower than its distance alone predicts
     (:attr:`RunFit.p_directed`; a change that pushed ratings the other way would be no gradient
-    and no support for the explanation), and a Wilcoxon signed-rank test of the runs' ``β_Δ``
-    against 0 (descriptive with few participants). The verdict is "effect of the previous
-    throw" when Fisher's p is below :data:`ALPHA`.
+    and no support for the explanation). The verdict is "effect of the previous throw" when
+    Fisher's p is below :data:`ALPHA`. (A Wilcoxon signed-rank test of the runs' ``β_Δ`` against
+    0 is not offered: the slopes of null runs are not symmetric about 0, and at the 1 % level it
+    rejected 3 % of null studies of 24 runs and 15 % of 96 runs, 26 % and 92 % with ``Δ_t``.)
 
-Calibration
+Type-I error and power, measured
+    On learning runs of the batch learner (kinematic thrower), each cut at its first success as
+    the web study ends a run there, rated by the configuration's absolute raters, whose ratings
+    drove the learning (no effect by construction); configuration of the bots' report test
+    (targets 2.6 and 3.0 m, the short demonstration, at most 30 throws; 800 runs per condition,
+    83 % (stars) and 51 % (signed) of them modelled, median 22 and 18 throws). One-sided
+    p < 0.05 in 1.7 % [95 % CI 0.8, 2.9] (stars) and 0.7 % [0.2, 2.1] (signed) of the modelled
+    runs, p < 0.01 in none; β_Δ < 0 in 45 % and 43 %. The test is conservative, not exact: where
+    the distance orders the grades perfectly the change has nothing to explain, the likelihood
+    ratio stays near 0 and p near ½ (none of those runs below 0.05; 3.5 % and 2.9 % of the
+    others). The verdict "effect" came out in under 0.05 % of 20,000 simulated null studies
+    each of 6, 12, 24 and 96 participants (one run each, resampled from these runs). With
+    ``Δ_t`` itself as the added column (stars): p < 0.05 in 3.0 % [1.8, 4.6] of the runs but
+    β_Δ < 0 in 69 %, and the verdict in 0.1, 0.2, 0.3 and 1.2 % of those studies, above
+    :data:`ALPHA` from about a hundred participants on. The shipped configuration (ten targets
+    2.4–4.0 m, at most 120 throws; 1,000 runs per condition): 1.9 % and 1.3 % of the modelled
+    null runs below 0.05, the verdict as rare. Power: the relative rater
+    (:class:`study.raters.RelativeRater`), rating its own learning runs on the same
+    configurations, gives p < 0.05 in 77–78 % of its runs (bots' configuration) and 66–69 %
+    (shipped), and the verdict "effect" in 99.6 % and 93–95 % of studies of six participants,
+    in all of 24. ``tests/study/test_previous_throw_calibration.py`` checks these bounds.
+
+    Not done: a parametric bootstrap of the likelihood ratio under each run's fitted null model
+    would make the test exact rather than conservative, at some 200 pairs of refits per run
+    (about two CPU minutes for the 144 runs of a 24-participant report, against 0.7 s now).
+
+Calibration in a report
     :func:`rerate` rates a run's own throws again with a simulated rater (an absolute one of
     :mod:`study.raters`, or :class:`study.raters.RelativeRater`), so the same analysis shows what
     "no effect" and "a clear effect" look like on exactly these throws.
@@ -86,7 +124,7 @@ class RunFit:
     n: int  # modelled throws (each with a previous one)
     grades: int  # distinct grades used
     beta_distance: float  # per standard deviation of the distance (model with both)
-    beta_change: float  # per standard deviation of the change
+    beta_change: float  # per standard deviation of Δ⊥, the change beyond d_t and y_{t−1}
     lr: float  # 2·(log L with both − log L with the distance alone)
     p: float  # two-sided: does the change add at all?
 
@@ -211,7 +249,6 @@ class PreviousThrowSummary:
     median_beta_distance: float | None
     median_beta_change: float | None
     fisher_p: float | None
-    wilcoxon_p: float | None
 
     @property
     def effect(self) -> bool | None:
@@ -228,22 +265,17 @@ class PreviousThrowSummary:
 def summarise_fits(condition: str, fits: Sequence[RunFit | None]) -> PreviousThrowSummary:
     """The runs of one condition together."""
     good = [f for f in fits if f is not None]
-    fisher = wilcoxon = None
+    fisher = None
     if good:
         pvals = np.clip([f.p_directed for f in good], 1e-300, 1.0)
         fisher = float(stats.combine_pvalues(pvals, method="fisher").pvalue)
     changes = [f.beta_change for f in good]
-    if len(changes) >= 2 and any(c != 0 for c in changes):
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            w = float(stats.wilcoxon(changes).pvalue)
-        wilcoxon = w if math.isfinite(w) else None
     return PreviousThrowSummary(
         condition=condition, runs=len(fits), fitted=len(good),
         significant=sum(f.p_directed < 0.05 for f in good),
         median_beta_distance=float(np.median([f.beta_distance for f in good])) if good else None,
         median_beta_change=float(np.median(changes)) if good else None,
-        fisher_p=fisher, wilcoxon_p=wilcoxon)
+        fisher_p=fisher)
 
 
 def rerate(rater: Rater, signed_errors: Sequence[float] | np.ndarray,

@@ -93,13 +93,13 @@ def questionnaire_md(items: list[dict[str, Any]]) -> str:
 def _summary_row(who: str, s: previous_throw.PreviousThrowSummary) -> str:
     return (f"| {s.condition} | {who} | {s.fitted} of {s.runs} | {s.significant} | "
             f"{_f(s.median_beta_distance, 2)} | {_f(s.median_beta_change, 2)} | "
-            f"{_p(s.fisher_p)} | {_p(s.wilcoxon_p)} | {s.verdict()} |")
+            f"{_p(s.fisher_p)} | {s.verdict()} |")
 
 
 def previous_md(report: Report) -> str:
     rows = ["| condition | ratings by | runs modelled | runs with one-sided p < 0.05 | "
-            "median β distance | median β change | Fisher p | Wilcoxon p (β change) | verdict |",
-            "|---|---|---|---|---|---|---|---|---|"]
+            "median β distance | median β change | Fisher p | verdict |",
+            "|---|---|---|---|---|---|---|---|"]
     for r in report.previous:
         rows.append(_summary_row("**participants**", r.participants))
         rows.append(_summary_row("simulated absolute rater, same throws", r.absolute))
@@ -116,14 +116,19 @@ def previous_md(report: Report) -> str:
         "1–5; signed buttons by quality: too short / too long 1, short / long 2) on the throw's "
         "distance d_t and the previous throw's grade (a rater who merely anchors on the last "
         "rating is no gradient), against the same model with the change Δ_t = d_t − d_{t−1} "
-        "added; predictors standardised within the run, a ridge of "
+        "added (as its part the other two predictors do not explain linearly, so that the ridge "
+        "cannot favour it); predictors standardised within the run, a ridge of "
         f"{previous_throw.RIDGE:g} on the slopes; hits are not modelled (every rater calls a hit "
         "by the target's rim, without noise). Does the change add? A likelihood-ratio test per "
         f"run (χ², 1 df; runs with at least {previous_throw.MIN_THROWS} modelled throws and two "
         "grades), one-sided in the direction the explanation predicts (β change < 0: a throw "
         "that got worse than the previous one is rated lower than its distance alone "
         "predicts), combined over runs by Fisher's method; the verdict is \"effect\" when "
-        f"Fisher's p < {previous_throw.ALPHA:g}. β are per standard deviation. The calibration "
+        f"Fisher's p < {previous_throw.ALPHA:g}. β are per standard deviation. Measured on "
+        "simulated learning runs rated by absolute raters (no effect by construction), the "
+        "per-run test is conservative (p < 0.05 in 1–2 % of the runs) and the verdict \"effect\" "
+        "came out in under 0.05 % of simulated null studies of 6 to 96 participants; on relative "
+        "raters' runs p < 0.05 in 66–78 % (study/previous_throw.py). The calibration "
         "rows rate the very same throws again with the "
         "configuration's simulated raters: what no effect (absolute rater) and an effect "
         "(relative rater) look like here.",

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy import optimize
+from scipy import optimize, stats
 
 from study import previous_throw as pt
 from study.raters import RaterModel
@@ -84,3 +84,23 @@ def test_short_or_single_grade_runs_are_not_modelled() -> None:
     assert fit is None  # every modelled throw has grade 1
     empty = pt.summarise_fits("unsigned", [None, None])
     assert empty.runs == 2 and empty.fitted == 0 and empty.verdict() == "too little data"
+
+
+def test_the_ridge_gives_the_change_no_direction_where_the_distance_orders_the_grades() -> None:
+    """Grades by fixed borders (no noise), so the distance orders them perfectly and the change
+    has nothing to explain: its slope is negative in about half the runs. With the change itself
+    as the added column the ridge spread the distance's slope over both and made it negative in
+    three runs of four (149 of these 200)."""
+    rng = np.random.default_rng(4)
+    negative = fitted = 0
+    for _ in range(200):
+        d = np.abs(0.9 * np.exp(-np.arange(20) / 8) + rng.normal(0, 0.12, 20)) + 0.06
+        stars = 4 - np.searchsorted(np.array([0.25, 0.5, 1.0]), d)  # 4★ within 0.25 m … 1★
+        fit = pt.fit_run(d, [int(s) for s in stars])
+        if fit is not None:
+            fitted += 1
+            negative += fit.beta_change < 0
+    assert fitted == 200
+    # within the 99 % two-sided binomial bounds of one half
+    assert stats.binom.ppf(0.005, 200, 0.5) <= negative <= stats.binom.ppf(0.995, 200, 0.5), \
+        negative
