@@ -68,7 +68,9 @@ Type-I error and power, measured
     (:class:`study.raters.RelativeRater`), rating its own learning runs on the same
     configurations, gives p < 0.05 in 77–78 % of its runs (bots' configuration) and 66–69 %
     (shipped), and the verdict "effect" in 99.6 % and 93–95 % of studies of six participants,
-    in all of 24. ``tests/study/test_previous_throw_calibration.py`` checks these bounds.
+    in all of 24. Measured by ``python -m study.batch.previous_throw_calibration`` (``--seed 7``;
+    ``--trials 400`` with the bots' configuration, the default 100 with the shipped one);
+    ``tests/study/test_previous_throw_calibration.py`` checks these bounds.
 
     Not done: a parametric bootstrap of the likelihood ratio under each run's fitted null model
     would make the test exact rather than conservative, at some 200 pairs of refits per run

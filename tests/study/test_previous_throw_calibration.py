@@ -12,18 +12,16 @@ must show the effect.
 from __future__ import annotations
 
 import re
-import warnings
 from functools import cache
 from importlib import resources
 
-import numpy as np
 import pytest
 from scipy import stats
 
 from study import previous_throw as pt
-from study.batch.runner import run_trials
-from study.batch.settings import check_conditions, settings_from_config
+from study.batch.previous_throw_calibration import describe, learning_runs
 from study.config import DEFAULT_STUDY_FILE, parse_config
+from study.raters import RelativeLabels
 
 pytestmark = pytest.mark.slow
 
@@ -45,29 +43,17 @@ def _bots_config_text() -> str:
 
 
 @cache
-def _fits(condition: str, rater: str) -> tuple[pt.RunFit | None, ...]:
+def _fits(condition: RelativeLabels, rater: str) -> tuple[pt.RunFit | None, ...]:
     """The model of every simulated run of ``condition`` rated by ``rater`` (``absolute`` or
     ``relative``), each run cut at its first success."""
     relative = rater == "relative"
-    settings = settings_from_config(
-        parse_config(_bots_config_text()),
-        rewards=check_conditions(["relative" if relative else condition]),
-        trials=POWER_TRIALS if relative else NULL_TRIALS[condition], seed=20261218,
-        relative_labels="signed" if condition == "signed" else "unsigned")
-    out = []
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        for run in run_trials(settings, settings.grid.keys()):
-            hits = np.flatnonzero(run.hit)
-            end = int(hits[0]) + 1 if hits.size else len(run.label)
-            out.append(pt.fit_run(run.distance[:end],
-                                  [pt.grade(condition, lab) for lab in run.label[:end]],
-                                  pt.HIT_GRADE[condition]))
-    return tuple(out)
+    return tuple(learning_runs(parse_config(_bots_config_text()), condition, relative,
+                               POWER_TRIALS if relative else NULL_TRIALS[condition], 20261218))
 
 
 @pytest.mark.parametrize("condition", ["unsigned", "signed"])
-def test_absolute_raters_are_significant_no_more_often_than_chance(condition: str) -> None:
+def test_absolute_raters_are_significant_no_more_often_than_chance(
+        condition: RelativeLabels) -> None:
     fits = [f for f in _fits(condition, "absolute") if f is not None]
     n = len(fits)
     assert n >= 120, n
@@ -85,7 +71,7 @@ def test_absolute_raters_are_significant_no_more_often_than_chance(condition: st
 
 
 @pytest.mark.parametrize("condition", ["unsigned", "signed"])
-def test_relative_rater_is_found_in_most_runs(condition: str) -> None:
+def test_relative_rater_is_found_in_most_runs(condition: RelativeLabels) -> None:
     fits = [f for f in _fits(condition, "relative") if f is not None]
     n = len(fits)
     assert n >= 20, n
@@ -94,3 +80,15 @@ def test_relative_rater_is_found_in_most_runs(condition: str) -> None:
     # the first six of them, as a study of six participants, give the verdict
     six = pt.summarise_fits(condition, fits[:6])
     assert six.effect is True and six.fisher_p is not None and six.fisher_p < 1e-4
+
+
+def test_the_measurement_reads_its_numbers_from_the_runs() -> None:
+    """``python -m study.batch.previous_throw_calibration``'s lines for the signed null runs:
+    the counts of the test above, and simulated studies that (nearly) never find an effect."""
+    fits = _fits("signed", "absolute")
+    lines = describe(fits)
+    modelled = [f for f in fits if f is not None]
+    below = sum(f.p_directed < 0.05 for f in modelled)
+    assert lines[0].startswith(f"runs {len(fits)}, modelled {len(modelled)}; "
+                               f"p < 0.05 {below / len(modelled):.3f} [")
+    assert len(lines) == 1 + 4 and all("verdict \"effect\" 0.00" in line for line in lines[1:])
