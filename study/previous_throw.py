@@ -64,7 +64,7 @@ Type-I error and power, measured
     β_Δ < 0 in 69 %, and the verdict in 0.1, 0.2, 0.3 and 1.2 % of those studies, above
     :data:`ALPHA` from about a hundred participants on. The shipped configuration (ten targets
     2.4–4.0 m, at most 120 throws; 1,000 runs per condition): 1.9 % and 1.3 % of the modelled
-    null runs below 0.05, the verdict as rare. Power: the relative rater
+    null runs below 0.05, the verdict in at most 0.1 %. Power: the relative rater
     (:class:`study.raters.RelativeRater`), rating its own learning runs on the same
     configurations, gives p < 0.05 in 77–78 % of its runs (bots' configuration) and 66–69 %
     (shipped), and the verdict "effect" in 99.6 % and 93–95 % of studies of six participants,

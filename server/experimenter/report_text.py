@@ -127,7 +127,7 @@ def previous_md(report: Report) -> str:
         f"Fisher's p < {previous_throw.ALPHA:g}. β are per standard deviation. Measured on "
         "simulated learning runs rated by absolute raters (no effect by construction), the "
         "per-run test is conservative (p < 0.05 in 1–2 % of the runs) and the verdict \"effect\" "
-        "came out in under 0.05 % of simulated null studies of 6 to 96 participants; on relative "
+        "came out in at most 0.1 % of simulated null studies of 6 to 96 participants; on relative "
         "raters' runs p < 0.05 in 66–78 % (study/previous_throw.py). The calibration "
         "rows rate the very same throws again with the "
         "configuration's simulated raters: what no effect (absolute rater) and an effect "
