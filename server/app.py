@@ -49,18 +49,19 @@ def viser_client_dir() -> Path:
     return Path(viser.__file__).resolve().parent / "client" / "build"
 
 
-VIEWER_GATE = '<script src="/static/viewer_gate.js"></script>'
-"""Put first in the viser client's ``<head>``: it holds a standby viewer's recording fetch until
-the participant page names the recording (``web/static/viewer_gate.js``)."""
+VIEWER_FEED = '<script src="/static/viewer_feed.js"></script>'
+"""Put first in the viser client's ``<head>``: started without a recording, the client plays the
+recordings the participant page gives it, throw after throw, in the scene it has built
+(``web/static/viewer_feed.js``)."""
 
 
 @lru_cache(maxsize=1)
 def viser_index_html() -> str:
-    """The viser client's ``index.html`` with :data:`VIEWER_GATE` before the client's own code
+    """The viser client's ``index.html`` with :data:`VIEWER_FEED` before the client's own code
     (the client's inline code, which the viewer policy allows by hash, is unchanged)."""
     html = (viser_client_dir() / "index.html").read_text("utf-8")
     assert "<head>" in html, "the viser client's index.html has no <head>"
-    return html.replace("<head>", "<head>" + VIEWER_GATE, 1)
+    return html.replace("<head>", "<head>" + VIEWER_FEED, 1)
 
 
 def policy_for(path: str) -> str:

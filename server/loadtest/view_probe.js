@@ -7,7 +7,7 @@
 //   answer     the rating request's response has arrived (resource timing)
 //   fetched    the next throw's recording has arrived (the first fetch of it, in any frame)
 //   started    the viewer of the next throw has its playback running (viser's slider exists in
-//              the frame that fetched the recording)
+//              the frame that fetched the recording, or its player reports that recording)
 //   playing    that viewer is the front of the view (not covered by another frame or a loading
 //              notice), its picture is complete (the floor and the robot, ball or target drawn)
 //              and its playback clock has moved: the participant sees the next throw play.
@@ -99,6 +99,19 @@
     return first;
   }
 
+  // A viewer's playback clock (s) for the recording at `path`, or null before it plays it:
+  // viser's file playback shows it on its slider; the player of viewer_feed.js (one viewer
+  // playing throw after throw) reports it with the recording's URL.
+  function playbackTime(win, doc, path) {
+    const player = win.throwlabPlayer;
+    if (player) {
+      const clock = player.clock();
+      return clock && new URL(clock.url, location.href).pathname === path ? clock.now : null;
+    }
+    const slider = doc.querySelector('[role="slider"]');
+    return slider ? parseFloat(slider.getAttribute("aria-valuenow")) : null;
+  }
+
   function tick() {
     const c = probe.current;
     if (!c) return;
@@ -126,11 +139,10 @@
           continue;
         }
         if (!win || !doc || fetchedAt(win, c.path, c.click) === null) continue;
-        const slider = doc.querySelector('[role="slider"]');
-        if (!slider) continue;
+        const time = playbackTime(win, doc, c.path);
+        if (time === null) continue;
         if (c.started === undefined) c.started = now;
-        if (box && front(box) === frame && parseFloat(slider.getAttribute("aria-valuenow")) > 0
-            && complete(doc)) {
+        if (box && front(box) === frame && time > 0 && complete(doc)) {
           c.playing = now;
           c.fetched = Math.min(...[window, win].map((w) => fetchedAt(w, c.path, c.click))
             .filter((t) => t !== null));

@@ -48,8 +48,11 @@ SAMPLER = """() => {
       s.doc = d.__sampleId;
       s.complete = probe.complete(d);
       if (!s.complete) s.census = probe.census(d);
-      const slider = d.querySelector('[role="slider"]');
-      s.clock = slider ? parseFloat(slider.getAttribute('aria-valuenow')) : null;
+      const player = f.contentWindow.throwlabPlayer;
+      const clock = player && player.clock();
+      s.clock = clock ? clock.now : null;
+      s.landing = clock ? clock.max - 60 : null; // the recordings hold the landing for 60 s
+      s.recording = clock ? new URL(clock.url, location.href).pathname : null;
     }
     const st = window.throwlab.state;
     s.throwId = st && st.throw ? st.throw.id : null;
@@ -155,15 +158,21 @@ def test_the_view_is_never_blank_and_the_controls_wait(server: str, browser: Any
     frames = cast.stop()
     _assert_all_complete(samples, "between two throws")
     _assert_frames_complete(frames, box, viewport, "between two throws")
-    fronts = [s["front"] for s in samples]
-    assert len(set(fronts)) == 2, f"the next throw was not swapped in: {set(fronts)}"
+    # The next throw plays in the same viewer (its scene kept: no new document), which goes
+    # from the first throw's recording to the second's.
+    assert len({s["doc"] for s in samples}) == 1, "the viewer was reloaded for the next throw"
+    recordings = [s["recording"] for s in samples]
+    second_url = page.evaluate("() => new URL(window.throwlab.state.throw.recording_url,"
+                               " location.href).pathname")
+    assert recordings[0] != second_url == recordings[-1], (recordings[0], recordings[-1])
     on = [i for i, s in enumerate(samples) if s["enabled"] or s["replayEnabled"]]
     assert on, "the controls never came back"
     # Off until the next throw is in front and has landed (its clock past the landing hold).
     assert all(not (s["enabled"] or s["replayEnabled"]) for s in samples[:on[0]])
     second = page.evaluate("() => window.throwlab.state.throw.id")
     assert samples[on[0]]["throwId"] == second != first
-    assert samples[on[0]]["front"] == fronts[-1] != fronts[0]
+    assert samples[on[0]]["recording"] == second_url
+    assert samples[on[0]]["clock"] > samples[on[0]]["landing"] > 0
 
     # A replay: the loaded recording is played again (the same document, its clock back to
     # the start), never blank; the controls are off until it has landed again.

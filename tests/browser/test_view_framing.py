@@ -100,16 +100,16 @@ class Session:
         self.page.clock.run_for(STEP_MS)
 
     def playback_time(self) -> float | None:
-        """The viewer's playback time (its slider), None before the recording plays."""
-        slider = self.page.frame_locator("iframe.viewer-frame.front").locator('[role="slider"]')
-        if slider.count() == 0:
+        """The viewer's playback time (its player's clock), None before the recording plays."""
+        frame = self.page.locator("iframe.viewer-frame.front")
+        if frame.count() == 0:
             return None
-        now = slider.first.get_attribute("aria-valuenow")
-        end = slider.first.get_attribute("aria-valuemax")
-        if now is None or end is None or float(end) <= 0:
+        clock = frame.first.evaluate(
+            "(f) => f.contentWindow.throwlabPlayer ? f.contentWindow.throwlabPlayer.clock() : null")
+        if not clock or clock["max"] <= 0:
             return None
-        self.landing_time = float(end) - 60.0
-        return float(now)
+        self.landing_time = float(clock["max"]) - 60.0
+        return float(clock["now"])
 
     def view(self, name: str | None = None) -> np.ndarray:
         """A screenshot of the 3D view (RGB, ints), the inset masked out (as background)."""

@@ -176,15 +176,15 @@ def test_docs_load_nothing_from_another_host(client: TestClient) -> None:
     assert client.get("/docs/oauth2-redirect").status_code == 404
 
 
-def test_the_viser_client_is_served_with_the_standby_gate_before_its_own_code(
+def test_the_viser_client_is_served_with_the_recording_player_before_its_own_code(
         client: TestClient) -> None:
-    r = client.get("/viser/?playbackPath=/viser/throwlab-standby.viser")
+    r = client.get("/viser/?hideViserLogo")
     assert r.status_code == 200 and r.headers["content-type"].startswith("text/html")
     served = r.text
     original = (viser_client_dir() / "index.html").read_text(encoding="utf-8")
-    # the gate is the head's first element, and nothing else of the client changed
-    assert served == original.replace("<head>", '<head><script src="/static/viewer_gate.js">'
+    # the player is the head's first element, and nothing else of the client changed
+    assert served == original.replace("<head>", '<head><script src="/static/viewer_feed.js">'
                                       "</script>", 1)
-    assert served.index("viewer_gate.js") < served.index("<script data-")
-    assert client.get("/static/viewer_gate.js").status_code == 200
+    assert served.index("viewer_feed.js") < served.index("<script data-")
+    assert client.get("/static/viewer_feed.js").status_code == 200
     assert "'self'" in directives(r.headers["content-security-policy"])["script-src"]

@@ -1,32 +1,26 @@
 // ThrowLab participant page, the 3D view: viser's client (served by us at /viser/, same origin)
-// playing a throw's recording, in two frames so that the participant never sees a blank or
+// playing the throws' recordings, in two frames so that the participant never sees a blank or
 // half-built picture. No words of its own (participant.js writes the notices).
 //
-// Two frames, "front" (the one seen) and "standby" (behind it, covered). The next throw always
-// loads in the standby frame and is brought to the front only once its picture is complete: the
-// robot and the floor drawn (viser draws with preserveDrawingBuffer, so the picture can be read
-// from here; see viewComplete). Until then the previous throw stays in view.
+// One viewer plays throw after throw: viewer_feed.js, in the client's document, hands the client
+// one recording after another (window.throwlabPlayer), so the scene (robot, floor, lights,
+// target, and the shaders drawing them) is built once and the next throw only moves what moves.
+// The previous throw's landing stays in view until the next throw's start is drawn in its place.
 //
-// Fast: a recording's URL is known only once the server has answered the rating, but most of the
-// viewer's start (decompressing and running its 2.5 MB bundle, the React app, the WebGL context)
-// does not need it. So the standby frame is started early, when the throw in front has landed
-// (not during the flight: frames of one origin share the page's main thread), with a placeholder
-// recording path; its fetch of that path is held back (a wrapped window.fetch) until load() hands
-// it the real URL. If the wrapper came too late (the viewer fetched the placeholder itself, a
-// 404), the standby is started again.
+// Two frames, "front" (the one seen) and "standby" (behind it, covered): a viewer is started
+// in the standby frame for the first throw, or when the one in front failed or is stuck (load()
+// with `again`), and is brought to the front only once its picture is complete: the robot and the
+// floor drawn (viser draws with preserveDrawingBuffer, so the picture can be read from here; see
+// viewComplete). Until then the previous picture stays in view.
 //
-// Playback: viser's client reports its clock on its playback slider (role="slider",
-// aria-valuenow / aria-valuemax = playback time / recording length, s). A recording ends with a
-// hold of holdSeconds on the landing; the landing is at valuemax - hold. A replay seeks the loaded
-// recording back to the start through the client's own controls (Home on the slider, then its
-// play button) instead of loading it again.
+// Playback: the player's clock (seconds; the recording's length). A recording ends with a hold of
+// holdSeconds on the landing; the landing is at max - hold. A replay seeks the loaded recording
+// back to the start instead of loading it again.
 "use strict";
 
 (() => {
-  const PLACEHOLDER = "/viser/throwlab-standby.viser"; // never fetched: viewer_gate.js holds it
   const SAMPLE_WIDTH = 240; // the picture is judged on a copy this wide (px)
   const COMPLETE_TIMEOUT_MS = 8000; // a picture never judged complete is shown anyway after this
-  const SEEK_TIMEOUT_MS = 3000; // a replay whose seek never shows is given up after this
 
   // True when the viewer's opening picture (the overview) is complete: its 3D canvas shows the
   // robot (its blue joint housings) and the floor (light neutral grey). The strict half of the
@@ -60,9 +54,9 @@
   }
 
   // view_camera.js widens the field of view for a view narrower than the recordings' design.
-  function viewerUrl(recordingUrl, frame) {
-    return `/viser/?playbackPath=${encodeURIComponent(recordingUrl)}&hideViserLogo`
-      + window.throwlabViewCamera.query(frame);
+  // Without ?playbackPath= the client is viser's live viewer, which viewer_feed.js feeds.
+  function viewerUrl(frame) {
+    return "/viser/?hideViserLogo" + window.throwlabViewCamera.query(frame);
   }
 
   // The viewer's document in a frame, or null while it is not (yet) the viser client.
@@ -75,40 +69,9 @@
     }
   }
 
-  function slider(doc) {
-    return doc.querySelector('[role="slider"]');
-  }
-
-  // The client's clock: {now, max} in seconds, or null before the recording has loaded.
-  function clock(doc) {
-    const s = slider(doc);
-    if (!s) return null;
-    const now = parseFloat(s.getAttribute("aria-valuenow"));
-    const max = parseFloat(s.getAttribute("aria-valuemax"));
-    return Number.isFinite(now) && Number.isFinite(max) && max > 0 ? { now, max } : null;
-  }
-
-  // The client's play/pause button: the first button of its playback bar.
-  function playButton(doc) {
-    const s = slider(doc);
-    const bar = s && s.closest(".mantine-Paper-root");
-    return bar ? bar.querySelector("button") : null;
-  }
-
-  // The client's playback is paused: its button shows the "play" icon.
-  function isPaused(doc) {
-    const button = playButton(doc);
-    return Boolean(button && button.querySelector('[class*="player-play"]'));
-  }
-
-  // Pause or play the client's playback (its button toggles); true once it is in that state.
-  // Call once per animation frame, so that React has drawn the button's state in between.
-  function setPaused(doc, paused) {
-    const button = playButton(doc);
-    if (!button) return false;
-    const now = isPaused(doc);
-    if (now !== paused) button.click();
-    return now === paused;
+  // The recording player of a viewer's document (viewer_feed.js), or null.
+  function playerOf(doc) {
+    return (doc && doc.defaultView && doc.defaultView.throwlabPlayer) || null;
   }
 
   /**
@@ -120,78 +83,54 @@
   function create(options) {
     const frames = options.frames;
     let front = null; // the slot in view: {url, frame, doc, landed, shown, replaying, ...}
-    let loading = null; // the slot being loaded in the standby frame
-    let standby = null; // the started standby: {frame, doc, url (once load() names it)}
+    let loading = null; // the slot being loaded (in the front viewer, or a fresh one behind it)
     let timer = null;
 
     const standbyFrame = () => (front && front.frame === frames[0] ? frames[1] : frames[0]);
 
-    // Hide the client's playback bar and notifications (our page has the replay button), stop
-    // its space-bar pause, and pass our shortcuts on when the view has the keyboard focus.
+    // Hide the client's own panels and notifications (our page has the controls), and pass our
+    // shortcuts on when the view has the keyboard focus.
     function adopt(doc) {
       if (doc.getElementById("throwlab-embed-style")) return;
       const style = doc.createElement("style");
       style.id = "throwlab-embed-style";
-      style.textContent = '.mantine-Paper-root:has([role="slider"]) { display: none !important; }\n'
+      style.textContent = ".mantine-Paper-root { display: none !important; }\n"
         + ".mantine-Notifications-root { display: none !important; }\n";
       doc.head.append(style);
-      doc.defaultView.addEventListener("keydown", (event) => {
-        if (event.code === "Space") {
-          event.stopImmediatePropagation();
-          event.preventDefault();
-        }
-        options.onKey(event);
-      }, true);
+      doc.defaultView.addEventListener("keydown", (event) => options.onKey(event), true);
     }
 
-    // Start the viser client in the standby frame on the placeholder path: viewer_gate.js, in the
-    // client's document, holds its recording fetch until load() opens the gate.
-    function startStandby() {
-      const frame = standbyFrame();
-      const s = { frame, doc: null, url: null };
-      standby = s;
-      const old = frame.contentDocument;
-      frame.src = viewerUrl(PLACEHOLDER, frame);
-      const find = () => {
-        if (standby !== s) return;
-        const doc = viewerDocument(frame);
-        if (!doc || doc === old || !doc.defaultView.throwlabOpenGate) {
-          setTimeout(find, 2);
-          return;
-        }
-        s.doc = doc;
-        adopt(doc);
-        if (s.url) doc.defaultView.throwlabOpenGate(s.url);
-      };
-      find();
-    }
-
-    function openGate(s, url) {
-      s.url = url;
-      if (s.doc) s.doc.defaultView.throwlabOpenGate(url);
-    }
-
-    /** Load the recording at `url` behind the current picture; it comes to the front when its
-     * picture is complete. `again`: a fresh viewer even if one is loading it (a stuck load).
-     * Returns its slot. */
+    /** Load the recording at `url`: in the viewer in front when it has one (its scene is built),
+     * else in a fresh viewer behind the current picture; it is shown when its picture is
+     * complete. `again`: a fresh viewer even if one is loading it (a stuck load). Returns its
+     * slot. */
     function load(url, again) {
       if (loading && loading.url === url && !again) return loading;
-      if (again) standby = null;
-      const slot = { url, frame: null, doc: null, since: performance.now(), pausing: false,
-        landed: false, shown: false, replaying: false, lastTime: -1 };
+      const slot = { url, frame: null, doc: null, since: performance.now(), requested: false,
+        fresh: false, failed: false, landed: false, shown: false, replaying: false,
+        lastTime: -1 };
       loading = slot;
-      if (standby && !standby.url) {
-        slot.standby = standby;
-        slot.frame = standby.frame;
-        openGate(standby, url);
+      const reuse = !again && front && !front.failed && viewerDocument(front.frame) === front.doc
+        && playerOf(front.doc);
+      if (reuse) {
+        slot.frame = front.frame;
+        slot.doc = front.doc;
+        watchLoading(slot); // hands it the recording now, not at the next animation frame
       } else {
-        standby = null;
-        slot.frame = standbyFrame();
-        slot.oldDoc = slot.frame.contentDocument;
-        slot.frame.src = viewerUrl(url, slot.frame);
+        startViewer(slot);
       }
       schedule();
       return slot;
+    }
+
+    // A fresh viewer for `slot` in the frame behind the picture.
+    function startViewer(slot) {
+      slot.fresh = true;
+      slot.frame = standbyFrame();
+      slot.doc = null;
+      slot.requested = false;
+      slot.oldDoc = slot.frame.contentDocument;
+      slot.frame.src = viewerUrl(slot.frame);
     }
 
     function schedule() {
@@ -201,33 +140,37 @@
     function tick() {
       timer = null;
       if (loading) watchLoading(loading);
-      if (front) watchFront(front);
+      // While the viewer in front loads the next throw its clock is that throw's.
+      if (front && !(loading && loading.frame === front.frame)) watchFront(front);
       if (loading || front) schedule();
     }
 
     function watchLoading(slot) {
-      const doc = slot.standby ? slot.standby.doc : viewerDocument(slot.frame);
-      if (!doc || doc === slot.oldDoc) return;
       if (!slot.doc) {
+        const doc = viewerDocument(slot.frame);
+        if (!doc || doc === slot.oldDoc || !playerOf(doc)) return;
         slot.doc = doc;
         adopt(doc);
       }
-      const c = clock(doc);
-      if (!c || c.now <= 0) return; // the first messages (the scene) go out at the first tick
-      const late = performance.now() - slot.since > COMPLETE_TIMEOUT_MS;
-      if (viewComplete(doc) || late) {
-        if (slot.pausing) {
-          if (!isPaused(doc)) return; // the pause is not drawn yet: a click now would not play
-          playButton(doc).click(); // plays on
-        }
-        bringToFront(slot);
+      const player = playerOf(slot.doc);
+      if (!slot.requested) {
+        if (!player.connected) return; // the client is not running yet
+        slot.requested = true;
+        // A recording the viewer in front cannot play is tried once in a fresh viewer; after
+        // that participant.js's watchdog loads it again.
+        player.load(slot.url).catch(() => {
+          if (loading !== slot || slot.fresh) return;
+          if (front && front.frame === slot.frame) front.failed = true;
+          startViewer(slot);
+        });
         return;
       }
-      // Hold the playback near its start until the picture is complete, so the participant sees
-      // the whole lead-in.
-      if (!slot.pausing) {
-        setPaused(doc, true);
-        slot.pausing = true;
+      const c = player.clock(); // once the client has drawn the recording's start
+      if (!c || c.url !== slot.url) return;
+      const late = performance.now() - slot.since > COMPLETE_TIMEOUT_MS;
+      if (viewComplete(slot.doc) || late) {
+        player.play();
+        bringToFront(slot);
       }
     }
 
@@ -235,7 +178,6 @@
       const previous = front;
       front = slot;
       loading = null;
-      if (slot.standby) standby = null;
       slot.frame.classList.add("front");
       slot.frame.removeAttribute("aria-hidden");
       slot.frame.inert = false;
@@ -245,34 +187,21 @@
         f.setAttribute("aria-hidden", "true");
         f.inert = true;
       }
-      // The old picture is covered now; free its viewer (a new standby starts after the landing).
+      // The old picture is covered now; free its viewer.
       if (previous && previous.frame !== slot.frame) previous.frame.src = "about:blank";
       options.onFront(slot);
     }
 
     function watchFront(slot) {
-      const doc = viewerDocument(slot.frame);
-      if (!doc) return;
-      const c = clock(doc);
-      if (!c) return;
+      const player = playerOf(viewerDocument(slot.frame));
+      const c = player && player.clock();
+      if (!c || c.url !== slot.url) return;
       const landing = c.max > options.holdSeconds ? c.max - options.holdSeconds : c.max;
-      if (slot.seeking) {
-        // The seek to the start has paused the playback; go on once that is drawn (or give up
-        // on the replay after SEEK_TIMEOUT_MS, leaving the landing in view).
-        const stuck = performance.now() - slot.seeking > SEEK_TIMEOUT_MS;
-        if (!stuck && (c.now > 0.2 || !setPaused(doc, false))) return;
-        slot.seeking = false;
-        slot.lastTime = -1;
-      }
-      // Nothing else pauses the throw in front (the client's bar is hidden, its space key
-      // stopped): a click that was lost must not leave it standing still.
-      if (!slot.shown && slot.lastTime === c.now && isPaused(doc)) setPaused(doc, false);
       const looped = slot.lastTime > 0 && c.now + 0.5 < slot.lastTime;
       slot.lastTime = c.now;
       options.onClock(slot, c.now >= landing);
       if (!slot.landed && c.now >= landing) {
         slot.landed = true;
-        if (!standby && !loading) startStandby();
         options.onLanded(slot);
       }
       if ((c.now >= landing + options.shownAfterLandingS || looped) && !slot.shown) {
@@ -285,15 +214,12 @@
     /** Play the throw in front again from its start (seeking the loaded recording). */
     function replay() {
       const slot = front;
-      const doc = slot && viewerDocument(slot.frame);
-      const s = doc && slider(doc);
-      if (!s || !playButton(doc)) return false;
-      // Home on the slider seeks to 0 and pauses (viser's onChange); watchFront plays it on.
-      s.dispatchEvent(new KeyboardEvent("keydown", { key: "Home", code: "Home", bubbles: true }));
-      slot.seeking = performance.now();
+      const player = slot && playerOf(viewerDocument(slot.frame));
+      if (!player || loading || !player.clock()) return false;
+      player.seek(0);
+      player.play();
       slot.replaying = true;
       slot.shown = false;
-      slot.landed = true; // its standby is started already
       slot.lastTime = -1;
       schedule();
       return true;
@@ -303,7 +229,6 @@
     function stop() {
       front = null;
       loading = null;
-      standby = null;
       for (const f of frames) {
         f.classList.remove("front");
         if (f.getAttribute("src")) f.src = "about:blank";
@@ -316,7 +241,6 @@
       stop,
       get front() { return front; },
       get loading() { return loading; },
-      get standby() { return standby; },
     };
   }
 

@@ -25,8 +25,8 @@ TEMPLATES = [ROOT / "web" / "participant" / name for name in ("index.html", "mes
 PAGE_SCRIPTS = sorted((ROOT / "web" / "static").glob("participant*.js"))
 """The participant page's script: participant.js and its modules (participant.*.js)."""
 VIEW_SCRIPTS = [ROOT / "web" / "static" / name
-                for name in ("landing_inset.js", "view_camera.js", "viewer_gate.js")]
-"""The 3D view's helpers: the camera's field of view, the landing inset, the standby gate."""
+                for name in ("landing_inset.js", "view_camera.js", "viewer_feed.js")]
+"""The 3D view's helpers: the camera's field of view, the landing inset, the recording player."""
 SCRIPTS = PAGE_SCRIPTS + VIEW_SCRIPTS
 PAGE_MODULES = [ROOT / "server" / "api" / "pages.py", ROOT / "server" / "participants" / "pages.py"]
 
