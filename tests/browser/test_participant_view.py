@@ -161,6 +161,11 @@ def test_the_view_is_never_blank_and_the_controls_wait(server: str, browser: Any
     # The next throw plays in the same viewer (its scene kept: no new document), which goes
     # from the first throw's recording to the second's.
     assert len({s["doc"] for s in samples}) == 1, "the viewer was reloaded for the next throw"
+    # ... and nothing of the scene made again: the robot's meshes, floor, lights, target and
+    # marks (42 messages) were all the client had; only poses and the camera were sent.
+    start = page.locator("iframe.viewer-frame.front").evaluate(
+        "(f) => f.contentWindow.throwlabPlayer.lastStart")
+    assert start["built"] == 0 and start["kept"] >= 40, start
     recordings = [s["recording"] for s in samples]
     second_url = page.evaluate("() => new URL(window.throwlab.state.throw.recording_url,"
                                " location.href).pathname")

@@ -240,17 +240,28 @@
     }
   }
 
+  // Scene-node and setting messages of the last start: sent to the client, and not sent
+  // (equal to what the client has).
+  const lastStart = { built: 0, kept: 0 };
+
   // Send the messages up to the clock (from the start if index is 0).
   function step() {
     if (!recording || !client) return;
     const batch = [];
-    if (index === 0) resetPoses(batch);
+    const start = index === 0;
+    if (start) {
+      resetPoses(batch);
+      lastStart.built = 0;
+      lastStart.kept = 0;
+    }
     const messages = recording.messages;
     for (; index < messages.length && messages[index].time <= now; index++) {
       const { message, bytes } = messages[index];
       if (!isUpdate(message.type)) {
         const key = `${message.type}\u0000${message.name === undefined ? "" : message.name}`;
-        if (equal(built.get(key), bytes)) continue;
+        const same = equal(built.get(key), bytes);
+        if (start) lastStart[same ? "kept" : "built"] += 1;
+        if (same) continue;
         built.set(key, bytes);
         if (typeof message.name === "string" && message.name) nodes.add(message.name);
       }
@@ -306,6 +317,9 @@
       now = Math.max(0, seconds);
       step();
     },
+    /** {built, kept}: at the last start of a recording, how many of its scene-node and
+     * setting messages went to the client, and how many were equal to what it had. */
+    get lastStart() { return { ...lastStart }; },
     /** True once the client runs and has connected to us (load() may be called). */
     get connected() { return client !== null; },
     /** {url, now, max, paused} (seconds) of the recording whose start the client has drawn;
