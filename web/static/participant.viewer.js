@@ -158,7 +158,11 @@
         slot.requested = true;
         // A recording the viewer in front cannot play is tried once in a fresh viewer; after
         // that participant.js's watchdog loads it again.
-        player.load(slot.url).catch(() => {
+        // Judged as soon as the client has drawn it (in that animation frame), not at the
+        // page's next one.
+        player.load(slot.url).then(() => {
+          if (loading === slot) watchLoading(slot);
+        }, () => {
           if (loading !== slot || slot.fresh) return;
           if (front && front.frame === slot.frame) front.failed = true;
           startViewer(slot);

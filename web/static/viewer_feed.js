@@ -217,6 +217,7 @@
   let recordingUrl = null;
   let delivered = false; // the recording's first messages have gone to the client
   let drawn = false; // ... and the client has drawn them
+  let onDrawn = null; // resolves load()'s promise
   let index = 0; // next message to send
   let now = 0;
   let paused = true;
@@ -273,7 +274,12 @@
       // The client applies what it got in its next animation frame, then draws; a callback
       // asked for now runs after the client's in that frame.
       const loaded = recording;
-      requestAnimationFrame(() => { drawn = recording === loaded; });
+      requestAnimationFrame(() => {
+        if (recording !== loaded) return;
+        drawn = true;
+        if (onDrawn) onDrawn();
+        onDrawn = null;
+      });
     }
   }
 
@@ -296,7 +302,8 @@
   }
 
   window.throwlabPlayer = {
-    /** Fetch and decode the recording at `url`, then show its start (paused). */
+    /** Fetch and decode the recording at `url`, then show its start (paused); resolves in the
+     * animation frame in which the client has drawn it. */
     async load(url) {
       const next = await fetchRecording(url);
       recording = next;
@@ -306,8 +313,10 @@
       index = 0;
       now = 0;
       paused = true;
+      const shown = new Promise((resolve) => { onDrawn = resolve; });
       step();
       run();
+      return shown;
     },
     play() { paused = false; last = performance.now(); },
     pause() { paused = true; },
