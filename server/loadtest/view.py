@@ -13,7 +13,7 @@ code:
   recorded before the server answers);
 - **recording fetch**: → the next throw's recording has arrived;
 - **viewer start**: → the viewer that fetched it has its playback running (viser's client
-  started and the recording decoded);
+  started and the recording decoded, or the viewer in front has drawn its start);
 - **first frame**: → that viewer is in front, its picture complete (robot and floor drawn) and
   its clock moving: the **total** is the click → next throw playing figure.
 
@@ -201,9 +201,10 @@ def bench_view(ratings: int, baseline: str, think: float, width: int, height: in
     lines += [
         "",
         "(server answer: the rating request, the next throw simulated and recorded; recording "
-        "fetch: the next throw's recording; viewer start: viser's client running with it; first "
-        "frame: until its complete picture is in front and playing. The baseline reloads the "
-        "viewer for every throw; the new page starts the next viewer early and holds its "
-        "recording fetch until the answer, so its viewer start is mostly off the click's path.)",
+        "fetch: the next throw's recording; viewer start: a viewer playing it (viser's client "
+        "started with it, or the viewer in front handed it and its start drawn); first frame: "
+        "until its complete picture is in front and playing. A page whose viewer plays throw "
+        "after throw (web/static/viewer_feed.js) builds the scene once; a page that starts a "
+        "viser client per throw builds it for every throw, in its first frame.)",
     ]
     return "\n".join(lines)
