@@ -143,15 +143,17 @@ def test_pages_and_the_viewer_run_under_their_policies(server: str, open_page: O
     page.reload()  # the page now plays the first throw in the viser client
     for played in range(2):
         page.wait_for_selector("#label-buttons button:not([disabled])", timeout=THROW_TIMEOUT_MS)
-        viewer = next(f for f in page.frames if "/viser/" in f.url)
-        assert "playbackPath=" in viewer.url
+        # the front viewer's player (web/static/viewer_feed.js) plays the state's throw
+        clock = page.locator("iframe.viewer-frame.front").evaluate(
+            "(f) => f.contentWindow.throwlabPlayer.clock()")
+        assert clock["url"] == page.evaluate("() => window.throwlab.state.throw.recording_url")
         if played == 0:
             first = page.evaluate("() => window.throwlab.state.throw.id")
             page.locator("#label-buttons button:not([disabled])").first.click()
             page.wait_for_function("(id) => window.throwlab.state.throw.id !== id", arg=first,
                                    timeout=THROW_TIMEOUT_MS)
     page.wait_for_timeout(3000)  # the second throw has played; the view holds its landing
-    frame = page.locator("iframe.viewer-frame.front")  # the one in view (the other waits behind)
+    frame = page.locator("iframe.viewer-frame.front")  # the one in view
     _check_scene(frame.screenshot(path=str(tmp_path / "viewer.png")))
     violations = w.violations()
     errors = [e[:300] for e in w.errors]
