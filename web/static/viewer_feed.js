@@ -47,7 +47,6 @@
       if (!this._real && !this._ours) {
         if (data && CONNECTION_MESSAGES.has(data.type)) {
           this._ours = true;
-          client = this;
         } else {
           this._real = new RealWorker(...this._args);
           this._real.onmessage = (e) => this._emit(e.data);
@@ -58,9 +57,15 @@
         this._real.postMessage(data, transfer);
         return;
       }
-      // The connection: "set_server" asks it to connect; we are "connected" at once. What
-      // the client sends (its camera, ...) has no server to go to.
-      if (data && data.type === "set_server") setTimeout(() => this._emit({ type: "connected" }));
+      // The connection: "set_server" asks it to connect; we are "connected" at once. The
+      // client clears its scene and message queue when it hears that, so messages go to it
+      // only from then on. What the client sends (its camera, ...) has no server to go to.
+      if (data && data.type === "set_server") {
+        setTimeout(() => {
+          this._emit({ type: "connected" });
+          client = this;
+        });
+      }
     }
 
     terminate() {
