@@ -156,10 +156,9 @@
       if (!slot.requested) {
         if (!player.connected) return; // the client is not running yet
         slot.requested = true;
-        // A recording the viewer in front cannot play is tried once in a fresh viewer; after
-        // that participant.js's watchdog loads it again.
         // Judged as soon as the client has drawn it (in that animation frame), not at the
-        // page's next one.
+        // page's next one. A recording the viewer in front cannot play is tried once in a
+        // fresh viewer; after that participant.js's watchdog loads it again.
         player.load(slot.url).then(() => {
           if (loading === slot) watchLoading(slot);
         }, () => {

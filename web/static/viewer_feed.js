@@ -14,8 +14,8 @@
 // first throw, and the next throw only moves what moves.
 //
 // window.throwlabPlayer (for participant.viewer.js): load(url) fetches and decodes a .viser
-// recording (viser's format: 8-byte size, zstd, msgpack; recording.py writes it) and starts it
-// paused at time 0; play(), pause(), seek(seconds), clock() -> {now, max, paused} or null.
+// recording (viser's format: 8-byte size, zstd, msgpack; recording.py writes it) and shows its
+// start, paused; play(), seek(seconds), clock() -> {url, now, max} or null.
 // Starting a recording or seeking back does what viser's own playback does (every node's pose
 // back to identity, then the messages from the start), except that a scene-node message equal
 // byte for byte to the one the node was made from is not sent again: the client would rebuild
@@ -324,7 +324,6 @@
       return shown;
     },
     play() { paused = false; last = performance.now(); },
-    pause() { paused = true; },
     seek(seconds) {
       if (!recording) return;
       if (seconds < now) index = 0;
@@ -336,11 +335,10 @@
     get lastStart() { return { ...lastStart }; },
     /** True once the client runs and has connected to us (load() may be called). */
     get connected() { return client !== null; },
-    /** {url, now, max, paused} (seconds) of the recording whose start the client has drawn;
-     * null before that. */
+    /** {url, now, max} (seconds) of the recording whose start the client has drawn; null
+     * before that. */
     clock() {
-      return recording && drawn
-        ? { url: recordingUrl, now, max: recording.durationSeconds, paused } : null;
+      return recording && drawn ? { url: recordingUrl, now, max: recording.durationSeconds } : null;
     },
   };
 })();
