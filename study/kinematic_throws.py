@@ -9,13 +9,22 @@ computes the same landings with much less work:
 
 - **The limit check is decided from a cheaper product.** A joint keeps its limits when the
   peak of |q| and of |q̇| over time is within them. Any product of the same parameters and
-  responses is within a rigorous bound of the operator's (two floating-point sums of the same
-  K + 2 terms, in whatever order, differ by at most 2γ Σ|p_k M_kt|, γ = (K + 2)u/(1 − (K + 2)u)
+  responses is within a rigorous bound of the operator's (a floating-point sum of K + 2 terms,
+  in whatever order, is within γ Σ|p_k M_kt| of the exact sum, γ = (K + 2)u/(1 − (K + 2)u)
   with u the unit round-off, Higham, *Accuracy and Stability of Numerical Algorithms*, §3.1),
-  so a peak farther than that bound from its limit decides the check as the operator's rollout
-  would; a peak within it (never seen in practice) is checked on the operator's own product.
-  The cheap product is a C-ordered copy of the response matrix (the operator's is Fortran
-  ordered, which this BLAS multiplies at about half the speed).
+  so a peak farther than the two products' bounds from its limit decides the check as the
+  operator's rollout would; a peak within them (never seen in practice) is checked on the
+  operator's own product. The cheap product is in single precision (u = 2⁻²⁴, still a bound
+  of about 10⁻⁶ of the peak, where the limits are percent away; twice the speed), on a
+  C-ordered copy of the response matrix (the operator's is Fortran ordered, which this BLAS
+  multiplies at about half the speed), in stacks of a few rows (one product of many rows would
+  run on several BLAS threads, which costs more CPU than it saves).
+- **Positions are checked on every** :data:`POSITION_STRIDE` **th sample.** Their peaks stay far
+  below the limits (under half of them for the shipped demonstration and σ, where the speeds
+  come within percent of theirs). Between two checked samples a position moves by at most
+  Σ_k |p_k| D_k, D_k the most a unit parameter's response moves from its nearest checked
+  sample, so the checked peak plus that bound (and the products' bounds) keeps the limit or
+  the joint goes to the operator's product. The speeds are checked on every sample.
 - **Joints that do not vary are not checked again.** PoWER explores only the joints with a
   non-zero σ (the shipped σ_w explores three of seven), so every proposal θ_m + σε carries its
   mean's parameters on the others, bit for bit, and a chunk's trials start from one
@@ -50,6 +59,12 @@ IndexArray = NDArray[np.intp]
 _POSITION_LIMIT = np.asarray(POSITION_LIMITS)
 _VELOCITY_LIMIT = np.asarray(VELOCITY_LIMITS)
 _UNIT_ROUNDOFF = 2.0**-53
+_SINGLE_ROUNDOFF = 2.0**-24
+_STACK_ROWS = 8
+"""Rows per product of the single-precision check (small enough for one BLAS thread)."""
+
+POSITION_STRIDE = 8
+"""Positions are first checked on every this many samples (and the last): module doc."""
 
 
 class KinematicThrows:
@@ -73,14 +88,38 @@ class KinematicThrows:
         self.scene = scene
         self._n = n
         self._columns = operator.matrix[:, : 2 * n]  # exactly what the operator multiplies by
-        self._cheap = np.ascontiguousarray(self._columns)
+        positions, velocities = self._columns[:, :n], self._columns[:, n:]
+        checked = np.unique(np.append(np.arange(0, n, POSITION_STRIDE), n - 1))
+        cheap = np.concatenate([positions[:, checked], velocities], axis=1).astype(np.float32)
+        # the responses' far tails are subnormal numbers, on which this CPU multiplies at a
+        # tenth of its speed: flushed to zero (an error of at most 2⁻¹²⁶ |p_k| per term)
+        cheap[np.abs(cheap) < np.finfo(np.float32).tiny] = 0.0
+        self._cheap = np.ascontiguousarray(cheap)
+        self._parts = np.array([0, checked.size])  # where the cheap product's velocities start
         terms = self._columns.shape[0]
-        gamma = terms * _UNIT_ROUNDOFF / (1.0 - terms * _UNIT_ROUNDOFF)
-        # |error| of a product ≤ 2γ Σ_k |p_k| max_t |M_kt|, doubled for the rounding of the
-        # bound itself; per parameter, for the positions and for the velocities
+        # |error| of each product ≤ γ Σ_k |p_k| max_t |M_kt| (the single-precision one also
+        # rounds p and M: two more terms), the sum doubled for the rounding of the bound itself;
+        # per parameter, for the positions and for the velocities
+        gamma = (terms * _UNIT_ROUNDOFF / (1.0 - terms * _UNIT_ROUNDOFF)
+                 + (terms + 2) * _SINGLE_ROUNDOFF / (1.0 - (terms + 2) * _SINGLE_ROUNDOFF))
         response = np.abs(self._columns)
-        self._bound = 4.0 * gamma * np.stack([response[:, :n].max(axis=1),
-                                              response[:, n:].max(axis=1)], axis=1)
+        error = 2.0 * gamma * np.stack([response[:, :n].max(axis=1), response[:, n:].max(axis=1)],
+                                       axis=1)
+        # how far a position moves from its nearest checked sample, per unit parameter (the
+        # factor covers the rounding of this and of the bound's product)
+        nearest = checked[np.abs(np.arange(n)[:, None] - checked[None, :]).argmin(axis=1)]
+        drift = (1.0 + 2.0**-30) * np.abs(positions - positions[:, nearest]).max(axis=1)
+        # below 2⁻¹²⁶ (the flushed responses, single-precision parameters and products) the
+        # errors are absolute: at most 2⁻¹²⁶ (1 + max |M|) per term and per |p_k|, doubled
+        self._floor = 2.0 * float(np.finfo(np.float32).tiny) * (1.0 + response.max()) * terms
+        # Σ_k |p_k| × these: how far above the cheap peaks (positions, speeds) the rollout's
+        # peaks can be, and how far below
+        self._margins = np.concatenate([error + np.stack([drift, 0.0 * drift], axis=1), error],
+                                       axis=1) + self._floor / terms
+        self._limits = np.stack([_POSITION_LIMIT, _VELOCITY_LIMIT], axis=1)
+        # each joint's weights, goal and start in θ, as the operator stacks them
+        w, g, y0 = self.layout.unpack(np.arange(self.layout.size, dtype=float))
+        self._index = np.concatenate([w, g[:, None], y0[:, None]], axis=1).astype(np.intp)
         # the two samples around the release and the weight, as throw_batch interpolates
         tr = np.asarray(release_time, dtype=float)
         i = int(np.clip(np.searchsorted(t, tr, side="right") - 1, 0, n - 2))
@@ -91,28 +130,28 @@ class KinematicThrows:
                                              self._release_columns, n_joints)
         # per joint, the one remembered value (bit patterns) and whether it keeps the limits
         self._known = np.zeros(n_joints, dtype=bool)
-        self._bits = np.zeros(n_joints * self._columns.shape[0], dtype=np.int64)
+        self._bits = np.zeros(self._index.shape, dtype=np.int64)
         self._within = np.zeros(n_joints, dtype=bool)
 
     def within_limits(self, thetas: FloatArray) -> BoolArray:
         """(B,) which of B θ (B, n_params) keep every joint's position and speed limits, as the
         scene's check of the operator's rollout decides."""
-        params = self._params(thetas)
-        n_joints = params.shape[1]
-        bits = params.view(np.int64).reshape(params.shape[0], -1)
-        same = (bits == self._bits).reshape(-1, n_joints, params.shape[2]).all(axis=(0, 2))
-        varying = np.flatnonzero(~(same & self._known))
-        within = np.full(params.shape[0], bool(self._within[~np.isin(np.arange(n_joints),
-                                                                   varying)].all()))
+        thetas = np.asarray(thetas, dtype=float)
+        bits = thetas.view(np.int64)
+        one = (bits == bits[0]).all(axis=0)[self._index].all(axis=1)  # (J,) one value in all rows
+        first = bits[0][self._index]
+        same = one & self._known & (first == self._bits).all(axis=1)
+        varying = np.flatnonzero(~same)
+        within = np.full(thetas.shape[0], bool(self._within[same].all()))
         if not varying.size:
             return within
-        ok = self._bounded_check(params, varying) if self._windows_exact \
-            else self._exact_check(np.matmul(params, self._columns)[:, varying], varying)
+        ok = self._bounded_check(thetas, varying) if self._windows_exact \
+            else self._exact_check(np.matmul(self._params(thetas), self._columns)[:, varying],
+                                   varying)
         within &= ok.all(axis=1)
-        if params.shape[0] > 1:  # remember the joints whose value is one in every row
-            one = (bits == bits[0]).reshape(-1, n_joints, params.shape[2]).all(axis=(0, 2))
+        if thetas.shape[0] > 1:  # remember the joints whose value is one in every row
             learnt = varying[one[varying]]
-            self._bits.reshape(n_joints, -1)[learnt] = bits[0].reshape(n_joints, -1)[learnt]
+            self._bits[learnt] = first[learnt]
             self._within[learnt] = ok[0, one[varying]]
             self._known[learnt] = True
         return within
@@ -141,26 +180,28 @@ class KinematicThrows:
 
     def _params(self, thetas: FloatArray) -> FloatArray:
         """(B, J, K + 2) each joint's weights, goal and start, as the operator stacks them."""
-        w, g, y0 = self.layout.unpack(thetas)
-        return np.concatenate([w, g[..., None], y0[..., None]], axis=2)
+        return np.asarray(thetas, dtype=float)[:, self._index]
 
-    def _bounded_check(self, params: FloatArray, joints: IndexArray) -> BoolArray:
+    def _bounded_check(self, thetas: FloatArray, joints: IndexArray) -> BoolArray:
         """(B, E) whether each of these joints keeps its limits, decided from the cheap product
-        where its peaks are farther from the limits than the product's error bound, from the
-        operator's product elsewhere."""
-        n = self._n
-        rows = np.ascontiguousarray(params[:, joints])
-        cheap = np.matmul(rows, self._cheap)  # (B, E, 2T)
-        peaks = np.stack([np.maximum(cheap[:, :, :n].max(axis=2), -cheap[:, :, :n].min(axis=2)),
-                          np.maximum(cheap[:, :, n:].max(axis=2), -cheap[:, :, n:].min(axis=2))],
-                         axis=2)  # (B, E, 2): |q| and |q̇|
-        bound = np.matmul(np.abs(rows), self._bound) + np.finfo(float).tiny  # (B, E, 2)
-        limits = np.stack([_POSITION_LIMIT[joints], _VELOCITY_LIMIT[joints]], axis=1)
-        ok = (peaks + bound <= limits).all(axis=2)
-        bad = ((peaks - bound > limits) & np.isfinite(peaks)).any(axis=2)
-        unsure = np.flatnonzero(~(ok | bad).all(axis=1))  # also where a peak is not finite
+        where its peaks are farther from the limits than the product's error bound (positions:
+        and their moves between checked samples), from the operator's product elsewhere."""
+        rows = thetas[:, self._index[joints]].reshape(-1, self._index.shape[1])  # (B·E, K + 2)
+        n_rows, terms = rows.shape
+        stacked = np.zeros((-(-n_rows // _STACK_ROWS) * _STACK_ROWS, terms), dtype=np.float32)
+        stacked[:n_rows] = rows
+        cheap = np.matmul(stacked.reshape(-1, _STACK_ROWS, terms), self._cheap)
+        cheap = cheap.reshape(-1, self._cheap.shape[1])[:n_rows]
+        peaks = np.maximum(np.maximum.reduceat(cheap, self._parts, axis=1),
+                           -np.minimum.reduceat(cheap, self._parts, axis=1)).astype(float)
+        margins = np.matmul(np.abs(rows), self._margins) + self._floor  # (B·E, 4)
+        limits = np.tile(self._limits[joints], (thetas.shape[0], 1))  # (B·E, 2): q, q̇
+        ok = (peaks + margins[:, :2] <= limits).all(axis=1)
+        bad = ((peaks - margins[:, 2:] > limits) & np.isfinite(peaks)).any(axis=1)
+        ok, decided = ok.reshape(-1, joints.size), (ok | bad).reshape(-1, joints.size)
+        unsure = np.flatnonzero(~decided.all(axis=1))  # also where a peak is not finite
         if unsure.size:  # the operator's product, of all the joints as the operator multiplies
-            full = np.matmul(params[unsure], self._columns)
+            full = np.matmul(self._params(thetas[unsure]), self._columns)
             ok[unsure] = self._exact_check(full[:, joints], joints)
         return ok
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import study.kinematic_throws as kt
-from sim.robot import VELOCITY_LIMITS
+from sim.robot import POSITION_LIMITS, VELOCITY_LIMITS
 from study.config import parse_config
 from study.power import PoWER
 from study.thrower import LearnerList, Thrower, ThrowerSettings
@@ -94,6 +94,40 @@ def test_a_peak_at_the_limit_is_decided_on_the_operators_product(
     assert np.array_equal(thrower.kinematic.within_limits(thetas), ok)
     assert _same_bits(thrower.kinematic.landings(thetas), landing)
     assert exact_checks  # the cheap product could not decide them
+    thrower.close()
+
+
+def test_a_position_peak_at_the_limit_is_decided_on_the_operators_product(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """W1's goal and start shifted together (the DMP then moves the same way, shifted) so that
+    its position peak lies within a few units in the last place of the limit: the positions
+    checked on every POSITION_STRIDE-th sample cannot decide them, the operator's product does."""
+    thrower = _thrower()
+    layout = thrower.dmp.slices
+    theta = thrower.dmp.theta
+    joint = 5  # W1
+    q = thrower.operator(theta, accelerations=False).q[:, joint]
+    peak = q[np.abs(q).argmax()]
+    shift = np.sign(peak) * POSITION_LIMITS[joint] - peak
+    steps = shift * (1.0 + np.arange(-20, 20) * 2.0**-52)
+    thetas = np.repeat(theta[None], 40, axis=0)
+    thetas[:, layout.g.start + joint] += steps
+    thetas[:, layout.y0.start + joint] += steps
+    ok, landing = _reference(thrower, thetas)
+    assert 0 < ok.sum() < len(ok)  # the limit falls among them
+    speeds = thrower.operator(thetas, accelerations=False).qd[:, :, joint]
+    assert np.abs(speeds).max() < 0.9 * VELOCITY_LIMITS[joint]  # decided by the position alone
+    exact_checks = []
+    check = kt.KinematicThrows._exact_check
+
+    def spy(self: kt.KinematicThrows, rows: np.ndarray, joints: np.ndarray) -> np.ndarray:
+        exact_checks.append(len(rows))
+        return check(self, rows, joints)
+
+    monkeypatch.setattr(kt.KinematicThrows, "_exact_check", spy)
+    assert np.array_equal(thrower.kinematic.within_limits(thetas), ok)
+    assert _same_bits(thrower.kinematic.landings(thetas), landing)
+    assert exact_checks  # the checked samples could not decide them
     thrower.close()
 
 
