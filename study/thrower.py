@@ -182,6 +182,9 @@ class Selection:
     """(B,) along base → target (m, positive = long)."""
     lateral_error: NDArray[np.float64]
     """(B,) across it (m)."""
+    mean_landing: NDArray[np.float64] | None = None
+    """(B, 2) where the asked-for learners' means θ_m land (:meth:`Thrower.mean_landings`; NaN
+    in the other rows), or ``None`` when none were asked for."""
     rejected: list[list[Rejected]] = field(default_factory=list)
     """Per learner, the rejected proposals in order (only when asked for)."""
     results: list[ThrowResult | None] = field(default_factory=list)
@@ -238,7 +241,8 @@ class Thrower:
 
     def select(self, learners: Learners, targets: NDArray[np.float64], *,
                keep_rejected: bool = False, with_frames: bool = False,
-               timings: dict[str, float] | None = None) -> Selection:
+               timings: dict[str, float] | None = None,
+               mean_landings: NDArray[np.intp] | None = None) -> Selection:
         """Each learner's throw of this iteration, under the re-proposal policy (module doc).
 
         Args:
@@ -249,12 +253,20 @@ class Thrower:
                 otherwise as one batch (vectorised in kinematic mode).
             timings: if given, milliseconds spent are added under ``learner``, ``rollout``
                 and ``sim``.
+            mean_landings: learners whose means θ_m also land (:meth:`mean_landings`, into
+                :attr:`Selection.mean_landing`); in kinematic mode in the proposals' first
+                limit check and their flight (the same landings, fewer calls).
         """
         if self.mode == "kinematic" and not (keep_rejected or with_frames) \
                 and self.settings.robot_limits is None:
-            return self._select_kinematic(learners, targets, timings)
+            return self._select_kinematic(learners, targets, timings, mean_landings)
         b = targets.shape[0]
         selection = Selection.empty(b, self.dmp.theta.size)
+        if mean_landings is not None:
+            selection.mean_landing = np.full((b, 2), np.nan)
+            if mean_landings.size:
+                selection.mean_landing[mean_landings] = \
+                    self.mean_landings(learners.means[mean_landings])
         if keep_rejected:
             selection.rejected = [[] for _ in range(b)]
         if with_frames:
@@ -282,14 +294,19 @@ class Thrower:
         return selection
 
     def _select_kinematic(self, learners: Learners, targets: NDArray[np.float64],
-                          timings: dict[str, float] | None) -> Selection:
+                          timings: dict[str, float] | None,
+                          mean_rows: NDArray[np.intp] | None) -> Selection:
         """:meth:`select` when a throw is closed-form ballistics (:attr:`kinematic`): the
         rounds check the limits only, and each learner's first proposal within them (or its
         mean) is then thrown, all in one flight. A ball released within the limits that does
         not come down through the target plane (it would have to be released below it) sends
-        its learner on, one proposal at a time: the same throw as proposing one at a time."""
+        its learner on, one proposal at a time: the same throw as proposing one at a time.
+        The means of ``mean_rows`` are checked with the first round and fly with the picks."""
         b, kinematic = targets.shape[0], self.kinematic
         selection = Selection.empty(b, self.dmp.theta.size)
+        means = learners.means
+        asked = np.zeros(0, dtype=np.intp) if mean_rows is None else mean_rows
+        mean_thetas, mean_within = means[asked], np.zeros(asked.size, dtype=bool)
         pending = np.arange(b)
         for size in PROPOSAL_ROUNDS:
             if pending.size == 0:
@@ -298,7 +315,12 @@ class Thrower:
             candidates = learners.peek(size, pending)
             _add_ms(timings, "learner", t0)
             t0 = time.perf_counter()
-            ok = kinematic.within_limits(candidates.reshape(pending.size * size, -1))
+            flat = candidates.reshape(pending.size * size, -1)
+            if size == PROPOSAL_ROUNDS[0] and asked.size:  # the means along with the first round
+                ok = kinematic.within_limits(np.concatenate([flat, mean_thetas]))
+                mean_within, ok = ok[flat.shape[0]:], ok[:flat.shape[0]]
+            else:
+                ok = kinematic.within_limits(flat)
             _add_ms(timings, "rollout", t0)
             ok = ok.reshape(pending.size, size)
             found, first = ok.any(axis=1), ok.argmax(axis=1)
@@ -312,32 +334,42 @@ class Thrower:
             selection.kind[pending[rows]] = "explore"
             pending = pending[~found]
         if pending.size:
-            selection.theta[pending] = learners.means[pending]
+            selection.theta[pending] = means[pending]
             selection.proposals[pending] += 1
             within = kinematic.within_limits(selection.theta[pending])
             selection.kind[pending[within]] = "mean"
         thrown = np.flatnonzero(selection.landed)
+        if mean_rows is not None:
+            selection.mean_landing = np.full((b, 2), np.nan)
+        flying = asked[mean_within]
         t0 = time.perf_counter()
-        landed = self._land(selection, thrown, targets)
+        landed, mean_landing = self._land(selection, thrown, targets, also=means[flying])
         _add_ms(timings, "sim", t0)
+        if selection.mean_landing is not None:
+            selection.mean_landing[flying] = mean_landing
         for trial in thrown[~landed].tolist():
             self._go_on_one_at_a_time(learners, targets, trial, selection)
         return selection
 
     def _land(self, selection: Selection, trials: NDArray[np.intp],
-              targets: NDArray[np.float64]) -> NDArray[np.bool_]:
+              targets: NDArray[np.float64], also: NDArray[np.float64] | None = None
+              ) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
         """Throw these trials' θ (within the limits) and write where they land into
-        ``selection``; which came down (the others' kind is cleared)."""
+        ``selection``; which came down (the others' kind is cleared), and where the θ of
+        ``also`` (within the limits too) land, in the same flight (NaN: not coming down)."""
         from sim.kinematics import errors
 
-        landing = self.kinematic.land(selection.theta[trials])
+        thetas = selection.theta[trials]
+        if also is not None and also.size:
+            thetas = np.concatenate([thetas, also])
+        landing, extra = np.split(self.kinematic.land(thetas), [trials.size])
         signed, lateral = errors(landing, targets[trials])
         landed = np.isfinite(signed)
         selection.landing[trials] = landing
         selection.signed_error[trials] = signed
         selection.lateral_error[trials] = lateral
         selection.kind[trials[~landed]] = ""
-        return landed
+        return landed, extra
 
     def _go_on_one_at_a_time(self, learners: Learners, targets: NDArray[np.float64],
                              trial: int, selection: Selection) -> None:
@@ -350,14 +382,14 @@ class Thrower:
             selection.proposals[trial] += 1
             if self.kinematic.within_limits(selection.theta[row])[0]:
                 selection.kind[trial] = "explore"
-                if self._land(selection, row, targets)[0]:
+                if self._land(selection, row, targets)[0][0]:
                     return
         if selection.proposals[trial] == MAX_PROPOSALS:  # the mean was not tried yet
             selection.theta[trial] = learners.means[trial]
             selection.proposals[trial] += 1
             if self.kinematic.within_limits(selection.theta[row])[0]:
                 selection.kind[trial] = "mean"
-                if self._land(selection, row, targets)[0]:
+                if self._land(selection, row, targets)[0][0]:
                     return
         selection.theta[trial] = learners.means[trial]
         selection.kind[trial] = ""

@@ -141,10 +141,10 @@ class RunContext:
             # the mean policy's landing again only where the mean moved (same bits, same landing)
             means, previous = learners.means, means
             moved = np.flatnonzero((means.view(np.int64) != previous.view(np.int64)).any(axis=1))
+            selection = thrower.select(learners, targets, mean_landings=moved)
+            assert selection.mean_landing is not None
             mean_landing[:, it] = mean_landing[:, it - 1]
-            if moved.size:
-                mean_landing[moved, it] = thrower.mean_landings(means[moved])
-            selection = thrower.select(learners, targets)
+            mean_landing[moved, it] = selection.mean_landing[moved]
             landed = selection.landed
             proposals[:, it] = selection.proposals
             feasible[:, it] = landed

@@ -167,7 +167,8 @@ def test_a_rollout_that_overflows_is_an_error_as_in_the_scene() -> None:
 @pytest.mark.parametrize("plane", [0.0, 2.76])
 def test_kinematic_select_is_the_general_policy(plane: float) -> None:
     """The kinematic select (limit checks in rounds, one flight for the picks) against the
-    general path (every candidate thrown in turn, rejections listed), also with a target plane
+    general path (every candidate thrown in turn, rejections listed), the means' landings
+    checked and thrown along with the proposals as on their own, also with a target plane
     so high that many throws within the limits never come down to it (then the learner goes on
     one proposal at a time, and some fall back to the mean or throw nothing)."""
     thrower = _thrower()
@@ -181,11 +182,17 @@ def test_kinematic_select_is_the_general_policy(plane: float) -> None:
     kinds: list[str] = []
     no_landing = 0
     for _ in range(8):
-        got = thrower.select(LearnerList(fast), targets)
-        want = thrower.select(LearnerList(general), targets, keep_rejected=True)
-        for name in ("theta", "kind", "proposals", "landing", "signed_error", "lateral_error"):
+        asked = np.arange(12)[::2]  # the means of some learners land along
+        got = thrower.select(LearnerList(fast), targets, mean_landings=asked)
+        want = thrower.select(LearnerList(general), targets, keep_rejected=True,
+                              mean_landings=asked)
+        for name in ("theta", "kind", "proposals", "landing", "signed_error", "lateral_error",
+                     "mean_landing"):
             assert _same_bits(getattr(got, name), getattr(want, name)) if name != "kind" \
                 else np.array_equal(got.kind, want.kind), name
+        means = np.stack([learner.mean for learner in fast])
+        assert _same_bits(got.mean_landing[asked], thrower.mean_landings(means[asked]))
+        assert np.isnan(got.mean_landing[1::2]).all()
         kinds.extend(got.kind.tolist())
         no_landing += sum(r.kind == "no_landing" for rejected in want.rejected for r in rejected)
         for learner, twin, i in zip(fast, general, range(12), strict=True):
