@@ -6,9 +6,12 @@ its seed (see :func:`study.batch.settings.trial_seed`), so which worker ran whic
 which order, changes nothing but the wall time.
 
 - :class:`SerialExecutor` runs everything in the calling process (``workers=1``).
-- :class:`LocalExecutor` runs a :class:`concurrent.futures.ProcessPoolExecutor` of ``workers``
-  processes started with ``spawn`` (no fork of a process that already holds threads or a
-  physics client). Each process builds its physics scene once and reuses it for every chunk.
+- :class:`LocalExecutor` runs ``workers`` processes: the calling process and a
+  :class:`concurrent.futures.ProcessPoolExecutor` of ``workers - 1`` more, started with
+  ``spawn`` (no fork of a process that already holds threads or a physics client). Each process
+  builds its physics scene once and reuses it for every chunk. The caller works too because it
+  has its imports already: a spawned process spends about half a second of CPU importing
+  numpy, scipy, pydantic and PyBullet before its first chunk.
 - :class:`RayExecutor` submits one Ray task per chunk, either to a local Ray instance it starts
   (``ray.init(num_cpus=workers)``) or to an existing cluster (``ray.init(address=...)``). Ray is
   an optional extra: ``pip install -e '.[ray]'``. Ray reuses its worker processes, so each of
@@ -76,18 +79,21 @@ class SerialExecutor:
 
 
 class LocalExecutor:
-    """A pool of ``workers`` spawned processes on this machine.
+    """``workers`` processes on this machine: this one and a pool of ``workers - 1`` spawned ones.
 
-    At most ``2 * workers`` items are in flight, so an interrupted run has submitted little
-    that it then has to throw away, and results stream back as they finish.
+    The pool has at most two items per process in flight, so an interrupted run has submitted
+    little that it then has to throw away, and results stream back as they finish. Between
+    collecting the pool's results this process runs the next item itself; once nothing is left
+    to submit it only collects.
     """
 
     def __init__(self, workers: int) -> None:
-        if workers < 1:
-            raise ExecutorError(f"workers must be at least 1, got {workers}")
+        if workers < 2:
+            raise ExecutorError(f"a local pool needs at least 2 workers, got {workers} "
+                                "(one worker runs in this process: SerialExecutor)")
         self.workers = workers
         self._pool = ProcessPoolExecutor(
-            max_workers=workers, mp_context=multiprocessing.get_context("spawn")
+            max_workers=workers - 1, mp_context=multiprocessing.get_context("spawn")
         )
 
     def map_unordered(
@@ -95,16 +101,21 @@ class LocalExecutor:
     ) -> Iterator[tuple[T, R]]:
         pending: dict[Future[R], T] = {}
         queue = list(items)[::-1]
-        limit = 2 * self.workers
+        limit = 2 * (self.workers - 1)
         try:
             while queue or pending:
                 while queue and len(pending) < limit:
                     item = queue.pop()
                     pending[self._pool.submit(fn, item)] = item
-                done, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for future in done:
-                    item = pending.pop(future)
-                    yield item, future.result()
+                for future in [f for f in pending if f.done()]:
+                    yield pending.pop(future), future.result()
+                if queue:
+                    item = queue.pop()
+                    yield item, fn(item)
+                elif pending:
+                    done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                    for future in done:
+                        yield pending.pop(future), future.result()
         finally:
             for future in pending:
                 future.cancel()

@@ -85,7 +85,7 @@ def files_markdown(figure_paths: Sequence[Path], tuning: bool = False) -> str:
         "(6 decimals), rewards to 6 significant digits, booleans 0/1, empty cells for "
         "infeasible throws.",
         f"- `{SETTINGS_FILE}`: the settings of this run (a re-run must match them).",
-        "- `trials/`: one `.npz` per finished trial (what a resumed run keeps).",
+        "- `trials/`: one `.npz` per finished chunk of trials (what a resumed run keeps).",
     ]
     if tuning:
         lines.append(f"- `{TUNING_NAME}`: the sweep that chose the shipped learner settings.")

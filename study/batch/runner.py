@@ -204,13 +204,17 @@ def chunks(
 
 
 def default_chunk_size(n_trials: int, workers: int, physics: PhysicsMode) -> int:
-    """Big enough for the batched rollout to pay off, small enough to balance the workers.
+    """Big enough for the lockstep batch to pay off, small enough to balance the workers.
 
-    Kinematic: about four chunks per worker, at most 75 trials each. Dynamic: the throws run one
-    by one anyway, so small chunks (at most 10) keep the progress bar and resume fine-grained.
+    Kinematic: two chunks per worker, at most 225 trials each. The lockstep batch costs less per
+    trial the bigger it is (each iteration's fixed cost is shared by more trials: on the full
+    default grid about 5.5 ms of CPU per trial in chunks of 75, 4.2 ms in chunks of 225, barely
+    less beyond), and two chunks per worker let a process that started late do less. Dynamic:
+    the throws run one by one anyway, so small chunks (at most 10) keep the progress bar and
+    resume fine-grained.
     """
-    cap = 75 if physics == "kinematic" else 10
-    return max(1, min(cap, -(-n_trials // (4 * max(1, workers)))))
+    cap = 225 if physics == "kinematic" else 10
+    return max(1, min(cap, -(-n_trials // (2 * max(1, workers)))))
 
 
 def iter_results(
@@ -259,8 +263,7 @@ def run_grid(
         size = chunk_size or default_chunk_size(len(pending), executor.workers, settings.physics)
         work = chunks(settings, pending, size, lockstep)
         for _chunk, results in executor.map_unordered(run_chunk, work):
-            for result in results:
-                store.save(result)
+            store.save(results)
             progress.advance(len(results), sum(len(r.reward) for r in results))
     return store
 

@@ -282,8 +282,7 @@ def run_sweep(
         progress.start(sweep.n_trials, done_trials, sweep.iterations)
     for chunk, results in executor.map_unordered(run_chunk, work):
         store = by_fp[chunk.settings.fingerprint()]
-        for result in results:
-            store.save(result)
+        store.save(results)
         if progress is not None:
             progress.advance(len(results), sum(len(r.reward) for r in results))
     return stores

@@ -63,8 +63,9 @@ the target), so the fourth condition is the relative rater on the five-star labe
 with the absolute ``unsigned`` rater.
 """
 
-STORE_FORMAT = 2
-"""Version of the on-disk trial store; part of the settings a resume must match."""
+STORE_FORMAT = 3
+"""Version of the on-disk trial store; part of the settings a resume must match (3: one file
+per chunk of trials, 2: one per trial)."""
 
 
 class SettingsError(ValueError):

@@ -1,14 +1,18 @@
-"""The batch study on disk: each finished trial, the run's settings, and the folder rules.
+"""The batch study on disk: the finished trials, the run's settings, and the folder rules.
 
-Every finished trial is one ``.npz`` under ``DIR/trials/``, written atomically (temporary file +
-rename), next to ``DIR/settings.json``. A re-run with the same settings skips finished trials;
-with different settings it refuses (:func:`check_output`).
+Every finished chunk of trials is one ``.npz`` under ``DIR/trials/`` (named after its first trial
+and its size; each per-iteration array stacked, one row per trial, and the trials' names and
+seeds), written atomically (temporary file, fsync, rename) as soon as the chunk is done, next to
+``DIR/settings.json``. A killed run keeps every chunk that was written and loses only the chunks
+under way; a re-run with the same settings skips the finished trials; with different settings
+it refuses (:func:`check_output`). One file per chunk, not per trial: the full default grid
+writes 12 files instead of 900 (each write is flushed to the disk, which costs).
 """
 
 from __future__ import annotations
 
 import json
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -74,7 +78,7 @@ class TrialResult:
 
 
 class TrialStore:
-    """Finished trials of one output folder, one ``.npz`` each under ``DIR/trials/``."""
+    """Finished trials of one output folder: one ``.npz`` per saved chunk under ``DIR/trials/``."""
 
     def __init__(self, out_dir: Path) -> None:
         self.out_dir = Path(out_dir)
@@ -82,45 +86,85 @@ class TrialStore:
         self._saved: dict[TrialKey, TrialResult] = {}
         """Trials this store object saved: :meth:`load` returns them without reading the file
         (a ``.npz`` round trip is exact, so this only saves time)."""
+        self._where: dict[str, tuple[Path, int]] | None = None
+        """Trial name → its file and row, read from the files on first use."""
 
-    def path(self, key: TrialKey) -> Path:
-        return self.dir / f"{key.name}.npz"
+    def files(self) -> list[Path]:
+        """The chunk files on disk, by name."""
+        return sorted(self.dir.glob("*.npz")) if self.dir.is_dir() else []
+
+    def _index(self) -> dict[str, tuple[Path, int]]:
+        if self._where is None:
+            self._where = {}
+            for path in self.files():
+                with np.load(path, allow_pickle=False) as data:
+                    names = data["names"].tolist()
+                self._where.update({name: (path, row) for row, name in enumerate(names)})
+        return self._where
 
     def done(self, keys: Iterable[TrialKey]) -> set[TrialKey]:
-        if not self.dir.is_dir():
-            return set()
-        present = {p.stem for p in self.dir.glob("*.npz")}
-        return {k for k in keys if k.name in present}
+        """Which of these trials are on disk."""
+        where = self._index()
+        return {k for k in keys if k.name in where}
 
-    def save(self, result: TrialResult) -> None:
+    def save(self, results: Sequence[TrialResult]) -> Path:
+        """Write these finished trials (one chunk, same iterations) as one file; its path."""
+        if not results:
+            raise ValueError("nothing to save")
         self.dir.mkdir(parents=True, exist_ok=True)
-        arrays: dict[str, Any] = {name: getattr(result, name) for name in TrialResult.ARRAYS}
-        arrays["meta"] = np.array(
-            json.dumps(
-                {
-                    "key": asdict(result.key),
-                    "target_distance": result.target_distance,
-                    "seed": result.seed,
-                }
-            )
-        )
-        atomic_write_bytes(self.path(result.key), lambda f: np.savez(f, **arrays))
-        self._saved[result.key] = result
+        arrays: dict[str, Any] = {name: np.stack([getattr(r, name) for r in results])
+                                  for name in TrialResult.ARRAYS}
+        arrays["names"] = np.array([r.key.name for r in results])
+        arrays["meta"] = np.array(json.dumps([
+            {"key": asdict(r.key), "target_distance": r.target_distance, "seed": r.seed}
+            for r in results]))
+        path = self.dir / f"{results[0].key.name}+{len(results)}.npz"
+        atomic_write_bytes(path, lambda f: np.savez(f, **arrays))
+        where = self._index()
+        for row, result in enumerate(results):
+            self._saved[result.key] = result
+            where[result.key.name] = (path, row)
+        return path
 
     def load(self, key: TrialKey) -> TrialResult:
+        """One finished trial."""
         if key in self._saved:
             return self._saved[key]
-        with np.load(self.path(key), allow_pickle=False) as data:
-            meta = json.loads(str(data["meta"]))
+        path, row = self._index()[key.name]
+        with np.load(path, allow_pickle=False) as data:
+            meta = json.loads(str(data["meta"]))[row]
             stored = TrialKey(**meta["key"])
             if stored != key:
-                raise SettingsError(f"{self.path(key)} holds {stored}, not {key}")
+                raise SettingsError(f"{path} holds {stored} in row {row}, not {key}")
             return TrialResult(
                 key=key,
                 target_distance=float(meta["target_distance"]),
                 seed=int(meta["seed"]),
-                **{name: data[name] for name in TrialResult.ARRAYS},
+                **{name: data[name][row] for name in TrialResult.ARRAYS},
             )
+
+    def load_all(self, keys: Sequence[TrialKey]) -> list[TrialResult]:
+        """These finished trials, in order, each file read once."""
+        missing = [k for k in keys if k not in self._saved]
+        by_file: dict[Path, list[TrialKey]] = {}
+        where = self._index()
+        for key in missing:
+            by_file.setdefault(where[key.name][0], []).append(key)
+        loaded: dict[TrialKey, TrialResult] = {}
+        for path, file_keys in by_file.items():
+            with np.load(path, allow_pickle=False) as data:
+                meta = json.loads(str(data["meta"]))
+                arrays = {name: data[name] for name in TrialResult.ARRAYS}
+            for key in file_keys:
+                row = where[key.name][1]
+                stored = TrialKey(**meta[row]["key"])
+                if stored != key:
+                    raise SettingsError(f"{path} holds {stored} in row {row}, not {key}")
+                loaded[key] = TrialResult(
+                    key=key, target_distance=float(meta[row]["target_distance"]),
+                    seed=int(meta[row]["seed"]),
+                    **{name: array[row] for name, array in arrays.items()})
+        return [self._saved[k] if k in self._saved else loaded[k] for k in keys]
 
 
 SETTINGS_FILE = "settings.json"
@@ -186,6 +230,6 @@ def load_results(settings: RunSettings, store: TrialStore) -> list[TrialResult]:
         raise SettingsError(
             f"{len(missing)} trials are not finished yet (first: {missing[0].name})"
         )
-    return [store.load(k) for k in keys]
+    return store.load_all(keys)
 
 

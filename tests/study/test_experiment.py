@@ -3,6 +3,11 @@
 from __future__ import annotations
 
 import json
+import os
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -50,6 +55,11 @@ def _settings(**kw: object) -> RunSettings:
 
 def _csv(settings: RunSettings, out: Path, executor: object, chunk_size: int | None) -> bytes:
     run_grid(settings, out, executor, chunk_size=chunk_size)
+    return _csv_of(settings, out)
+
+
+def _csv_of(settings: RunSettings, out: Path) -> bytes:
+    """The run's ``throws.csv``, from its files on disk (a fresh store)."""
     ThrowTable.from_trials(load_results(settings, TrialStore(out))).write_csv(
         out / "throws.csv")
     return (out / "throws.csv").read_bytes()
@@ -113,10 +123,11 @@ def test_resume_keeps_finished_trials_and_refuses_other_settings(tmp_path: Path)
     out = tmp_path / "run"
     store = prepare_output(out, settings)
     keys = settings.grid.keys()
-    # a run that stopped after two trials
-    for result in run_trials(settings, keys[:2]):
-        store.save(result)
-    before = {k: store.path(k).stat().st_mtime_ns for k in keys[:2]}
+    # a run that stopped after two chunks (one and two trials)
+    store.save(run_trials(settings, keys[:1]))
+    store.save(run_trials(settings, keys[1:3]))
+    before = {p: (p.stat().st_mtime_ns, p.read_bytes()) for p in store.files()}
+    assert len(before) == 2
 
     class Counting:
         def __init__(self) -> None:
@@ -130,13 +141,12 @@ def test_resume_keeps_finished_trials_and_refuses_other_settings(tmp_path: Path)
 
     progress = Counting()
     run_grid(settings, out, executors.SerialExecutor(), progress=progress)
-    assert progress.started == (len(keys), 2)
-    assert {k: store.path(k).stat().st_mtime_ns for k in keys[:2]} == before
-    assert store.done(keys) == set(keys)
+    assert progress.started == (len(keys), 3)
+    assert {p: (p.stat().st_mtime_ns, p.read_bytes()) for p in list(before)} == before
+    assert len(store.files()) > 2 and TrialStore(out).done(keys) == set(keys)
     fresh = tmp_path / "fresh"
     run_grid(settings, fresh, executors.SerialExecutor())
-    for k in keys:
-        assert store.path(k).read_bytes() == TrialStore(fresh).path(k).read_bytes()
+    assert _csv_of(settings, out) == _csv_of(settings, fresh)
     assert not list((out / "trials").glob(".*"))  # no temporary files left
 
     other = _settings(rewards=("exact",), iterations=9)
@@ -147,6 +157,72 @@ def test_resume_keeps_finished_trials_and_refuses_other_settings(tmp_path: Path)
         (tmp_path / "junk" / "x.txt").write_text("x")
         check_output(tmp_path / "junk", settings)
     assert json.loads((out / SETTINGS_FILE).read_text())["grid"]["iterations"] == 8
+
+
+_KILLED_RUN = """
+import json, sys, time
+from pathlib import Path
+from study.batch import executors
+from study.batch.runner import run_grid
+from study.batch.settings import RunSettings
+
+class Slow:  # a long run: the kill lands while chunks are still under way
+    def start(self, total, done, iterations):
+        pass
+
+    def advance(self, trials, throws):
+        time.sleep(0.2)
+
+settings = RunSettings.from_json(json.loads(Path(sys.argv[1]).read_text()))
+pool = executors.LocalExecutor(2)
+run_grid(settings, Path(sys.argv[2]), pool, chunk_size=1, progress=Slow())
+"""
+
+
+def test_a_killed_run_resumes_where_it_stopped(tmp_path: Path) -> None:
+    """A run on a local pool (this process and a spawned worker) killed with SIGKILL after a
+    few chunks: the resumed run keeps every chunk on disk untouched, runs only the rest, and
+    ends with the fresh run's throws.csv."""
+    settings = _settings(rewards=("exact", "signed"), trials=6, iterations=30)
+    keys = settings.grid.keys()
+    out = tmp_path / "run"
+    settings_path = tmp_path / "settings.json"
+    settings_path.write_text(json.dumps(settings.to_json()))
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2])}
+    proc = subprocess.Popen([sys.executable, "-c", _KILLED_RUN, str(settings_path), str(out)],
+                            env=env, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        while len(TrialStore(out).files()) < 3 and proc.poll() is None \
+                and time.monotonic() < deadline:
+            time.sleep(0.005)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)  # the run and its worker
+        proc.wait()
+    assert proc.returncode == -signal.SIGKILL
+    store = TrialStore(out)
+    done = store.done(keys)
+    assert 3 <= len(done) < len(keys)
+    before = {p: (p.stat().st_mtime_ns, p.read_bytes()) for p in store.files()}
+
+    class Counting:
+        started: tuple[int, int] | None = None
+        ran = 0
+
+        def start(self, total: int, done: int, iterations: int) -> None:
+            self.started = (total, done)
+
+        def advance(self, trials: int, throws: int) -> None:
+            self.ran += trials
+
+    progress = Counting()
+    run_grid(settings, out, executors.SerialExecutor(), progress=progress)
+    assert progress.started == (len(keys), len(done))
+    assert progress.ran == len(keys) - len(done)
+    assert {p: (p.stat().st_mtime_ns, p.read_bytes()) for p in before} == before
+    fresh = tmp_path / "fresh"
+    run_grid(settings, fresh, executors.SerialExecutor())
+    assert _csv_of(settings, out) == _csv_of(settings, fresh)
 
 
 def test_bad_settings_are_rejected() -> None:
