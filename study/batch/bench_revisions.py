@@ -5,8 +5,10 @@
 throws: 3 rewards × 10 targets × 30 trials × 120 iterations, each revision with its own
 defaults) through that revision's own ``run_grid`` on a local pool, in a fresh Python process per
 run, alternating this checkout and the revisions ``repeats`` times. Each run reports its wall time
-and the CPU seconds of the process and of its worker processes (started, imported and closed
-inside the run, so every second of the work counts); the figures are the medians over the runs.
+and the CPU seconds of the process and of its worker processes, both counted from the start of
+the process, its imports included (the workers are started, imported and closed inside the run;
+a runner whose calling process works too uses the imports it made before ``run_grid``, so those
+count as well); the figures are the medians over the runs.
 Where a revision writes ``throws.csv`` the same way (the ``study.batch`` layout) and has the same
 defaults, the two files are compared byte for byte.
 """
@@ -27,10 +29,13 @@ from pathlib import Path
 _ROOT = Path(__file__).resolve().parents[2]
 
 _DRIVER = '''
-import json, resource, sys, time
+import time
+WALL0 = time.perf_counter()  # before every import: the imports are part of the run
+import json, resource, sys
 from pathlib import Path
 
 def cpu():
+    """CPU seconds since this process started, its finished workers' included."""
     me = resource.getrusage(resource.RUSAGE_SELF)
     kids = resource.getrusage(resource.RUSAGE_CHILDREN)
     return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
@@ -46,13 +51,12 @@ def main():
         from study.bench_reproduce import _grid_settings
         from study.experiment import run_grid
     settings = _grid_settings("kinematic", trials)
-    cpu0, wall0 = cpu(), time.perf_counter()
     pool = executors.make_executor("local", workers)
     try:
         run_grid(settings, out / "run", pool)
     finally:
         pool.close()
-    wall, cpu_s = time.perf_counter() - wall0, cpu() - cpu0
+    wall, cpu_s = time.perf_counter() - WALL0, cpu()
     csv = ""
     try:
         from study.batch.store import TrialStore, load_results
@@ -155,8 +159,8 @@ def report(runs: list[RevisionRuns], workers: int) -> str:
     this = runs[0]
     lines = [
         f"Full default grid, kinematic, {workers} worker processes, medians of "
-        f"{len(this.walls)} alternated runs (wall and CPU each a median; CPU = the run's "
-        "process and its workers, start-up included).",
+        f"{len(this.walls)} alternated runs (wall and CPU each a median, both from the start "
+        "of the run's process, imports included; CPU = that process and its workers).",
         "",
         "| runner | throws | wall (s) | CPU (s) | throws per CPU s | runs (wall s) | "
         "throws.csv |",
