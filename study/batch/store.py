@@ -6,7 +6,7 @@ seeds), written atomically (temporary file, fsync, rename) as soon as the chunk 
 ``DIR/settings.json``. A killed run keeps every chunk that was written and loses only the chunks
 under way; a re-run with the same settings skips the finished trials; with different settings
 it refuses (:func:`check_output`). One file per chunk, not per trial: the full default grid
-writes 12 files instead of 900 (each write is flushed to the disk, which costs).
+writes 4 files instead of 900 (each write is flushed to the disk, which costs).
 """
 
 from __future__ import annotations
@@ -69,7 +69,8 @@ class TrialResult:
         "mean_distance",
     )
     """The per-iteration arrays, in the order ``throws.csv`` has them after its key columns
-    (:data:`study.batch.table.CSV_COLUMNS`) and the ``.npz`` of each trial stores them."""
+    (:data:`study.batch.table.CSV_COLUMNS`) and each chunk's ``.npz`` stores them (one row per
+    trial)."""
 
     def first_hit(self) -> int | None:
         """1-based iteration of the first hit, or ``None`` if the trial never hit."""
