@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import study.kinematic_throws as kt
-from sim.robot import VELOCITY_LIMITS
+from sim.robot import POSITION_LIMITS, VELOCITY_LIMITS
 from study.config import parse_config
 from study.power import PoWER
 from study.thrower import LearnerList, Thrower, ThrowerSettings
@@ -97,6 +97,40 @@ def test_a_peak_at_the_limit_is_decided_on_the_operators_product(
     thrower.close()
 
 
+def test_a_position_peak_at_the_limit_is_decided_on_the_operators_product(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """W1's goal and start shifted together (the DMP then moves the same way, shifted) so that
+    its position peak lies within a few units in the last place of the limit: the positions
+    checked on every POSITION_STRIDE-th sample cannot decide them, the operator's product does."""
+    thrower = _thrower()
+    layout = thrower.dmp.slices
+    theta = thrower.dmp.theta
+    joint = 5  # W1
+    q = thrower.operator(theta, accelerations=False).q[:, joint]
+    peak = q[np.abs(q).argmax()]
+    shift = np.sign(peak) * POSITION_LIMITS[joint] - peak
+    steps = shift * (1.0 + np.arange(-20, 20) * 2.0**-52)
+    thetas = np.repeat(theta[None], 40, axis=0)
+    thetas[:, layout.g.start + joint] += steps
+    thetas[:, layout.y0.start + joint] += steps
+    ok, landing = _reference(thrower, thetas)
+    assert 0 < ok.sum() < len(ok)  # the limit falls among them
+    speeds = thrower.operator(thetas, accelerations=False).qd[:, :, joint]
+    assert np.abs(speeds).max() < 0.9 * VELOCITY_LIMITS[joint]  # decided by the position alone
+    exact_checks = []
+    check = kt.KinematicThrows._exact_check
+
+    def spy(self: kt.KinematicThrows, rows: np.ndarray, joints: np.ndarray) -> np.ndarray:
+        exact_checks.append(len(rows))
+        return check(self, rows, joints)
+
+    monkeypatch.setattr(kt.KinematicThrows, "_exact_check", spy)
+    assert np.array_equal(thrower.kinematic.within_limits(thetas), ok)
+    assert _same_bits(thrower.kinematic.landings(thetas), landing)
+    assert exact_checks  # the checked samples could not decide them
+    thrower.close()
+
+
 def test_without_exact_windows_every_theta_takes_the_operators_product(
         monkeypatch: pytest.MonkeyPatch) -> None:
     """Where the BLAS would not give the full product's bits on column windows, the release
@@ -133,7 +167,8 @@ def test_a_rollout_that_overflows_is_an_error_as_in_the_scene() -> None:
 @pytest.mark.parametrize("plane", [0.0, 2.76])
 def test_kinematic_select_is_the_general_policy(plane: float) -> None:
     """The kinematic select (limit checks in rounds, one flight for the picks) against the
-    general path (every candidate thrown in turn, rejections listed), also with a target plane
+    general path (every candidate thrown in turn, rejections listed), the means' landings
+    checked and thrown along with the proposals as on their own, also with a target plane
     so high that many throws within the limits never come down to it (then the learner goes on
     one proposal at a time, and some fall back to the mean or throw nothing)."""
     thrower = _thrower()
@@ -147,11 +182,17 @@ def test_kinematic_select_is_the_general_policy(plane: float) -> None:
     kinds: list[str] = []
     no_landing = 0
     for _ in range(8):
-        got = thrower.select(LearnerList(fast), targets)
-        want = thrower.select(LearnerList(general), targets, keep_rejected=True)
-        for name in ("theta", "kind", "proposals", "landing", "signed_error", "lateral_error"):
+        asked = np.arange(12)[::2]  # the means of some learners land along
+        got = thrower.select(LearnerList(fast), targets, mean_landings=asked)
+        want = thrower.select(LearnerList(general), targets, keep_rejected=True,
+                              mean_landings=asked)
+        for name in ("theta", "kind", "proposals", "landing", "signed_error", "lateral_error",
+                     "mean_landing"):
             assert _same_bits(getattr(got, name), getattr(want, name)) if name != "kind" \
                 else np.array_equal(got.kind, want.kind), name
+        means = np.stack([learner.mean for learner in fast])
+        assert _same_bits(got.mean_landing[asked], thrower.mean_landings(means[asked]))
+        assert np.isnan(got.mean_landing[1::2]).all()
         kinds.extend(got.kind.tolist())
         no_landing += sum(r.kind == "no_landing" for rejected in want.rejected for r in rejected)
         for learner, twin, i in zip(fast, general, range(12), strict=True):
