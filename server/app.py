@@ -60,7 +60,9 @@ def viser_index_html() -> str:
     """The viser client's ``index.html`` with :data:`VIEWER_FEED` before the client's own code
     (the client's inline code, which the viewer policy allows by hash, is unchanged)."""
     html = (viser_client_dir() / "index.html").read_text("utf-8")
-    assert "<head>" in html, "the viser client's index.html has no <head>"
+    if "<head>" not in html:  # a viser release laid out differently: say so, serve nothing
+        raise RuntimeError(f"{viser_client_dir() / 'index.html'} has no <head>: the 3D view "
+                           "needs the viser client of the pinned release (viser 1.1)")
     return html.replace("<head>", "<head>" + VIEWER_FEED, 1)
 
 

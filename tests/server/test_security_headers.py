@@ -17,13 +17,14 @@ import re
 import secrets
 from typing import Any
 
+import pytest
 from fastapi.testclient import TestClient
 from live_helpers import ADMIN_TOKEN
 from pydantic import SecretStr
 from server_helpers import ScriptedEngine, join
 from test_security import routes
 
-from server.app import create_app, viser_client_dir
+from server.app import create_app, viser_client_dir, viser_index_html
 from server.core import csp
 from server.core.settings import Settings
 
@@ -188,3 +189,11 @@ def test_the_viser_client_is_served_with_the_recording_player_before_its_own_cod
     assert served.index("viewer_feed.js") < served.index("<script data-")
     assert client.get("/static/viewer_feed.js").status_code == 200
     assert "'self'" in directives(r.headers["content-security-policy"])["script-src"]
+
+
+def test_a_viser_client_without_a_head_is_refused_with_a_clear_error(
+        tmp_path: Any, monkeypatch: Any) -> None:
+    (tmp_path / "index.html").write_text("<html><body>a client laid out differently</body></html>")
+    monkeypatch.setattr("server.app.viser_client_dir", lambda: tmp_path)
+    with pytest.raises(RuntimeError, match=r"has no <head>.*viser 1\.1"):
+        viser_index_html.__wrapped__()  # the served page is cached; this reads the file again
