@@ -14,9 +14,13 @@ camera that keeps the arm, the flight and the landing zone in view gives the tar
   :data:`LANDING_REACH` m of floor either side of it in view (a 10 cm target is about 37 px wide
   at 1138 × 518 px, and empty background about a seventh to a quarter of the view);
 - in between, during the flight, an eased move from one to the other that turns towards the ball
-  on the way (the landing shot alone would lose it above the view: it comes down from 2.8 m), so
-  the ball stays in view all the way (at least 44 px inside the edge over 60 simulated throws at
-  the nearest and the farthest target).
+  on the way (the landing shot alone would lose it above the view: it comes down from 2.8 m),
+  then tilted just enough that the ball stays :data:`BALL_MARGIN` below the top of the view and
+  the floor :data:`FLOOR_MARGIN` above its bottom (the move alone tilts up to a rising ball until
+  only the ball and the sky are seen, and looks down to the landing while the ball is still
+  high). Over 120 ballistic throws at the nearest and the farthest target the ball stays at least
+  45 px inside the edge and floor covers at least 12 % of the view at every frame (before the
+  tilt: the ball down to 4 px outside the view, and no floor at all for a while in every throw).
 
 A study can ask for the paper's kind of view instead (``[view] camera = "fixed"``,
 :data:`CAMERA_MODES`): the overview for the whole throw, one camera that keeps the robot, the
@@ -63,6 +67,24 @@ LANDING_OFFSET: Final = (0.0, -1.5, 1.05)
 LANDING_REACH: Final = 1.3
 """Floor (m) along the throw that the landing shot keeps in view either side of its centre (with
 a margin at the edge of the view)."""
+
+
+FAR_FLOOR_Y: Final = 1.2
+"""A line across the floor slab (m; the slab of ``sim/robot.py`` spans y from -1.5 to 1.5), 0.3 m
+in from its far edge: the floor the moving camera keeps in view (:data:`FLOOR_MARGIN`)."""
+
+FLOOR_MARGIN: Final = 0.2
+"""How far (fraction of the view's height) above the bottom edge the moving camera keeps
+:data:`FAR_FLOOR_Y` in view at every frame, so that a strip of floor is always drawn under the
+ball (without it, the view tilts up to a rising ball until only the ball and the sky are left)."""
+
+BALL_MARGIN: Final = 0.1
+"""How far (fraction of the view's height) below the top edge the moving camera keeps the ball
+(52 px of the 518 px high view at 1366 × 768)."""
+
+LANDING_FADE: Final = 0.05
+"""Over the last this much of the move (of its eased progress, 0 to 1) the bounds of
+:data:`BALL_MARGIN` and :data:`FLOOR_MARGIN` fade out, so the move ends on the landing shot."""
 
 
 def landing_shot(target: Sequence[float], landing: Sequence[float] | npt.ArrayLike | None
@@ -122,7 +144,42 @@ def camera_path(times: npt.ArrayLike, ball: npt.ArrayLike, flight_start: int,
     look_ats = _lerp(START_LOOK_AT, end_look_at, s)
     follow = np.sin(np.pi * s)[:, None]  # 0 at the release and at the landing
     ball_xyz = np.asarray(ball, dtype=np.float64).reshape(-1, 3)
-    return positions, look_ats + follow * (ball_xyz - look_ats)
+    return positions, _tilt_into_view(positions, look_ats + follow * (ball_xyz - look_ats),
+                                      ball_xyz, start, s)
+
+
+def _tilt_into_view(positions: npt.NDArray[np.float64], look_ats: npt.NDArray[np.float64],
+                    ball: npt.NDArray[np.float64], flight_start: int,
+                    progress: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """``look_ats`` from ``flight_start`` until the landing, raised or lowered (the heading kept)
+    just enough that the ball stays :data:`BALL_MARGIN` below the top of the view and the floor at
+    :data:`FAR_FLOOR_Y` straight ahead :data:`FLOOR_MARGIN` above its bottom, at
+    :data:`FOV_DEGREES` (the narrowest field of view the page uses); the ball wins if both
+    cannot be had. The blend alone loses one or the other: it tilts up to a rising ball until
+    no floor is left, and looks down to the landing while the ball is still high."""
+    ahead = look_ats[:, :2] - positions[:, :2]
+    reach = np.hypot(ahead[:, 0], ahead[:, 1])
+    heading = ahead / np.maximum(reach, 1e-9)[:, None]
+    half = math.tan(math.radians(FOV_DEGREES) / 2)
+    # A point at elevation e (seen from the camera, in the vertical plane of the heading) is
+    # at tan(e - pitch) / half of the view's half-height above its centre, wherever it is across.
+    # Horizontal distance to where the heading crosses the floor line (every shot looks along
+    # +y, across the throw, from in front of the slab).
+    floor_distance = reach * (FAR_FLOOR_Y - positions[:, 1]) / np.maximum(ahead[:, 1], 1e-9)
+    floor_elevation = -np.arctan2(positions[:, 2], floor_distance)
+    ball_ahead = np.einsum("ij,ij->i", ball[:, :2] - positions[:, :2], heading)
+    ball_elevation = np.arctan2(ball[:, 2] - positions[:, 2], ball_ahead)
+    lowest = ball_elevation - np.arctan((1.0 - 2.0 * BALL_MARGIN) * half)
+    highest = floor_elevation + np.arctan((1.0 - 2.0 * FLOOR_MARGIN) * half)
+    pitch = np.arctan2(look_ats[:, 2] - positions[:, 2], reach)
+    bounded = np.maximum(np.minimum(pitch, highest), lowest)
+    # From the release on, faded out over the last LANDING_FADE of the move: the landing frame
+    # is the landing shot wherever the ball is drawn, with no jump into it.
+    weight = np.clip((1.0 - progress) / LANDING_FADE, 0.0, 1.0)
+    weight[:flight_start] = 0.0
+    tilted = look_ats.copy()
+    tilted[:, 2] = positions[:, 2] + reach * np.tan(pitch + weight * (bounded - pitch))
+    return np.where((weight > 0)[:, None], tilted, look_ats)
 
 
 def fov_for_aspect(aspect: float) -> float:

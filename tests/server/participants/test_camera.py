@@ -3,6 +3,7 @@ move between the shots, and the field of view on narrow screens."""
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -43,10 +44,12 @@ def test_camera_path_holds_until_the_release_and_ends_on_the_landing_shot() -> N
     assert np.allclose(look_ats[:41], camera.START_LOOK_AT)
     end = camera.landing_shot((3.0, 0.0), (3.2, 0.0))
     assert positions[-1] == pytest.approx(end[0]) and look_ats[-1] == pytest.approx(end[1])
-    # Mid-flight the look-at is drawn towards the ball; the move is smooth (no jumps).
+    # Mid-flight the look-at is drawn towards the ball (along the floor; its height is bounded
+    # to keep floor in view, see below); the move is smooth (no jumps).
     mid = (40 + 90) // 2
     straight = np.add(camera.START_LOOK_AT, 0.5 * np.subtract(end[1], camera.START_LOOK_AT))
-    assert np.linalg.norm(look_ats[mid] - ball[mid]) < 0.25 * np.linalg.norm(straight - ball[mid])
+    assert (np.linalg.norm(look_ats[mid, :2] - ball[mid, :2])
+            < 0.25 * np.linalg.norm(straight[:2] - ball[mid, :2]))
     assert np.abs(np.diff(positions, axis=0)).max() < 0.15
 
 
@@ -104,3 +107,77 @@ def test_fov_widens_only_on_views_narrower_than_designed() -> None:
         2 * math.tan(math.radians(camera.FOV_DEGREES) / 2))
     with pytest.raises(ValueError, match="aspect"):
         camera.fov_for_aspect(0.0)
+
+
+FLOOR_SLAB = ((-1.0, 5.0), (-1.5, 1.5))
+"""The floor slab's extent (m) in x and y (sim/robot.py: 6 × 3 m centred on x = 2, top at z = 0)."""
+
+
+def _floor_fraction(position: np.ndarray, look_at: np.ndarray, aspect: float) -> float:
+    """The fraction of a view of ``aspect`` (its field of view as the page sets it,
+    :func:`camera.fov_for_aspect`) in which the floor slab is seen: rays through a 60 × 40 grid."""
+    forward = (look_at - position) / np.linalg.norm(look_at - position)
+    right = np.cross(forward, (0.0, 0.0, 1.0))
+    right /= np.linalg.norm(right)
+    up = np.cross(right, forward)
+    half = math.tan(math.radians(camera.fov_for_aspect(aspect)) / 2)
+    x, y = np.meshgrid((np.arange(60) + 0.5) / 30 - 1, (np.arange(40) + 0.5) / 20 - 1)
+    rays = forward + (x * half * aspect)[..., None] * right + (y * half)[..., None] * up
+    down = rays[..., 2] < 0
+    reach = -position[2] / np.where(down, rays[..., 2], -1.0)
+    fx, fy = position[0] + reach * rays[..., 0], position[1] + reach * rays[..., 1]
+    (x0, x1), (y0, y1) = FLOOR_SLAB
+    return float((down & (fx >= x0) & (fx <= x1) & (fy >= y0) & (fy <= y1)).mean())
+
+
+def _ballistic_throws() -> list[tuple[tuple[float, float], np.ndarray, np.ndarray, int,
+                                      tuple[float, float]]]:
+    """Throws at the nearest and the farthest target (2.4 and 4.0 m): the ball held for 0.5 s at
+    a release point by the robot's hand (2.6 or 2.8 m up), then a ballistic flight at 60 frames
+    a second to landings 0.6 m short to 0.6 m long and 0.25 m either side, rising 0.3 to 1.1 m/s
+    at the release (the highest about 2.86 m, as the simulated throws). ``(target, times, ball,
+    flight_start, landing)`` each."""
+    throws = []
+    for target_x in (2.4, 4.0):
+        for land_x, land_y, z0, vz in itertools.product(
+                np.linspace(target_x - 0.6, target_x + 0.6, 5), (-0.25, 0.25), (2.6, 2.8),
+                (0.3, 0.7, 1.1)):
+            flight = (vz + math.sqrt(vz * vz + 2 * 9.81 * z0)) / 9.81
+            hold = np.arange(30) / 60
+            s = np.linspace(0.0, flight, round(flight * 60) + 1)
+            ball = np.vstack([np.tile((-0.1, 0.0, z0), (30, 1)),
+                              np.column_stack([-0.1 + (land_x + 0.1) * s / flight,
+                                               land_y * s / flight,
+                                               z0 + vz * s - 9.81 * s * s / 2])])
+            throws.append(((target_x, 0.0), np.concatenate([hold, 0.5 + s]), ball, 30,
+                           (float(land_x), land_y)))
+    return throws
+
+
+def test_the_moving_camera_keeps_the_ball_in_view_at_every_frame_of_the_flight() -> None:
+    """At least 44 px inside the 1138 × 518 px view (1366 × 768), over 120 throws at both
+    targets, from the release to the landing; the look-at moves less than 25 cm a frame (the
+    bounds below make no jumps: the blend alone moves it up to 21 cm)."""
+    worst = []
+    for target, times, ball, flight_start, landing in _ballistic_throws():
+        positions, look_ats = camera.camera_path(times, ball, flight_start, target, landing)
+        assert np.linalg.norm(np.diff(look_ats, axis=0), axis=1).max() < 0.25
+        for i in range(flight_start, len(times)):
+            (x, y), = _view_coordinates(tuple(positions[i]), tuple(look_ats[i]), [tuple(ball[i])])
+            worst.append(min((1 - abs(x)) * 1138 / 2, (1 - abs(y)) * 518 / 2))
+    assert len(worst) > 5000 and min(worst) >= 44, sorted(worst)[:5]
+
+
+def test_the_moving_camera_keeps_floor_in_view_at_every_frame_of_the_flight() -> None:
+    """The browser tests call a picture of the view complete when it shows the robot or the floor
+    with the ball (tests/browser/view_pixels.py: floor on at least 8 % of it). The landing shot
+    has no robot, so at every frame of the flight at least 12 % of the view is floor at the
+    designed aspect, and 8.5 % on a phone held upright (a 375 × 560 px view: the taller view
+    also shows the background in front of the slab), over 120 throws at both targets."""
+    for aspect, least in ((camera.DESIGN_ASPECT, 0.12), (375 / 560, 0.085)):
+        worst = []
+        for target, times, ball, flight_start, landing in _ballistic_throws():
+            positions, look_ats = camera.camera_path(times, ball, flight_start, target, landing)
+            worst.append(min(_floor_fraction(positions[i], look_ats[i], aspect)
+                             for i in range(flight_start, len(times))))
+        assert len(worst) == 120 and min(worst) >= least, (aspect, sorted(worst)[:5])
