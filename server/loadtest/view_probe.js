@@ -4,6 +4,8 @@
 //
 //   click      the rating button's click event (event.timeStamp: when the browser got the input,
 //              so a busy main thread counts against the page)
+//   dispatched when the click event reached the page (before it, the page cannot have reacted:
+//              the browser tests judge the controls from here)
 //   answer     the rating request's response has arrived (resource timing)
 //   fetched    the next throw's recording has arrived (the first fetch of it, in any frame)
 //   started    the viewer of the next throw has its playback running (viser's slider exists in
@@ -169,7 +171,8 @@
     const button = event.target.closest && event.target.closest("#label-buttons button");
     const state = window.throwlab && window.throwlab.state;
     if (!button || button.disabled || probe.current || !state || !state.throw) return;
-    probe.current = { throwId: state.throw.id, click: event.timeStamp };
+    probe.current = { throwId: state.throw.id, click: event.timeStamp,
+                      dispatched: performance.now() };
     requestAnimationFrame(tick);
   }, true);
 })();

@@ -152,9 +152,11 @@ def test_the_view_is_never_blank_and_the_controls_wait(server: str, browser: Any
                            timeout=TIMEOUT_MS)
     _wait_rateable(page)
     time.sleep(0.2)
-    click = page.evaluate("() => (window.__viewProbe.current || window.__viewProbe.ratings.at(-1))"
-                          ".click")
-    samples = [s for s in _samples(page) if s["t"] >= click]
+    # from the moment the click reached the page (between the input and its dispatch a sample
+    # still sees the buttons on: the page has not been told yet)
+    clicked = page.evaluate("() => (window.__viewProbe.current"
+                            " || window.__viewProbe.ratings.at(-1)).dispatched")
+    samples = [s for s in _samples(page) if s["t"] >= clicked]
     frames = cast.stop()
     _assert_all_complete(samples, "between two throws")
     _assert_frames_complete(frames, box, viewport, "between two throws")
