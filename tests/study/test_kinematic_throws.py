@@ -38,6 +38,24 @@ def _proposals(thrower: Thrower, sigma_w: float | tuple[float, ...], n: int,
                  seed=seed).propose(n)
 
 
+def _assert_decided_by_the_exact_check(
+        monkeypatch: pytest.MonkeyPatch, thrower: Thrower, thetas: np.ndarray, ok: np.ndarray,
+        landing: np.ndarray) -> None:
+    """The fast check gives the reference's decisions and landings on ``thetas``, and needed the
+    operator's exact product (``_exact_check``) for some of them."""
+    exact_checks = []
+    check = kt.KinematicThrows._exact_check
+
+    def spy(self: kt.KinematicThrows, rows: np.ndarray, joints: np.ndarray) -> np.ndarray:
+        exact_checks.append(len(rows))
+        return check(self, rows, joints)
+
+    monkeypatch.setattr(kt.KinematicThrows, "_exact_check", spy)
+    assert np.array_equal(thrower.kinematic.within_limits(thetas), ok)
+    assert _same_bits(thrower.kinematic.landings(thetas), landing)
+    assert exact_checks
+
+
 @pytest.mark.parametrize("sigma_w", [(0.0, 60.0, 0.0, 120.0, 0.0, 400.0, 0.0), 80.0])
 def test_limits_and_landings_are_the_scenes_of_the_operators_rollout(
         sigma_w: float | tuple[float, ...]) -> None:
@@ -83,17 +101,8 @@ def test_a_peak_at_the_limit_is_decided_on_the_operators_product(
     thetas = layout.pack(w, g, y0)
     ok, landing = _reference(thrower, thetas)
     assert 0 < ok.sum() < len(ok)  # the limit falls among them
-    exact_checks = []
-    check = kt.KinematicThrows._exact_check
-
-    def spy(self: kt.KinematicThrows, rows: np.ndarray, joints: np.ndarray) -> np.ndarray:
-        exact_checks.append(len(rows))
-        return check(self, rows, joints)
-
-    monkeypatch.setattr(kt.KinematicThrows, "_exact_check", spy)
-    assert np.array_equal(thrower.kinematic.within_limits(thetas), ok)
-    assert _same_bits(thrower.kinematic.landings(thetas), landing)
-    assert exact_checks  # the cheap product could not decide them
+    # the cheap product cannot decide them
+    _assert_decided_by_the_exact_check(monkeypatch, thrower, thetas, ok, landing)
     thrower.close()
 
 
@@ -117,17 +126,8 @@ def test_a_position_peak_at_the_limit_is_decided_on_the_operators_product(
     assert 0 < ok.sum() < len(ok)  # the limit falls among them
     speeds = thrower.operator(thetas, accelerations=False).qd[:, :, joint]
     assert np.abs(speeds).max() < 0.9 * VELOCITY_LIMITS[joint]  # decided by the position alone
-    exact_checks = []
-    check = kt.KinematicThrows._exact_check
-
-    def spy(self: kt.KinematicThrows, rows: np.ndarray, joints: np.ndarray) -> np.ndarray:
-        exact_checks.append(len(rows))
-        return check(self, rows, joints)
-
-    monkeypatch.setattr(kt.KinematicThrows, "_exact_check", spy)
-    assert np.array_equal(thrower.kinematic.within_limits(thetas), ok)
-    assert _same_bits(thrower.kinematic.landings(thetas), landing)
-    assert exact_checks  # the checked samples could not decide them
+    # the checked samples cannot decide them
+    _assert_decided_by_the_exact_check(monkeypatch, thrower, thetas, ok, landing)
     thrower.close()
 
 
