@@ -85,7 +85,7 @@ class TrialStore:
         self.out_dir = Path(out_dir)
         self.dir = self.out_dir / "trials"
         self._saved: dict[TrialKey, TrialResult] = {}
-        """Trials this store object saved: :meth:`load` returns them without reading the file
+        """Trials this store object saved: :meth:`load_all` returns them without reading the file
         (a ``.npz`` round trip is exact, so this only saves time)."""
         self._where: dict[str, tuple[Path, int]] | None = None
         """Trial name → its file and row, read from the files on first use."""
@@ -126,23 +126,6 @@ class TrialStore:
             self._saved[result.key] = result
             where[result.key.name] = (path, row)
         return path
-
-    def load(self, key: TrialKey) -> TrialResult:
-        """One finished trial."""
-        if key in self._saved:
-            return self._saved[key]
-        path, row = self._index()[key.name]
-        with np.load(path, allow_pickle=False) as data:
-            meta = json.loads(str(data["meta"]))[row]
-            stored = TrialKey(**meta["key"])
-            if stored != key:
-                raise SettingsError(f"{path} holds {stored} in row {row}, not {key}")
-            return TrialResult(
-                key=key,
-                target_distance=float(meta["target_distance"]),
-                seed=int(meta["seed"]),
-                **{name: data[name][row] for name in TrialResult.ARRAYS},
-            )
 
     def load_all(self, keys: Sequence[TrialKey]) -> list[TrialResult]:
         """These finished trials, in order, each file read once."""
