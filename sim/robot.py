@@ -93,6 +93,10 @@ VELOCITY_LIMITS: Final = tuple(d * _DEG for d in (57.0, 57.0, 114.0, 114.0, 360.
 TORQUE_LIMITS: Final = (158.0, 158.0, 68.0, 68.0, 17.0, 17.0, 17.0)
 """Peak joint torque (N·m) used as the motors' torque limit."""
 
+FLOOR_SLAB: Final = (6.0, 3.0)
+"""Floor slab (m): its length along the throw (x, centred 2 m in front of the base) and its width
+across it (y, centred on the base); the 3D view's camera keeps part of it in view."""
+
 ACCELERATION_LIMITS: Final = tuple(10.0 * v for v in VELOCITY_LIMITS)
 """Maximum joint acceleration (rad/s²) handed to a real robot: not on the PA-10-7C data sheet,
 so an assumption, stated: each joint reaches its top speed from rest in 0.1 s (ten times its
@@ -213,7 +217,7 @@ def pa10_urdf(geometry: UrdfGeometry | None = None) -> str:
     # world: floor slab (top at z = 0) and the stand (a square column under the base).
     h = g.stand_height
     parts.append('  <link name="world">\n')
-    parts.append(_shape(_box(6.0, 3.0, 0.02), (2.0, 0.0, -0.01), "0 0 0", "floor",
+    parts.append(_shape(_box(*FLOOR_SLAB, 0.02), (2.0, 0.0, -0.01), "0 0 0", "floor",
                         collision=False))
     parts.append(_shape(_box(0.30, 0.30, h), (0.0, 0.0, h / 2), "0 0 0", "stand"))
     parts.append(_shape(_box(0.50, 0.50, 0.03), (0.0, 0.0, 0.015), "0 0 0", "stand",

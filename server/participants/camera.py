@@ -43,6 +43,7 @@ from typing import Final, get_args
 import numpy as np
 import numpy.typing as npt
 
+from sim.robot import FLOOR_SLAB
 from study.config import CameraMode
 
 CAMERA_MODES: Final[tuple[CameraMode, ...]] = get_args(CameraMode)
@@ -69,8 +70,8 @@ LANDING_REACH: Final = 1.3
 a margin at the edge of the view)."""
 
 
-FAR_FLOOR_Y: Final = 1.2
-"""A line across the floor slab (m; the slab of ``sim/robot.py`` spans y from -1.5 to 1.5), 0.3 m
+FAR_FLOOR_Y: Final = FLOOR_SLAB[1] / 2 - 0.3
+"""A line across the floor slab (m; :data:`sim.robot.FLOOR_SLAB` spans y from -1.5 to 1.5), 0.3 m
 in from its far edge: the floor the moving camera keeps in view (:data:`FLOOR_MARGIN`)."""
 
 FLOOR_MARGIN: Final = 0.2
