@@ -37,6 +37,11 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / CLK_TCK
 
 
+BOTS = 8
+"""Simulated participants: with 4 the kernel's hand-out of new connections once left one worker
+0.19 s of CPU (the other 0.71 s), under the both-workers bound below."""
+
+
 def uvicorn_workers(server: LiveServer) -> list[int]:
     """The worker processes of the server (its children that run the app)."""
     out = []
@@ -77,7 +82,7 @@ def test_two_workers_serve_the_bots(database_url: str, data_dir: Path) -> None:
                        json={"config_toml": toml, "slug": "short", "title": "Short"})
         assert r.status_code == 201, r.text
         cpu0 = {pid: cpu_seconds(pid) for pid in workers}
-        bots = asyncio.run(run(server.url, 4))
+        bots = asyncio.run(run(server.url, BOTS))
         cpu = {pid: cpu_seconds(pid) - cpu0[pid] for pid in workers}
         log = server.log()
     for b in bots:
@@ -96,10 +101,10 @@ def test_two_workers_serve_the_bots(database_url: str, data_dir: Path) -> None:
         with engine.connect() as conn:
             assert conn.execute(text("SELECT count(*) FROM alembic_version")).scalar() == 1
         ps = s.scalars(select(Participant)).all()
-        assert len(ps) == 4 and all(p.phase == "done" for p in ps)
-        assert len({p.token for p in ps}) == 4
+        assert len(ps) == BOTS and all(p.phase == "done" for p in ps)
+        assert len({p.token for p in ps}) == BOTS
         runs = s.scalars(select(Run)).all()
-        assert len(runs) == 8 and all(r.status == "finished" for r in runs)
+        assert len(runs) == 2 * BOTS and all(r.status == "finished" for r in runs)
         rated = s.scalars(select(Throw).where(Throw.rated_at.is_not(None))).all()
         acked = sum(len(b.result.acknowledged) for b in bots)
         assert len(rated) == acked == sum(r.iterations for r in runs)
