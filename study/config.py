@@ -30,6 +30,7 @@ from pydantic import (
     Field,
     StrictBool,
     ValidationError,
+    field_validator,
     model_validator,
 )
 from pydantic_core import ErrorDetails
@@ -38,7 +39,8 @@ from sim.demonstration import Demonstration, choose_demonstration
 from sim.limits import JointLimits
 from sim.modes import PhysicsMode
 from study.dmp import ALPHA_X, ALPHA_Z, N_KERNELS, ParameterLayout
-from study.power import PoWER, TieBreak
+from study.learners import DEFAULT_KIND, LEARNERS, Learner, LearnerSetup, build_learner
+from study.learners.power import PoWER, TieBreak
 from study.raters import (
     BORDER_NOISE,
     RELATIVE_JND,
@@ -151,7 +153,7 @@ class DMPSettings(_Section):
 
 
 class PowerSettings(_Section):
-    """``[power]``: exploration and update of the learner (:mod:`study.power`).
+    """``[power]``: exploration and update of the PoWER learner (:mod:`study.learners.power`).
 
     The default σ come from the sweep of ``python -m study.batch.tune`` (report:
     ``study/batch/tuning.md``), run on the kinematic model over all three paper rewards with the
@@ -188,10 +190,26 @@ class PowerSettings(_Section):
         return int(state >> np.uint64(1))
 
     def learner(self, theta: ArrayLike, layout: ParameterLayout, seed: int | None) -> PoWER:
-        """A fresh :class:`~study.power.PoWER` learner with these settings, starting at θ."""
+        """A fresh :class:`~study.learners.power.PoWER` learner with these settings, starting at
+        θ."""
         return PoWER(theta, layout, sigma_w=self.sigma_w, sigma_g=self.sigma_g,
                      sigma_y0=self.sigma_y0, n_best=self.n_best, seed=seed,
                      tie_break=self.tie_break)
+
+
+class LearnerSettings(_Section):
+    """``[learner]``: which learner the study's runs learn with (:mod:`study.learners`)."""
+
+    kind: str = DEFAULT_KIND
+    """``"power"`` (default): PoWER, the paper's learner, with its settings in ``[power]``.
+    Each learner's settings are in a section of its own."""
+
+    @field_validator("kind")
+    @classmethod
+    def _registered(cls, kind: str) -> str:
+        if kind not in LEARNERS:
+            raise ValueError(f"unknown learner {kind!r}; choose from {', '.join(LEARNERS)}")
+        return kind
 
 
 class ThrowSettings(_Section):
@@ -360,6 +378,7 @@ class StudyConfig(_Section):
     """``[[questionnaire]]``: the closing questionnaire's items in order (none: ``[]``)."""
     targets: TargetSettings = TargetSettings()
     dmp: DMPSettings = DMPSettings()
+    learner: LearnerSettings = LearnerSettings()
     power: PowerSettings = PowerSettings()
     throw: ThrowSettings = ThrowSettings()
     robot: RobotSettings = RobotSettings()
@@ -396,6 +415,15 @@ class StudyConfig(_Section):
         return choose_demonstration(self.throw.demonstration,
                                     centre=(min(distances) + max(distances)) / 2,
                                     preset="real" if self.targets.preset == "real" else "sim")
+
+    def learner_settings(self) -> Any:
+        """The settings section of the study's learner (``[power]`` for PoWER)."""
+        return getattr(self, LEARNERS[self.learner.kind].section)
+
+    def make_learner(self, setup: LearnerSetup) -> Learner:
+        """A fresh learner of the study's ``[learner] kind`` with its settings
+        (:func:`study.learners.build_learner`)."""
+        return build_learner(self.learner.kind, self.learner_settings(), setup)
 
     def reward(self, reward_type: str, rating: str | float) -> float:
         """The reward of a rating (:func:`study.reward_for` with this exact scale)."""

@@ -8,16 +8,17 @@ same configuration see exactly the same throws for the same learner.
 A throw is θ → DMP rollout q(t), q̇(t) at the configuration's ``dt`` (:meth:`study.dmp.DMP.operator`)
 → the joint-limit check → the scene (kinematic or dynamic, :class:`sim.ThrowScene`) → the landing.
 
-Re-proposals (:meth:`Thrower.select`). PoWER's exploration can leave the PA-10's joint or speed
-limits; such a throw is never executed, never rated, and never enters the learner's history
-(the paper warns that large exploration makes trajectories that could damage a robot). For a
+Re-proposals (:meth:`Thrower.select`). A learner's exploration (PoWER's) can leave the PA-10's
+joint or speed limits; such a throw is never executed, never rated, and never enters the
+learner's history (the paper warns that large exploration makes trajectories that could damage
+a robot). For a
 real robot (``[throw] executor = "external"``) the limits are stricter: the ``[robot]`` margin on
 positions and speeds, and accelerations too (:attr:`ThrowerSettings.robot_limits`). A throw
 whose ball never comes down through the target plane is treated alike. The learner then
 proposes again, up to :data:`MAX_PROPOSALS` times per iteration; if every proposal is rejected
 the iteration throws the current mean θ_m; only if that too is rejected can nothing be thrown.
 Upcoming proposals are peeked a few at a time (:data:`PROPOSAL_ROUNDS`,
-:meth:`study.power.PoWER.peek`), rolled out and limit-checked together, and only the first
+:meth:`study.learners.Learner.peek`), rolled out and limit-checked together, and only the first
 within limits is executed; the generator then skips past the proposals used, so every learner
 sees exactly the proposals it would have drawn one at a time. In kinematic mode the rounds only
 check the limits (:mod:`study.kinematic_throws`) and every learner's pick is thrown in one
@@ -30,7 +31,7 @@ from __future__ import annotations
 import functools
 import time
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Literal, Protocol
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -41,7 +42,7 @@ if TYPE_CHECKING:
     from study.config import StudyConfig
     from study.dmp import DMP, RolloutOperator
     from study.kinematic_throws import KinematicThrows
-    from study.power import PoWER
+    from study.learners import BatchLearners
 
 MAX_PROPOSALS = 20
 """Proposals per iteration before the thrower falls back to the learner's mean θ_m."""
@@ -59,48 +60,9 @@ NO_LANDING = "the ball never comes down through the target plane"
 """Why a throw within the limits is rejected when its ball does not come down to the target."""
 
 Kind = Literal["explore", "mean"]
-"""What a thrown θ is: a PoWER proposal, or the fallback to the mean θ_m."""
+"""What a thrown θ is: a learner's proposal, or the fallback to the mean θ_m."""
 RejectedKind = Literal["infeasible", "no_landing"]
 """Why a proposal was not thrown: outside the limits, or no landing on the target plane."""
-
-
-class Learners(Protocol):
-    """What the thrower needs of B learners (:class:`study.power_batch.BatchPoWER`, or
-    :class:`LearnerList` of per-trial :class:`study.power.PoWER`)."""
-
-    @property
-    def means(self) -> NDArray[np.float64]:
-        """(B, n_params) the current means θ_m."""
-        ...
-
-    def peek(self, n: int, trials: NDArray[np.intp]) -> NDArray[np.float64]:
-        """(R, n, n_params) the next ``n`` proposals of each listed learner, not drawn."""
-        ...
-
-    def skip(self, counts: NDArray[np.int64], trials: NDArray[np.intp]) -> None:
-        """Advance each listed learner past its count of proposals."""
-        ...
-
-
-class LearnerList:
-    """Per-trial PoWER learners seen as :class:`Learners` (the web engine has one)."""
-
-    def __init__(self, learners: list[PoWER]) -> None:
-        self.learners = learners
-
-    @property
-    def means(self) -> NDArray[np.float64]:
-        """(B, n_params) the current means θ_m."""
-        return np.stack([learner.mean for learner in self.learners])
-
-    def peek(self, n: int, trials: NDArray[np.intp]) -> NDArray[np.float64]:
-        """(R, n, n_params) the next ``n`` proposals of each listed learner, not drawn."""
-        return np.stack([self.learners[j].peek(n) for j in trials.tolist()])
-
-    def skip(self, counts: NDArray[np.int64], trials: NDArray[np.intp]) -> None:
-        """Advance each listed learner past its count of proposals."""
-        for j, n in zip(trials.tolist(), counts.tolist(), strict=True):
-            self.learners[j].skip(n)
 
 
 @dataclass(frozen=True)
@@ -239,7 +201,7 @@ class Thrower:
         """How throws are executed: ``"kinematic"`` or ``"dynamic"``."""
         return self.settings.mode
 
-    def select(self, learners: Learners, targets: NDArray[np.float64], *,
+    def select(self, learners: BatchLearners, targets: NDArray[np.float64], *,
                keep_rejected: bool = False, with_frames: bool = False,
                timings: dict[str, float] | None = None,
                mean_landings: NDArray[np.intp] | None = None) -> Selection:
@@ -293,7 +255,7 @@ class Thrower:
             selection.proposals[pending] += 1
         return selection
 
-    def _select_kinematic(self, learners: Learners, targets: NDArray[np.float64],
+    def _select_kinematic(self, learners: BatchLearners, targets: NDArray[np.float64],
                           timings: dict[str, float] | None,
                           mean_rows: NDArray[np.intp] | None) -> Selection:
         """:meth:`select` when a throw is closed-form ballistics (:attr:`kinematic`): the
@@ -371,7 +333,7 @@ class Thrower:
         selection.kind[trials[~landed]] = ""
         return landed, extra
 
-    def _go_on_one_at_a_time(self, learners: Learners, targets: NDArray[np.float64],
+    def _go_on_one_at_a_time(self, learners: BatchLearners, targets: NDArray[np.float64],
                              trial: int, selection: Selection) -> None:
         """Trial ``trial``'s throw within the limits did not come down: its next proposals one
         at a time, then its mean, as :meth:`select` would go on (rare)."""
@@ -396,6 +358,18 @@ class Thrower:
         selection.landing[trial] = np.nan
         selection.signed_error[trial] = np.nan
         selection.lateral_error[trial] = np.nan
+
+    def within_limits(self, thetas: NDArray[np.float64]) -> NDArray[np.bool_]:
+        """(B,) which of B θ (B, n_params) keep the limits this thrower holds a throw to (the
+        scene's, or with the ``external`` executor the robot's), as :meth:`select` decides:
+        what a learner may ask to keep its proposals within the limits."""
+        thetas = np.atleast_2d(np.asarray(thetas, dtype=float))
+        robot_limits = self.settings.robot_limits
+        if robot_limits is None:
+            return self.kinematic.within_limits(thetas)
+        traj = self.operator(thetas, accelerations=True)
+        return np.array([v is None for v in robot_limits.violations(traj.t, traj.q, traj.qd,
+                                                                    traj.qdd)], dtype=bool)
 
     def mean_landings(self, means: NDArray[np.float64]) -> NDArray[np.float64]:
         """Where the noise-free rollouts of B means θ_m land (B, 2), NaN where outside the limits

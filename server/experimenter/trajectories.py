@@ -45,7 +45,7 @@ def throw_policy(session: Session, throw_id: int) -> LoggedPolicy:
 
 def mean_policy(session: Session, run_id: int) -> LoggedPolicy:
     """A run's current mean θ_m (after its latest rating), from its stored learner state."""
-    from study.power import PoWER
+    from study.learners import learner_from_json
 
     row = session.execute(
         select(Run.learner_state, Run.iterations, Participant.config_id)
@@ -55,7 +55,7 @@ def mean_policy(session: Session, run_id: int) -> LoggedPolicy:
         raise UnknownRowError(f"no run {run_id}")
     config = load_study_params(session, row.config_id).config
     try:
-        mean = PoWER.from_json(row.learner_state).mean
+        mean = learner_from_json(row.learner_state).mean
     except ValueError as exc:
         raise UnknownRowError(f"run {run_id}'s learner state cannot be read: {exc}") from None
     return LoggedPolicy([float(v) for v in mean], config,

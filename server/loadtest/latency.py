@@ -106,6 +106,7 @@ def engine_baseline(steps: int = 120, window: int = 30) -> dict[str, tuple[float
     run: every θ so far is in it), and the learner's share of the last steps."""
     from server.participants.engine import LearningEngine
     from study.config import default_config
+    from study.learners import Rating
 
     config = default_config()
     engine = LearningEngine()
@@ -117,7 +118,8 @@ def engine_baseline(steps: int = 120, window: int = 30) -> dict[str, tuple[float
             shown = it.shown
             assert shown is not None
             t0 = time.perf_counter()
-            it = engine.step(config, (3.0, 0.0), it.learner_state, shown.theta, 0.6)
+            rating = Rating(np.asarray(shown.theta, dtype=float), 0.6)
+            it = engine.step(config, (3.0, 0.0), it.learner_state, rating)
             times.append((time.perf_counter() - t0) * 1000.0)
             learner.append(it.timings.get("learner", 0.0))
     finally:

@@ -329,6 +329,7 @@ def engine_alone(steps: int = 30) -> tuple[float, float]:
     """Median and p95 (ms) of one in-process engine step (update, propose, simulate, record)."""
     from server.participants.engine import LearningEngine
     from study.config import default_config
+    from study.learners import Rating
 
     config = default_config()
     engine = LearningEngine()
@@ -339,7 +340,8 @@ def engine_alone(steps: int = 30) -> tuple[float, float]:
             shown = it.shown
             assert shown is not None
             t0 = time.perf_counter()
-            it = engine.step(config, (3.0, 0.0), it.learner_state, shown.theta, 0.6)
+            rating = Rating(np.asarray(shown.theta, dtype=float), 0.6)
+            it = engine.step(config, (3.0, 0.0), it.learner_state, rating)
             times.append((time.perf_counter() - t0) * 1000.0)
     finally:
         engine.close()

@@ -1,8 +1,10 @@
-"""The learning engine: one PoWER iteration of a run, through the PyBullet scene.
+"""The learning engine: one learner iteration of a run, through the PyBullet scene.
 
 The server keeps no learner state in memory between requests. For every rating,
-:mod:`server.participants.throws` loads the run's learner state (``PoWER.to_json()``) from the
-database and hands it to :meth:`LearningEngine.step`, which updates PoWER with the rated throw,
+:mod:`server.participants.throws` loads the run's learner state (the learner's ``to_json()``,
+:mod:`study.learners`) from the database and hands it with the rating
+(:class:`study.learners.Rating`: θ, reward, label) to :meth:`LearningEngine.step`, which
+restores the learner of the study's ``[learner] kind`` (PoWER by default), updates it,
 proposes the next θ, rolls the DMP out, simulates the throw in the scene (dynamic mode) and records
 it for the 3D view (:class:`server.participants.recording.ThrowRecorder`). With the throw to show
 it also reports where the noise-free kinematic rollout of the learner's mean θ_m lands (the mean
@@ -21,8 +23,8 @@ the limits are the real robot's (``[robot]``: position, speed and acceleration, 
 :class:`sim.limits.JointLimits`), and the shown throw is queued for the robot bridge by the caller
 (:mod:`server.participants.robot`). Every rejected proposal is kept
 (returned as an :class:`Attempt` of kind ``"infeasible"`` or ``"no_landing"`` and stored, never
-shown and never given a reward, so it does not enter PoWER's update). The PoWER generator
-advances with every proposal, so the sequence stays a pure function of the learner state.
+shown and never given a reward, so it does not enter the learner's update). The learner
+advances past every proposal, so the sequence stays a pure function of the learner state.
 
 The scene and the recorder are built once per process (the URDF is loaded once) and reused; the
 PyBullet scene is not thread-safe, so all simulation and recording happens under one lock.
@@ -37,18 +39,18 @@ from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
-from study.thrower import LearnerList, Thrower, ThrowerSettings
+from study.learners import Learner, LearnerList, LearnerSetup, Rating, learner_from_json
+from study.thrower import Thrower, ThrowerSettings
 
 if TYPE_CHECKING:
     from server.participants.recording import ThrowRecorder
     from study.config import StudyConfig
-    from study.power import PoWER
 
 @dataclass
 class Attempt:
     """One proposed θ and what became of it."""
 
-    kind: str  # "explore" (PoWER proposal), "mean" (fallback: θ_m), "infeasible", "no_landing"
+    kind: str  # "explore" (learner's proposal), "mean" (fallback: θ_m), "infeasible", "no_landing"
     theta: list[float]
     feasible: bool
     violation: str | None = None
@@ -96,8 +98,9 @@ class LearningEngineProtocol(Protocol):
     """What :mod:`server.participants.protocol` and :mod:`server.participants.throws` need from
     a learning engine."""
 
-    def start(self, config: StudyConfig, target: tuple[float, float], seed: int) -> Iteration:
-        """A fresh learner for a run, and its first throw."""
+    def start(self, config: StudyConfig, target: tuple[float, float], seed: int, *,
+              condition: str | None = None) -> Iteration:
+        """A fresh learner for a run (of ``condition``), and its first throw."""
         ...
 
     def step(
@@ -105,12 +108,11 @@ class LearningEngineProtocol(Protocol):
         config: StudyConfig,
         target: tuple[float, float],
         learner_state: str,
-        theta: list[float],
-        reward: float,
+        rating: Rating,
         *,
         propose: bool = True,
     ) -> Iteration:
-        """Update with the rated ``theta``; unless ``propose`` is false, the next throw."""
+        """Update with the rated throw; unless ``propose`` is false, the next throw."""
         ...
 
 
@@ -118,7 +120,7 @@ def _ms(t0: float) -> float:
     return (time.perf_counter() - t0) * 1000.0
 
 
-def _mean_policy(thrower: Thrower, learner: PoWER, target: tuple[float, float]
+def _mean_policy(thrower: Thrower, learner: Learner, target: tuple[float, float]
                  ) -> tuple[tuple[float, float] | None, float | None]:
     """Where the noise-free (kinematic) rollout of the learner's current mean θ_m lands, and its
     distance from the target centre; ``(None, None)`` where it is outside the limits or does not
@@ -139,11 +141,12 @@ class _ThrowerSetup:
 
 
 class LearningEngine:
-    """The real engine: PoWER over the DMP of the demonstration, thrown in PyBullet.
+    """The real engine: the study's learner (PoWER by default) over the DMP of the
+    demonstration, thrown in PyBullet.
 
-    The settings come from the study configuration (``[dmp]``, ``[power]``, ``[throw]``,
-    ``[targets]``), exactly as the batch runner (:mod:`study.batch`) reads them; the throw
-    mode is the configuration's (``dynamic`` by default).
+    The settings come from the study configuration (``[dmp]``, ``[learner]`` and its section,
+    ``[throw]``, ``[targets]``), exactly as the batch runner (:mod:`study.batch`) reads them; the
+    throw mode is the configuration's (``dynamic`` by default).
 
     One instance per process (the app builds it on first use). Scenes, recorders and fitted DMPs
     are cached per scene configuration (in practice one); every simulation and recording runs
@@ -175,7 +178,7 @@ class LearningEngine:
             if not self._closed:
                 self._setup(config)
 
-    def _next_throw(self, setup: _ThrowerSetup, config: StudyConfig, learner: PoWER,
+    def _next_throw(self, setup: _ThrowerSetup, config: StudyConfig, learner: Learner,
                     target: tuple[float, float], timings: dict[str, float]) -> list[Attempt]:
         """The rejected proposals of this iteration and, last, the throw to show (recorded)."""
         thrower = setup.thrower
@@ -212,14 +215,18 @@ class LearningEngine:
         ))
         return attempts
 
-    def start(self, config: StudyConfig, target: tuple[float, float], seed: int) -> Iteration:
-        """A fresh PoWER learner at the demonstration's DMP, and its first throw."""
+    def start(self, config: StudyConfig, target: tuple[float, float], seed: int, *,
+              condition: str | None = None) -> Iteration:
+        """A fresh learner of the study's kind at the demonstration's DMP, and its first
+        throw."""
         with self.lock:
             setup = self._setup(config)
             timings: dict[str, float] = {}
             t0 = time.perf_counter()
-            dmp = setup.thrower.dmp
-            learner = config.power.learner(dmp.theta, dmp.slices, seed)
+            thrower = setup.thrower
+            learner = config.make_learner(LearnerSetup(
+                theta=thrower.dmp.theta, layout=thrower.dmp.slices, seed=seed,
+                condition=condition, target=target, thrower=thrower))
             timings["learner"] = _ms(t0)
             attempts = self._next_throw(setup, config, learner, target, timings)
             t1 = time.perf_counter()
@@ -232,18 +239,15 @@ class LearningEngine:
         config: StudyConfig,
         target: tuple[float, float],
         learner_state: str,
-        theta: list[float],
-        reward: float,
+        rating: Rating,
         *,
         propose: bool = True,
     ) -> Iteration:
         """Restore the learner, update it with the rated throw, propose and throw the next one."""
-        from study.power import PoWER
-
         timings: dict[str, float] = {}
         t0 = time.perf_counter()
-        learner = PoWER.from_json(learner_state)
-        learner.update(np.asarray(theta, dtype=float), reward)
+        learner = learner_from_json(learner_state)
+        learner.update(rating)
         timings["learner"] = _ms(t0)
         attempts: list[Attempt] = []
         if propose:

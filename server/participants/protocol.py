@@ -614,7 +614,7 @@ def _start_run(
     condition = participant.condition_order[index]
     participant_id = participant.id
     session.rollback()
-    it = ctx.engine.start(params.config, target, seed)
+    it = ctx.engine.start(params.config, target, seed, condition=condition)
     written: list[Path] = []
     try:
         rows = throw_rows(ctx, participant_id, index, it, 1, written)

@@ -44,6 +44,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from sqlalchemy import bindparam, select, update
 from sqlalchemy.orm import Session
 
@@ -79,6 +80,7 @@ from server.participants.protocol import (
     throw_rows,
 )
 from server.participants.robot_queue import queue
+from study.learners import Rating
 
 # The tables, for the Core statements of the throw requests (the hot path: a bot or a person
 # reports a throw shown and rates it every few seconds; the ORM's unit of work costs more there
@@ -396,8 +398,9 @@ def rate(
     external = robot.is_external(params.config)
     timings["db_read"] = elapsed_ms(t0)
 
+    rating = Rating(np.asarray(cur.theta, dtype=float), reward, label=body.label)
     it = ctx.engine.step(params.config, (cur.target_x, cur.target_y), cur.learner_state,
-                         list(cur.theta), reward, propose=not (success or last))
+                         rating, propose=not (success or last))
     timings.update(it.timings)
 
     written: list[Path] = []

@@ -116,7 +116,7 @@ def _explored(settings: RunSettings, n: int) -> tuple[Thrower, np.ndarray, np.nd
     ctx = RunContext(settings)
     rng = np.random.default_rng(0)
     n_unique = min(n, 300)
-    thetas = ctx.learner(0).propose(n_unique)
+    thetas = ctx.learner(0).peek(n_unique)
     targets = np.stack([rng.uniform(2.4, 4.0, n_unique), np.zeros(n_unique)], axis=1)
     idx = np.arange(n) % n_unique
     return ctx.thrower, thetas[idx], targets[idx]

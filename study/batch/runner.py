@@ -29,12 +29,13 @@ from study.batch.settings import (
     trial_streams,
 )
 from study.batch.store import TrialResult, TrialStore, prepare_output
+from study.learners import LearnerSetup, Ratings, build_batch, build_learner
 from study.thrower import Thrower
 
 if TYPE_CHECKING:
     from sim import PhysicsMode
     from study.batch.executors import Executor
-    from study.power import PoWER
+    from study.learners import Learner
     from study.raters import Condition
 
 
@@ -76,14 +77,19 @@ class RunContext:
         self.params: Params = params_from_config(settings.config)
         self.thrower = Thrower(self.params.thrower_settings(settings.physics))
 
-    def learner(self, seed: int) -> PoWER:
-        """A fresh learner at the demonstration's DMP."""
-        from study.power import PoWER
+    def setup(self, seed: int, key: TrialKey | None = None) -> LearnerSetup:
+        """What a trial's learner is built from: the demonstration's DMP, the seed, and (given
+        its key) the trial's condition and target."""
+        dmp = self.thrower.dmp
+        target = None if key is None else (self.settings.grid.targets[key.target_index], 0.0)
+        return LearnerSetup(theta=dmp.theta, layout=dmp.slices, seed=seed,
+                            condition=None if key is None else key.reward, target=target,
+                            thrower=self.thrower)
 
-        p, dmp = self.params, self.thrower.dmp
-        return PoWER(dmp.theta, layout=dmp.slices, sigma_w=p.sigma_w, sigma_g=p.sigma_g,
-                     sigma_y0=p.sigma_y0, n_best=p.n_best, seed=seed,
-                     tie_break=p.tie_break)  # type: ignore[arg-type]
+    def learner(self, seed: int, key: TrialKey | None = None) -> Learner:
+        """A fresh learner at the demonstration's DMP (:meth:`setup`)."""
+        p = self.params
+        return build_learner(p.learner_kind, p, self.setup(seed, key))
 
     def reward_function(self, condition: Condition) -> Callable[[str | float], float]:
         """``label → r`` of a condition (:func:`study.rewards.reward_for`)."""
@@ -98,10 +104,9 @@ class RunContext:
 
     def run_lockstep(self, keys: Sequence[TrialKey]) -> list[TrialResult]:
         """Run trials side by side: one batched rollout and one batched throw per iteration, one
-        vectorised update of all the trials' learners (:class:`study.power_batch.BatchPoWER`,
-        bit for bit the per-trial learners)."""
-        from study.power_batch import BatchPoWER
-
+        vectorised update of all the trials' learners (the learner's batch form,
+        :func:`study.learners.build_batch`: :class:`study.learners.power_batch.BatchPoWER` for
+        PoWER, bit for bit the per-trial learners)."""
         settings, params, thrower = self.settings, self.params, self.thrower
         grid = settings.grid
         n_iter = grid.iterations
@@ -116,11 +121,8 @@ class RunContext:
             scale = params.border_scale(settings.border_model, grid.targets[key.target_index])
             raters.append(model.rater(key.reward, rater_rng,
                                       relative_labels=settings.relative_labels, scale=scale))
-        dmp = thrower.dmp
-        learners = BatchPoWER(dmp.theta, dmp.slices, sigma_w=params.sigma_w,
-                              sigma_g=params.sigma_g, sigma_y0=params.sigma_y0,
-                              seeds=learner_seeds, n_best=params.n_best,
-                              tie_break=params.tie_break)  # type: ignore[arg-type]
+        learners = build_batch(params.learner_kind, params,
+                               [self.setup(s, k) for s, k in zip(learner_seeds, keys, strict=True)])
         distances = np.array([grid.targets[k.target_index] for k in keys])
         targets = np.stack([distances, np.zeros(b)], axis=1)
         rate = [r.rate for r in raters]
@@ -136,8 +138,12 @@ class RunContext:
         proposals = np.zeros((b, n_iter), dtype=np.int64)
         mean_landing = np.full((b, n_iter, 2), np.nan)
 
+        rated_label = np.full(b, None, dtype=object)
+        rated_distance = np.full(b, np.nan)
         means = np.full_like(learners.means, np.nan)
         for it in range(n_iter):
+            rated_label[:] = None
+            rated_distance[:] = np.nan
             # the mean policy's landing again only where the mean moved (same bits, same landing)
             means, previous = learners.means, means
             moved = np.flatnonzero((means.view(np.int64) != previous.view(np.int64)).any(axis=1))
@@ -158,8 +164,11 @@ class RunContext:
                     continue
                 lab = rate[i](*errors[i])
                 label[i, it] = f"{float(lab):.6f}" if exact[i] else lab
+                rated_label[i] = None if exact[i] else lab
+                rated_distance[i] = float(lab) if exact[i] else np.nan
                 reward[i, it] = reward_of[i](lab)
-            learners.update(selection.theta, reward[:, it], mask=landed)
+            learners.update(Ratings(theta=selection.theta, reward=reward[:, it],
+                                    label=rated_label, distance=rated_distance, mask=landed))
 
         distance = np.hypot(signed_error, lateral_error)
         mean_distance = np.hypot(mean_landing[..., 0] - targets[:, None, 0],

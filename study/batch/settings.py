@@ -35,6 +35,7 @@ import numpy as np
 
 from sim.modes import PHYSICS_MODES, PhysicsMode
 from study.config import StudyConfig, default_config, load_config
+from study.learners import DEFAULT_KIND
 from study.raters import (
     BORDER_MODELS,
     CONDITIONS,
@@ -288,6 +289,10 @@ class Params:
     """Factor on every simulated-rater border and noise, on top of :meth:`border_scale`'s (not
     on the hit border nor the sensor): ``throwlab sensitivity`` sweeps it. Left out of
     ``settings.json`` when 1, so runs from before the field keep their settings."""
+    learner_kind: str = DEFAULT_KIND
+    """The learner (``[learner] kind``, :mod:`study.learners`); its settings are this object's
+    (PoWER's: ``sigma_*``, ``n_best``, ``tie_break``). Left out of ``settings.json`` when
+    ``"power"``, so runs from before the field keep their settings."""
 
     def rater_model(self) -> RaterModel:
         """The simulated people and sensor of these settings."""
@@ -359,6 +364,7 @@ def params_of(cfg: StudyConfig) -> Params:
         release_time=None if cfg.throw.release_time is None else float(cfg.throw.release_time),
         demonstration=cfg.throw.demonstration,
         demonstration_landing=(min(t.distances) + max(t.distances)) / 2,
+        learner_kind=cfg.learner.kind,
     )
 
 
@@ -440,6 +446,8 @@ def settings_from_params(
     data = json.loads(json.dumps(asdict(params)))  # tuples → lists: what settings.json holds
     if data.get("border_factor") == 1.0:  # the default: runs from before the field match
         del data["border_factor"]
+    if data.get("learner_kind") == DEFAULT_KIND:  # the default: runs from before it match
+        del data["learner_kind"]
     settings = RunSettings(grid, physics, int(seed), data, relative_labels, border_model)
     settings.validate()
     return settings

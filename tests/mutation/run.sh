@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Mutation testing of the learning core and the rating transaction (mutmut; not part of
-# tests/run.sh or CI): study/power.py, raters.py, rewards.py, dmp.py and server.participants.throws
-# .rate, each mutant against the fast tests of [tool.mutmut] in pyproject.toml that reach it.
+# tests/run.sh or CI): study/learners/power.py, study/raters.py, rewards.py, dmp.py and
+# server.participants.throws.rate, each mutant against the fast tests of [tool.mutmut] in pyproject.toml that reach it.
 # Results and the score per module: docs/mutation.md.
 #
 #   bash tests/mutation/run.sh                    # every module (about an hour on 2 cores)
@@ -13,7 +13,7 @@ venv=${VENV:-.venv}
 [ -x "$venv/bin/mutmut" ] || "$venv/bin/python" -m pip install -q -e '.[test]'
 targets=("$@")
 if [ ${#targets[@]} -eq 0 ]; then
-  targets=("study.power*" "study.raters*" "study.rewards*" "study.dmp*"
+  targets=("study.learners.power*" "study.raters*" "study.rewards*" "study.dmp*"
            "server.participants.throws.x_rate*")
 fi
 # mutmut runs the tests in its copy (mutants/): a PYTHONPATH to the work tree would test the

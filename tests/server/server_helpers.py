@@ -15,6 +15,7 @@ from server.core.migrations import upgrade_to_head
 from server.core.settings import Settings
 from server.experimenter.studies import ensure_demo_study
 from server.participants.engine import Attempt, Iteration
+from study.learners import Rating
 
 
 class ScriptedEngine:
@@ -62,16 +63,17 @@ class ScriptedEngine:
         )
         return Iteration(learner_state=json.dumps(state, sort_keys=True), attempts=attempts)
 
-    def start(self, config: Any, target: tuple[float, float], seed: int) -> Iteration:
+    def start(self, config: Any, target: tuple[float, float], seed: int, *,
+              condition: str | None = None) -> Iteration:
         self.calls += 1
         return self._iteration(target, {"n": 0, "seed": seed, "rewards": []})
 
     def step(self, config: Any, target: tuple[float, float], learner_state: str,
-             theta: list[float], reward: float, *, propose: bool = True) -> Iteration:
+             rating: Rating, *, propose: bool = True) -> Iteration:
         self.calls += 1
         state = json.loads(learner_state)
         state["n"] += 1
-        state["rewards"].append(reward)
+        state["rewards"].append(rating.reward)
         if not propose:
             return Iteration(learner_state=json.dumps(state, sort_keys=True), attempts=[])
         return self._iteration(target, state)

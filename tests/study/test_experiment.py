@@ -35,6 +35,7 @@ from study.batch.store import (
     prepare_output,
 )
 from study.batch.table import CSV_COLUMNS, ThrowTable
+from study.learners import Rating
 from study.thrower import MAX_PROPOSALS
 
 PARAMS = Params(
@@ -294,7 +295,7 @@ def _one_at_a_time(settings: RunSettings, key: TrialKey) -> TrialResult:
             continue
         label = rater.rate(float(throw.signed_error[0]), float(throw.lateral_error[0]))
         reward = reward_of(label)
-        learner.update(theta, reward)
+        learner.update(Rating(theta, reward))
         rows["signed_error"].append(float(throw.signed_error[0]))
         rows["reward"].append(reward)
         rows["label"].append(label if isinstance(label, str) else f"{label:.6f}")
@@ -411,8 +412,8 @@ def test_mean_policy_columns_are_the_rollouts_of_each_iterations_mean() -> None:
     """mean_landing_* of iteration k is where the noise-free rollout of the mean θ_m the k-th
     throw was drawn around lands: at iteration 1 the demonstration's DMP for every trial; later
     the mean of the per-trial learner replayed with the same rated throws."""
-    from study.power import PoWER
-    from study.thrower import LearnerList
+    from study.learners import LearnerList
+    from study.learners.power import PoWER
 
     settings = _settings(rewards=("exact", "signed"), n_targets=2, trials=1, iterations=6)
     keys = settings.grid.keys()
@@ -434,5 +435,5 @@ def test_mean_policy_columns_are_the_rollouts_of_each_iterations_mean() -> None:
             assert np.array_equal(landing, [result.mean_landing_x[it], result.mean_landing_y[it]])
             selection = thrower.select(LearnerList([learner]), targets)
             if selection.landed[0]:
-                learner.update(selection.theta[0], result.reward[it])
+                learner.update(Rating(selection.theta[0], result.reward[it]))
     assert len({float(r.mean_distance[-1]) for r in results}) == len(results)

@@ -10,8 +10,9 @@ import pytest
 import study.kinematic_throws as kt
 from sim.robot import POSITION_LIMITS, VELOCITY_LIMITS
 from study.config import parse_config
-from study.power import PoWER
-from study.thrower import LearnerList, Thrower, ThrowerSettings
+from study.learners import LearnerList, Rating
+from study.learners.power import PoWER
+from study.thrower import Thrower, ThrowerSettings
 
 
 def _thrower() -> Thrower:
@@ -197,8 +198,8 @@ def test_kinematic_select_is_the_general_policy(plane: float) -> None:
         no_landing += sum(r.kind == "no_landing" for rejected in want.rejected for r in rejected)
         for learner, twin, i in zip(fast, general, range(12), strict=True):
             if got.landed[i]:
-                learner.update(got.theta[i], float(np.exp(-abs(got.signed_error[i]))))
-                twin.update(want.theta[i], float(np.exp(-abs(want.signed_error[i]))))
+                learner.update(Rating(got.theta[i], float(np.exp(-abs(got.signed_error[i])))))
+                twin.update(Rating(want.theta[i], float(np.exp(-abs(want.signed_error[i])))))
     assert np.array_equal(fast[0].propose(), general[0].propose())
     if plane:  # throws within the limits that do not come down were passed over
         assert no_landing > 0

@@ -1,4 +1,5 @@
-"""PoWER (study/power.py, paper eqs. 7–8), including learning on a closed-form stand-in task.
+"""PoWER (study/learners/power.py, paper eqs. 7–8), including learning on a closed-form stand-in
+task.
 
 The stand-in task: θ has the DMP layout of 2 "joints" × 3 kernels (10 values, θ_0 = 0). Joint 0
 sets the release speed, joint 1 the release angle, smoothly and with a little nonlinearity
@@ -17,7 +18,8 @@ import numpy as np
 import pytest
 
 from study.dmp import ParameterLayout
-from study.power import PoWER
+from study.learners import Rating
+from study.learners.power import PoWER
 from study.raters import ExactSensor, Rater, SignedRater, StarRater
 from study.rewards import reward_for
 
@@ -63,7 +65,7 @@ def first_hit(reward_type: str, seed: int, iterations: int = 120) -> int | None:
         error = landing(theta) - target
         if abs(error) <= TARGET_RADIUS:
             return iteration
-        power.update(theta, reward_for(reward_type, rate(error, 0.0)))
+        power.update(Rating(theta, reward_for(reward_type, rate(error, 0.0))))
     return None
 
 
@@ -114,12 +116,12 @@ def test_propose_explores_each_part_with_its_own_sigma() -> None:
 def test_update_is_the_reward_weighted_mean_of_the_best() -> None:
     layout = ParameterLayout(n_joints=1, n_kernels=1)
     power = PoWER([0.0, 0.0, 0.0], layout, sigma_w=1, sigma_g=1, sigma_y0=1, n_best=2, seed=0)
-    power.update([1.0, 0.0, 0.0], 0.2)
+    power.update(Rating([1.0, 0.0, 0.0], 0.2))
     np.testing.assert_allclose(power.mean, [1.0, 0.0, 0.0])  # one rollout: the mean jumps to it
-    power.update([0.0, 2.0, 0.0], 0.6)
+    power.update(Rating([0.0, 2.0, 0.0], 0.6))
     # θ_m+1 = θ_m + Σ(θ_k − θ_m) r_k / Σ r_k over the two best = the weighted average of them.
     np.testing.assert_allclose(power.mean, [0.25, 1.5, 0.0])
-    power.update([0.0, 0.0, 4.0], 0.4)  # evicts the 0.2 rollout
+    power.update(Rating([0.0, 0.0, 4.0], 0.4))  # evicts the 0.2 rollout
     np.testing.assert_array_equal(power.importance_sampler(), [1, 2])
     np.testing.assert_allclose(power.mean, [0.0, 1.2, 1.6])
 
@@ -128,8 +130,8 @@ def test_ties_break_newest_first_by_default_and_oldest_first_on_request() -> Non
     newest = learner(0, n_best=3)
     oldest = learner(0, n_best=3, tie_break="oldest")
     for k, reward in enumerate([0.6, 0.4, 0.6, 0.6, 0.8, 0.6]):
-        newest.update(np.full(LAYOUT.size, float(k)), reward)
-        oldest.update(np.full(LAYOUT.size, float(k)), reward)
+        newest.update(Rating(np.full(LAYOUT.size, float(k)), reward))
+        oldest.update(Rating(np.full(LAYOUT.size, float(k)), reward))
     np.testing.assert_array_equal(newest.importance_sampler(), [4, 5, 3])
     np.testing.assert_array_equal(oldest.importance_sampler(), [4, 0, 2])
 
@@ -138,7 +140,7 @@ def test_signed_sampler_holds_the_best_of_each_side() -> None:
     power = learner(0, n_best=3)
     rewards = [-2 / 3, -2 / 3, 1 / 3, -2 / 3, -2 / 3, -1 / 3, 1 / 3]
     for k, reward in enumerate(rewards):
-        power.update(np.full(LAYOUT.size, float(k)), reward)
+        power.update(Rating(np.full(LAYOUT.size, float(k)), reward))
     # By |r| alone the sampler would be three "short" throws; the newest of the weakly long
     # throws (1/3, rank 6 of 7) takes the place of the lowest-ranked short one.
     np.testing.assert_array_equal(power.importance_sampler(), [4, 3, 6])
@@ -148,12 +150,12 @@ def test_signed_sampler_holds_the_best_of_each_side() -> None:
 def test_a_hit_outranks_everything_and_is_never_evicted() -> None:
     power = learner(0, n_best=3)
     for k, reward in enumerate([2 / 3, 2 / 3, 1.0, -1 / 3]):
-        power.update(np.full(LAYOUT.size, float(k)), reward)
+        power.update(Rating(np.full(LAYOUT.size, float(k)), reward))
     # The hit first, the best long throw, and the only short throw in place of the other long.
     np.testing.assert_array_equal(power.importance_sampler(), [2, 1, 3])
     tight = learner(0, n_best=2)
     for k, reward in enumerate([-2 / 3, 1.0, 2 / 3, -1 / 3]):
-        tight.update(np.full(LAYOUT.size, float(k)), reward)
+        tight.update(Rating(np.full(LAYOUT.size, float(k)), reward))
     # Two places: the hit keeps one, so only one side's best fits (by rank: newest of the 2/3).
     np.testing.assert_array_equal(tight.importance_sampler(), [1, 2])
 
@@ -169,7 +171,7 @@ def test_oldest_first_freezes_the_sampler_on_a_plateau_newest_first_keeps_moving
             theta = power.propose()
             label = rater.rate(landing(theta) - 5.2, 0.0)
             assert label == "too_short"
-            power.update(theta, reward_for("signed", label))
+            power.update(Rating(theta, reward_for("signed", label)))
             samplers.append(tuple(power.importance_sampler()))
             means.append(power.mean)
         runs[tie_break] = samplers, np.array(means)
@@ -186,7 +188,7 @@ def test_json_round_trip_continues_bit_for_bit() -> None:
     original = learner(42)
     for _ in range(30):
         theta = original.propose()
-        original.update(theta, float(rng.choice([-1 / 3, -2 / 3, 2 / 3, 1 / 3])))
+        original.update(Rating(theta, float(rng.choice([-1 / 3, -2 / 3, 2 / 3, 1 / 3]))))
     state = original.to_json()
     restored = PoWER.from_json(state)
     assert restored.to_json() == state
@@ -195,8 +197,8 @@ def test_json_round_trip_continues_bit_for_bit() -> None:
         a, b = original.propose(), restored.propose()
         np.testing.assert_array_equal(a, b)
         reward = float(rng.choice([-1 / 3, -2 / 3, 2 / 3, 1 / 3]))
-        original.update(a, reward)
-        restored.update(b, reward)
+        original.update(Rating(a, reward))
+        restored.update(Rating(b, reward))
         np.testing.assert_array_equal(original.mean, restored.mean)
     assert original.to_json() == restored.to_json()
 
@@ -221,7 +223,7 @@ def test_bad_arguments_are_rejected() -> None:
     with pytest.raises(ValueError, match="sigma_w takes a number or 2 "):
         learner(0, sigma_w=[1.0, 2.0, 3.0])
     with pytest.raises(ValueError, match="finite"):
-        learner(0).update(np.zeros(LAYOUT.size), math.nan)
+        learner(0).update(Rating(np.zeros(LAYOUT.size), math.nan))
     with pytest.raises(ValueError, match="not a PoWER state"):
         PoWER.from_json('{"format": "other"}')
 
@@ -260,7 +262,7 @@ def test_incremental_history_matches_the_whole_history_rule(tie_break: str, n_be
         reward = float(rng.choice(values))
         rewards.append(reward)
         thetas.append(theta)
-        power.update(theta, reward)
+        power.update(Rating(theta, reward))
         sampler = _reference_sampler(rewards, n_best, tie_break)
         assert power.importance_sampler().tolist() == sampler
         weights = np.abs(np.array(rewards)[sampler])
@@ -283,7 +285,7 @@ def test_state_stays_small_over_a_long_run() -> None:
     sizes = []
     for i in range(400):
         theta = power.propose()
-        power.update(theta, float(rng.choice([-1 / 3, -2 / 3, 1 / 3, 2 / 3])))
+        power.update(Rating(theta, float(rng.choice([-1 / 3, -2 / 3, 1 / 3, 2 / 3]))))
         if i in (10, 399):
             sizes.append(len(power.to_json()))
     assert sizes[1] <= sizes[0] * 1.05
@@ -298,7 +300,7 @@ def test_a_state_that_stored_every_rollout_is_still_read() -> None:
     for _ in range(25):
         theta = original.propose()
         reward = float(rng.choice([-1 / 3, -2 / 3, 1 / 3, 2 / 3]))
-        original.update(theta, reward)
+        original.update(Rating(theta, reward))
         thetas.append(theta.tolist())
         rewards.append(reward)
     state = json.loads(original.to_json())
@@ -309,8 +311,8 @@ def test_a_state_that_stored_every_rollout_is_still_read() -> None:
     for _ in range(10):
         a, b = original.propose(), restored.propose()
         np.testing.assert_array_equal(a, b)
-        original.update(a, 2 / 3)
-        restored.update(b, 2 / 3)
+        original.update(Rating(a, 2 / 3))
+        restored.update(Rating(b, 2 / 3))
     np.testing.assert_array_equal(original.mean, restored.mean)
 
 
@@ -335,15 +337,15 @@ def test_signed_plateau_short_outranks_too_short_and_a_long_throw_joins_as_the_o
     assert reward_for("signed", "long") == 2 / 3 and reward_for("signed", "too_long") == 1 / 3
     power = learner(0, n_best=5)
     for k in range(8):
-        power.update(np.full(LAYOUT.size, float(k)), reward_for("signed", "too_short"))
-    power.update(np.full(LAYOUT.size, 100.0), reward_for("signed", "short"))  # rollout 8
+        power.update(Rating(np.full(LAYOUT.size, float(k)), reward_for("signed", "too_short")))
+    power.update(Rating(np.full(LAYOUT.size, 100.0), reward_for("signed", "short")))  # rollout 8
     assert power.importance_sampler().tolist() == [8, 7, 6, 5, 4]
     assert power.mean[0] == pytest.approx((2 / 3 * 100 + 1 / 3 * (7 + 6 + 5 + 4)) / 2)
-    power.update(np.full(LAYOUT.size, 200.0), reward_for("signed", "too_long"))  # rollout 9
+    power.update(Rating(np.full(LAYOUT.size, 200.0), reward_for("signed", "too_long")))  # rollout 9
     sampler = power.importance_sampler().tolist()
     assert sampler[0] == 8 and 9 in sampler  # the best of each side
     for k in range(10):  # more too-short throws: neither side's best is evicted
-        power.update(np.full(LAYOUT.size, float(k)), reward_for("signed", "too_short"))
+        power.update(Rating(np.full(LAYOUT.size, float(k)), reward_for("signed", "too_short")))
         assert {8, 9} <= set(power.importance_sampler().tolist())
 
 
@@ -353,7 +355,7 @@ def test_integer_parameters_become_floats() -> None:
     layout = ParameterLayout(n_joints=1, n_kernels=1)
     power = PoWER([1, 2, 3], layout, sigma_w=1, sigma_g=1, sigma_y0=1, n_best=2, seed=0)
     assert power.mean.dtype == np.float64
-    power.update([1, 0, 0], 0.5)
+    power.update(Rating([1, 0, 0], 0.5))
     assert power.rollout(0)[0].dtype == np.float64
     assert power.mean.dtype == np.float64
 
@@ -371,16 +373,17 @@ def test_skip_advances_past_exactly_n_proposals() -> None:
 def test_update_refuses_a_bad_theta_with_its_reason_and_zero_rewards_keep_the_mean() -> None:
     power = PoWER(np.zeros(LAYOUT.size), LAYOUT, sigma_w=1.0, sigma_g=0.1, sigma_y0=0.0, seed=8)
     with pytest.raises(ValueError, match=rf"^θ must be {LAYOUT.size} finite values, got \(3,\)$"):
-        power.update([0.0, 0.0, 0.0], 0.5)
+        power.update(Rating([0.0, 0.0, 0.0], 0.5))
     theta = np.full(LAYOUT.size, 2.0)
-    power.update(theta, 0.0)
-    power.update(theta, 0.0)
+    power.update(Rating(theta, 0.0))
+    power.update(Rating(theta, 0.0))
     np.testing.assert_array_equal(power.mean, np.zeros(LAYOUT.size))  # no NaN from 0/0
 
 
 def test_the_sides_of_a_signed_reward() -> None:
     """Short: negative and not a hit; long: positive and not a hit; 0 and ±1 (a hit) neither."""
-    from study.power import _is_long, _is_short
+    from study.learners.power import is_long as _is_long
+    from study.learners.power import is_short as _is_short
 
     rewards = (-1.0, -0.5, 0.0, 0.5, 1.0)
     assert [_is_short(r) for r in rewards] == [False, True, False, False, False]
@@ -392,7 +395,7 @@ def test_a_corrupt_state_is_refused() -> None:
     history's length, are no PoWER state (never silently truncated or accepted)."""
     power = PoWER(np.zeros(LAYOUT.size), LAYOUT, sigma_w=1.0, sigma_g=0.1, sigma_y0=0.0, seed=8)
     for r in (0.3, -0.4, 0.6):
-        power.update(power.propose(), r)
+        power.update(Rating(power.propose(), r))
     good = json.loads(power.to_json())
     for field in ("index", "theta", "reward"):
         state = json.loads(json.dumps(good))

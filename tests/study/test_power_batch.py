@@ -1,4 +1,5 @@
-"""BatchPoWER (study/power_batch.py) against one study.power.PoWER per trial, bit for bit.
+"""BatchPoWER (study/learners/power_batch.py) against one study.learners.power.PoWER per trial,
+bit for bit.
 
 Every comparison is :func:`numpy.array_equal` (or equal JSON text), never a tolerance: the batch
 runner's results must not depend on whether the learners ran as a batch.
@@ -12,8 +13,9 @@ import numpy as np
 import pytest
 
 from study.dmp import ParameterLayout
-from study.power import PoWER
-from study.power_batch import BLOCK, BatchPoWER
+from study.learners import Rating, Ratings
+from study.learners.power import PoWER
+from study.learners.power_batch import BLOCK, BatchPoWER
 
 REWARDS = {
     "exact": None,  # exp(−d/s) of a random distance: no ties
@@ -67,9 +69,9 @@ def _lockstep(batch: BatchPoWER, singles: list[PoWER], kind: str, iterations: in
         rewards = _reward(kind, rng, n)
         mask = rng.random(n) < 0.85  # the rest: nothing thrown, no update
         rewards[~mask] = np.nan
-        batch.update(thetas, rewards, mask)
+        batch.update(Ratings(thetas, rewards, mask=mask))
         for j in np.flatnonzero(mask):
-            singles[j].update(thetas[j], float(rewards[j]))
+            singles[j].update(Rating(thetas[j], float(rewards[j])))
         assert np.array_equal(batch.means, np.stack([s.mean for s in singles]))
         assert np.array_equal(batch.n_rollouts, [s.n_rollouts for s in singles])
 
@@ -102,8 +104,8 @@ def test_zero_rewards_keep_the_mean_as_per_trial() -> None:
         thetas = batch.propose()
         for single, theta, reward in zip(singles, thetas, rewards, strict=True):
             single.propose()
-            single.update(theta, reward)
-        batch.update(thetas, rewards)
+            single.update(Rating(theta, reward))
+        batch.update(Ratings(thetas, rewards))
         assert np.array_equal(batch.means, np.stack([s.mean for s in singles]))
 
 
@@ -147,8 +149,8 @@ def test_bad_arguments_are_rejected() -> None:
                    **sigma)
     batch = BatchPoWER(np.zeros(layout.size), layout, seeds=[1, 2], **sigma)
     with pytest.raises(ValueError, match="rewards must be finite"):
-        batch.update(batch.propose(), [0.5, np.nan])
-    batch.update(batch.propose(), [0.5, np.nan], mask=[True, False])  # masked out: ignored
+        batch.update(Ratings(batch.propose(), [0.5, np.nan]))
+    batch.update(Ratings(batch.propose(), [0.5, np.nan], mask=[True, False]))  # masked out: ignored
     assert batch.n_rollouts.tolist() == [1, 0]
     with pytest.raises(ValueError, match="share"):
         BatchPoWER.from_learners([PoWER(np.zeros(layout.size), layout, n_best=n, **sigma)

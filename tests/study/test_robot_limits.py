@@ -8,7 +8,8 @@ import pytest
 from sim.limits import JointLimits
 from sim.robot import ACCELERATION_LIMITS, POSITION_LIMITS, VELOCITY_LIMITS
 from study.config import parse_config
-from study.thrower import LearnerList, Thrower, ThrowerSettings
+from study.learners import LearnerList
+from study.thrower import Thrower, ThrowerSettings
 from study.trajectory import TrajectoryPlanner, UnsafeTrajectoryError
 
 EXTERNAL = '[throw]\nexecutor = "external"\nmode = "kinematic"\n'

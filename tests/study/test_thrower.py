@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from study.config import parse_config
-from study.power import PoWER
+from study.learners import LearnerList
+from study.learners.power import PoWER
 from study.thrower import (
     MAX_PROPOSALS,
     PROPOSAL_ROUNDS,
-    LearnerList,
     Thrower,
     ThrowerSettings,
 )

@@ -17,6 +17,7 @@ from server.core.models import Run, Throw
 from server.participants.engine import LearningEngine
 from server.participants.recording import HOLD_SECONDS, LEAD_IN_SECONDS, read_recording
 from study.config import default_config
+from study.learners import Rating
 from study.thrower import Thrower, ThrowerSettings
 
 
@@ -89,7 +90,7 @@ def test_real_engine_throws_records_and_resumes_bit_for_bit(
             shown = it.shown
             assert shown is not None
             reward = next(t[5] for t in stored if t[0] == iteration and t[5] is not None)
-            it = engine.step(config, target, it.learner_state, shown.theta, reward)
+            it = engine.step(config, target, it.learner_state, Rating(shown.theta, reward))
     finally:
         engine.close()
     assert [t[:5] for t in stored] == replay
@@ -106,7 +107,7 @@ def _expected_mean_landing(thrower: Thrower, mean: Any, target: tuple[float, flo
 def test_the_shown_throw_carries_where_the_mean_it_was_drawn_around_lands() -> None:
     """start: the demonstration's DMP; step: the previous learner state updated with the rated
     throw (Thrower.mean_landings of that mean, noise-free and kinematic); rejected: nothing."""
-    from study.power import PoWER
+    from study.learners.power import PoWER
 
     config = default_config()
     target = (config.targets.distances[0], 0.0)
@@ -127,9 +128,9 @@ def test_the_shown_throw_carries_where_the_mean_it_was_drawn_around_lands() -> N
             means.append(shown.mean_landing)
             reward = 0.3 + 0.1 * iteration
             reference = PoWER.from_json(it.learner_state)  # the state handed to step
-            reference.update(np.asarray(shown.theta, dtype=float), reward)
+            reference.update(Rating(np.asarray(shown.theta, dtype=float), reward))
             mean = reference.mean
-            it = engine.step(config, target, it.learner_state, shown.theta, reward)
+            it = engine.step(config, target, it.learner_state, Rating(shown.theta, reward))
     finally:
         engine.close()
         thrower.close()
@@ -189,9 +190,9 @@ def test_engine_tries_exactly_the_proposals_a_learner_draws_one_by_one() -> None
                     assert attempt.violation == str(alone.violation)
             shown = it.shown
             assert shown is not None and shown.kind == "explore"
-            reference.update(shown.theta, 0.4 + 0.05 * iteration)
-            it = engine.step(config, target, it.learner_state, shown.theta,
-                             0.4 + 0.05 * iteration)
+            reference.update(Rating(shown.theta, 0.4 + 0.05 * iteration))
+            it = engine.step(config, target, it.learner_state,
+                             Rating(shown.theta, 0.4 + 0.05 * iteration))
     finally:
         engine.close()
         scene.close()
@@ -233,8 +234,8 @@ def test_real_engine_throws_the_mean_after_max_proposals_rejected() -> None:
             assert shown.recording and shown.landing is not None
             # θ_m itself: its kinematic landing (mean_landing) vs the dynamic throw: 0.35 mm apart
             assert shown.mean_landing == pytest.approx(shown.landing, abs=1e-3)
-            reference.update(np.asarray(shown.theta), 0.6)
-            it = engine.step(config, target, it.learner_state, shown.theta, 0.6)
+            reference.update(Rating(np.asarray(shown.theta), 0.6))
+            it = engine.step(config, target, it.learner_state, Rating(shown.theta, 0.6))
     finally:
         engine.close()
         thrower.close()
@@ -253,7 +254,7 @@ def _unreachable_mean_state(config: Any, seed: int) -> tuple[str, list[float]]:
 
 
 def test_real_engine_finds_nothing_to_throw_when_the_mean_breaks_a_limit_too() -> None:
-    from study.power import PoWER
+    from study.learners.power import PoWER
     from study.thrower import MAX_PROPOSALS
 
     config = default_config()
@@ -261,7 +262,7 @@ def test_real_engine_finds_nothing_to_throw_when_the_mean_breaks_a_limit_too() -
     state, theta = _unreachable_mean_state(config, 4)
     engine = LearningEngine()
     try:
-        it = engine.step(config, target, state, theta, 0.0)  # reward 0: the mean stays
+        it = engine.step(config, target, state, Rating(theta, 0.0))  # reward 0: the mean stays
     finally:
         engine.close()
     assert it.shown is None

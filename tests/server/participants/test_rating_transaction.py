@@ -45,6 +45,7 @@ from server.participants.protocol import (
     load_study_params,
     participant_state,
 )
+from study.learners import Rating
 
 P, R, T, E = (Base.metadata.tables[n] for n in ("participants", "runs", "throws", "events"))
 RT = Base.metadata.tables["robot_throws"]
@@ -70,12 +71,13 @@ class SpyEngine(ScriptedEngine):
         self.timings: dict[str, float] = {}
 
     def step(self, config: Any, target: tuple[float, float], learner_state: str,
-             theta: list[float], reward: float, *, propose: bool = True) -> Iteration:
+             rating: Rating, *, propose: bool = True) -> Iteration:
         self.steps.append({"config": config, "target": target, "learner_state": learner_state,
-                           "theta": theta, "reward": reward, "propose": propose})
+                           "theta": rating.theta.tolist(), "reward": rating.reward,
+                           "propose": propose})
         if self.during_step is not None:
             self.during_step()
-        it = super().step(config, target, learner_state, theta, reward, propose=propose)
+        it = super().step(config, target, learner_state, rating, propose=propose)
         if self.infeasible and propose:
             it = Iteration(learner_state=it.learner_state, attempts=[
                 Attempt(kind="infeasible", theta=[7.0, -7.0], feasible=False,

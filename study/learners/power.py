@@ -49,14 +49,17 @@ from __future__ import annotations
 
 import bisect
 import json
-from typing import Any, Literal, get_args
+from collections.abc import Mapping
+from typing import Any, ClassVar, Literal, cast, get_args
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from study.dmp import ParameterLayout
+from study.learners.base import FloatArray, Rating
 
-FloatArray = NDArray[np.float64]
+KIND = "power"
+"""PoWER's name in the learner registry (``[learner] kind = "power"``, the default)."""
 TieBreak = Literal["newest", "oldest"]
 """How rollouts of equal :math:`|r|` are ranked: the newest or the oldest first."""
 
@@ -67,10 +70,13 @@ HIT_REWARD = 1.0
 
 _FORMAT = "throwlab.power/2"
 _FORMAT_FULL_HISTORY = "throwlab.power/1"  # every rollout stored; still read
+FORMATS = (_FORMAT, _FORMAT_FULL_HISTORY)
+"""The state formats :meth:`PoWER.from_json` reads (what tells a PoWER state from another
+learner's)."""
 
 
 class PoWER:
-    """A PoWER learner over a packed DMP parameter vector θ.
+    """A PoWER learner over a packed DMP parameter vector θ (a :class:`study.learners.Learner`).
 
     Args:
         theta: initial mean :math:`\\theta_0` (n_params,), e.g. ``dmp.theta``.
@@ -84,21 +90,18 @@ class PoWER:
         tie_break: rank rollouts of equal :math:`|r|` ``"newest"`` first or ``"oldest"`` first.
     """
 
+    kind: ClassVar[str] = KIND
+
     def __init__(self, theta: ArrayLike, layout: ParameterLayout, *, sigma_w: ArrayLike,
                  sigma_g: ArrayLike, sigma_y0: ArrayLike, n_best: int = N_BEST,
                  seed: int | None = None, tie_break: TieBreak = "newest") -> None:
         mean = np.array(theta, dtype=float)
         if mean.shape != (layout.size,):
             raise ValueError(f"θ must have {layout.size} values for {layout}, got {mean.shape}")
-        if n_best < 1:
-            raise ValueError(f"n_best must be at least 1, got {n_best}")
-        if tie_break not in get_args(TieBreak):
-            raise ValueError(f"tie_break must be 'newest' or 'oldest', got {tie_break!r}")
         self.layout = layout
-        self.n_best = int(n_best)
-        self.tie_break: TieBreak = tie_break
-        self._sigma_parts = {name: _per_joint(f"sigma_{name}", value, layout.n_joints)
-                             for name, value in (("w", sigma_w), ("g", sigma_g), ("y0", sigma_y0))}
+        self.n_best, self.tie_break = check_settings(n_best, tie_break)
+        self._sigma_parts = sigma_parts({"w": sigma_w, "g": sigma_g, "y0": sigma_y0},
+                                        layout.n_joints)
         self.sigma: FloatArray = layout.broadcast(**self._sigma_parts)
         """Exploration standard deviation of every entry of θ (n_params,)."""
         self._mean = mean
@@ -161,15 +164,15 @@ class PoWER:
         if n > 0:
             self._rng.standard_normal((n, self.layout.size))
 
-    def update(self, theta: ArrayLike, reward: float) -> None:
+    def update(self, rating: Rating) -> None:
         """Record a rollout and its reward, and move the mean (eq. 7).
 
         Args:
-            theta: the parameters that were rolled out (n_params,), normally from
-                :meth:`propose`.
-            reward: its reward; signed rewards carry the side of the target in the sign.
+            rating: the parameters that were rolled out (n_params,), normally from
+                :meth:`propose`, and their reward; signed rewards carry the side of the target
+                in the sign. PoWER uses the reward only (neither the label nor the distance).
         """
-        theta_ = np.array(theta, dtype=float)
+        theta_, reward = rating.theta, rating.reward
         if theta_.shape != (self.layout.size,) or not np.all(np.isfinite(theta_)):
             raise ValueError(f"θ must be {self.layout.size} finite values, got {theta_.shape}")
         if not np.isfinite(reward):
@@ -190,7 +193,7 @@ class PoWER:
         self._kept[k] = (theta, reward)
         key = self._rank_key(reward, k)
         bisect.insort(self._rank_keys, key)
-        side = 0 if _is_short(reward) else 1 if _is_long(reward) else None
+        side = 0 if is_short(reward) else 1 if is_long(reward) else None
         if side is not None:
             best = self._side_best[side]
             if best is None or key < best:
@@ -280,7 +283,7 @@ class PoWER:
         """A learner in a given state: its settings (``sigma`` per part ``w``, ``g``, ``y0``),
         mean, the kept rollouts by history position, how many rollouts it has seen and its
         generator state (what :meth:`from_json` reads, and what
-        :meth:`study.power_batch.BatchPoWER.learner` hands over)."""
+        :meth:`study.learners.power_batch.BatchPoWER.learner` hands over)."""
         learner = cls(mean, layout, sigma_w=sigma["w"], sigma_g=sigma["g"],
                       sigma_y0=sigma["y0"], n_best=n_best, tie_break=tie_break)
         size = learner.layout.size
@@ -299,6 +302,35 @@ class PoWER:
         return learner
 
 
+def check_settings(n_best: int, tie_break: str) -> tuple[int, TieBreak]:
+    """The sampler size and tie-break of a learner (one or a batch), checked.
+
+    Raises:
+        ValueError: ``n_best`` below 1, or an unknown tie-break.
+    """
+    if n_best < 1:
+        raise ValueError(f"n_best must be at least 1, got {n_best}")
+    if tie_break not in get_args(TieBreak):
+        raise ValueError(f"tie_break must be 'newest' or 'oldest', got {tie_break!r}")
+    return int(n_best), cast(TieBreak, tie_break)
+
+
+def sigma_parts(sigma: Mapping[str, ArrayLike], n_joints: int) -> dict[str, FloatArray]:
+    """The exploration standard deviations of ``w``, ``g`` and ``y0`` (each a scalar or one per
+    joint) as (n_joints,) each, checked (:func:`_per_joint`)."""
+    return {name: _per_joint(f"sigma_{name}", sigma[name], n_joints) for name in ("w", "g", "y0")}
+
+
+def is_short(reward: float) -> bool:
+    """Whether a reward is a miss short of the target (negative, not a hit)."""
+    return reward < 0 and abs(reward) < HIT_REWARD
+
+
+def is_long(reward: float) -> bool:
+    """Whether a reward is a miss beyond the target (positive, not a hit)."""
+    return 0 < reward < HIT_REWARD
+
+
 def _per_joint(name: str, value: ArrayLike, n_joints: int) -> FloatArray:
     """An exploration standard deviation given as a scalar or per joint, as (n_joints,)."""
     try:
@@ -310,9 +342,3 @@ def _per_joint(name: str, value: ArrayLike, n_joints: int) -> FloatArray:
     return per_joint
 
 
-def _is_short(reward: float) -> bool:
-    return reward < 0 and abs(reward) < HIT_REWARD
-
-
-def _is_long(reward: float) -> bool:
-    return 0 < reward < HIT_REWARD

@@ -1,9 +1,9 @@
 r"""Many independent PoWER learners held as arrays: the learner of the lockstep batch runner.
 
-:class:`BatchPoWER` holds B learners of :class:`study.power.PoWER` with the same settings (layout,
-exploration σ, sampler size :math:`L`, tie-break) and each its own mean, kept rollouts and
-exploration generator, and runs their steps for all trials at once (paper eqs. 7–8, as in
-:mod:`study.power`):
+:class:`BatchPoWER` holds B learners of :class:`study.learners.power.PoWER` with the same
+settings (layout, exploration σ, sampler size :math:`L`, tie-break) and each its own mean, kept
+rollouts and exploration generator, and runs their steps for all trials at once (paper eqs. 7–8,
+as in :mod:`study.learners.power`):
 
 - explore (eq. 8): :math:`\theta_{b} = \theta_{m,b} + \sigma \odot \varepsilon_{b}` for every
   trial :math:`b`, :math:`\varepsilon_b` the next row of trial :math:`b`'s own normal stream;
@@ -11,9 +11,9 @@ exploration generator, and runs their steps for all trials at once (paper eqs. 7
   trial :math:`b`'s importance sampler (its :math:`L` best by :math:`|r|`, ties by recency, a hit
   outranks everything, and with throws on both sides of the target each side's best is in).
 
-Trial ``b`` is, bit for bit, the :class:`~study.power.PoWER` it stands for: the same proposals,
-the same mean after every update and the same JSON state (:meth:`BatchPoWER.to_json`), so the two
-are interchangeable (:meth:`BatchPoWER.learner`, :meth:`BatchPoWER.from_learners`). How:
+Trial ``b`` is, bit for bit, the :class:`~study.learners.power.PoWER` it stands for: the same
+proposals, the same mean after every update and the same JSON state (:meth:`BatchPoWER.to_json`),
+so the two are interchangeable (:meth:`BatchPoWER.learner`, :meth:`BatchPoWER.from_learners`). How:
 
 - **Exploration.** Each trial draws from its own PCG64 generator, seeded as ``PoWER(seed=…)``
   seeds it. Normals are drawn ahead in blocks of :data:`BLOCK` proposals per trial (one
@@ -23,8 +23,8 @@ are interchangeable (:meth:`BatchPoWER.learner`, :meth:`BatchPoWER.from_learners
   of its stream whatever the blocks. The generator state a trial would have at its position
   (for :meth:`to_json`) is its stream's start state advanced by the rows used.
 - **Ranking.** The kept rollouts of a trial (its :math:`L` best and each side's best, at most
-  :math:`L + 2`: see :mod:`study.power`) sit in :math:`L + 3` slots. Each update puts the new
-  rollout in a free slot and sorts every trial's slots at once (:func:`numpy.lexsort` by
+  :math:`L + 2`: see :mod:`study.learners.power`) sit in :math:`L + 3` slots. Each update puts
+  the new rollout in a free slot and sorts every trial's slots at once (:func:`numpy.lexsort` by
   :math:`-|r|`, then by recency), the same total order as PoWER's sort keys; a side's best is its
   first slot in that order. The sampler rule is applied with masks over the ranks.
 - **Update.** Trials whose samplers have the same size :math:`s` (after the first :math:`L`
@@ -39,13 +39,22 @@ from __future__ import annotations
 
 import json
 from collections.abc import Mapping, Sequence
-from typing import Any, cast, get_args
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from study.dmp import ParameterLayout
-from study.power import HIT_REWARD, N_BEST, FloatArray, PoWER, TieBreak, _per_joint
+from study.learners.base import FloatArray, Ratings
+from study.learners.power import (
+    HIT_REWARD,
+    KIND,
+    N_BEST,
+    PoWER,
+    TieBreak,
+    check_settings,
+    sigma_parts,
+)
 
 BLOCK = 32
 """Proposals' normals drawn ahead per trial and generator call (a peek of more grows it)."""
@@ -54,13 +63,14 @@ IndexArray = NDArray[np.intp]
 
 
 class BatchPoWER:
-    """B independent PoWER learners (one per trial) with the same settings, as arrays.
+    """B independent PoWER learners (one per trial) with the same settings, as arrays (a
+    :class:`study.learners.BatchLearners`).
 
     Args:
         theta: initial mean :math:`\\theta_0`, (n_params,) for every trial or (B, n_params).
         layout: where ``w``, ``g`` and ``y0`` sit in θ (``dmp.slices``).
         sigma_w, sigma_g, sigma_y0: exploration standard deviations, as for
-            :class:`~study.power.PoWER`.
+            :class:`~study.learners.power.PoWER`.
         seeds: one exploration seed per trial (B of them), each what ``PoWER(seed=…)`` takes.
         n_best: size :math:`L` of the importance sampler.
         tie_break: rank rollouts of equal :math:`|r|` ``"newest"`` or ``"oldest"`` first.
@@ -68,6 +78,8 @@ class BatchPoWER:
     Methods that act on some trials take ``trials``, distinct trial indices (default: all, in
     order); arrays they return or take have one row per listed trial.
     """
+
+    kind = KIND
 
     def __init__(self, theta: ArrayLike, layout: ParameterLayout, *, sigma_w: ArrayLike,
                  sigma_g: ArrayLike, sigma_y0: ArrayLike, seeds: Sequence[int | None],
@@ -87,15 +99,9 @@ class BatchPoWER:
         except ValueError:
             raise ValueError(f"θ must have {size} values for {layout} (or one row per trial), "
                              f"got {np.shape(theta)}") from None
-        if n_best < 1:
-            raise ValueError(f"n_best must be at least 1, got {n_best}")
-        if tie_break not in get_args(TieBreak):
-            raise ValueError(f"tie_break must be 'newest' or 'oldest', got {tie_break!r}")
         self.layout = layout
-        self.n_best = int(n_best)
-        self.tie_break = cast(TieBreak, tie_break)
-        self._sigma_parts = {name: _per_joint(f"sigma_{name}", value, layout.n_joints)
-                             for name, value in sigma.items()}
+        self.n_best, self.tie_break = check_settings(n_best, tie_break)
+        self._sigma_parts = sigma_parts(sigma, layout.n_joints)
         self.sigma: FloatArray = layout.broadcast(**self._sigma_parts)
         """Exploration standard deviation of every entry of θ (n_params,)."""
         self._means = means
@@ -180,21 +186,19 @@ class BatchPoWER:
         rows = self._trials(trials)
         self._position[rows] += np.maximum(np.broadcast_to(counts, rows.shape), 0)
 
-    def update(self, thetas: ArrayLike, rewards: ArrayLike, mask: ArrayLike | None = None
-               ) -> None:
+    def update(self, ratings: Ratings) -> None:
         """Record each trial's rollout and reward and move its mean (eq. 7), as
-        ``PoWER.update(thetas[b], rewards[b])`` for every trial ``b`` with ``mask[b]``.
+        ``PoWER.update(ratings.row(b))`` for every trial ``b`` rated.
 
         Args:
-            thetas: the rolled-out parameters, (B, n_params).
-            rewards: their rewards, (B,); signed rewards carry the side in the sign.
-            mask: (B,) bool, which trials update (default all); the others' rows are ignored
-                (an infeasible iteration: nothing was thrown, nothing rated).
+            ratings: the rolled-out parameters, (B, n_params), their rewards, (B,) (signed
+                rewards carry the side in the sign), and which trials update (``mask``, default
+                all; the others' rows are ignored: an infeasible iteration, nothing was thrown,
+                nothing rated). PoWER uses the rewards only.
         """
         n_trials, size = self._means.shape
-        thetas_ = np.asarray(thetas, dtype=float)
-        rewards_ = np.asarray(rewards, dtype=float)
-        mask_ = np.ones(n_trials, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+        thetas_, rewards_ = ratings.theta, ratings.reward
+        mask_ = np.ones(n_trials, dtype=bool) if ratings.mask is None else ratings.mask
         if thetas_.shape != (n_trials, size) or rewards_.shape != (n_trials,) \
                 or mask_.shape != (n_trials,):
             raise ValueError(f"update takes θ ({n_trials}, {size}), rewards and mask "
@@ -237,7 +241,7 @@ class BatchPoWER:
                            np.take_along_axis(self._slot_reward[rows], order, axis=1))
         top = np.isfinite(rewards)
         top[:, self.n_best:] = False
-        short = (rewards < 0) & (np.abs(rewards) < HIT_REWARD)  # as PoWER's _is_short/_is_long
+        short = (rewards < 0) & (np.abs(rewards) < HIT_REWARD)  # as PoWER's is_short/is_long
         long = (rewards > 0) & (rewards < HIT_REWARD)
         return order, rewards, top, _first(short), _first(long)
 
@@ -325,7 +329,8 @@ class BatchPoWER:
         return self._stream_state[trial]
 
     def learner(self, trial: int) -> PoWER:
-        """Trial ``trial``'s learner as a :class:`~study.power.PoWER` in exactly its state."""
+        """Trial ``trial``'s learner as a :class:`~study.learners.power.PoWER` in exactly its
+        state."""
         index = self._slot_index[trial]
         kept = np.flatnonzero(index >= 0)
         rollouts = {int(index[s]): (self._slot_theta[trial, s], float(self._slot_reward[trial, s]))

@@ -1,0 +1,143 @@
+"""The learners a study can choose (``[learner] kind``), by name, and how each is built.
+
+Every learner kind registers one :class:`LearnerKind`: its name, the configuration section that
+holds its settings (``[power]`` for PoWER; validated there, :mod:`study.config`), how to build
+one learner (:func:`build_learner`) and B learners in lockstep (:func:`build_batch`; a kind
+without a vectorised form runs as a :class:`study.learners.LearnerList`), and how to tell and
+restore its JSON state (:func:`learner_from_json`). The settings reach the builder as the
+validated section object; the builder takes what it needs of it and of the
+:class:`study.learners.LearnerSetup` (initial θ and layout, seed, condition, target, the thrower's
+DMP and limits).
+
+Adding a learner: a module in ``study/learners/`` with the class (the
+:class:`study.learners.Learner` protocol), its settings section in :class:`study.config.StudyConfig`
+and one :func:`register` call here (and its section in ``study/default_study.toml`` and the docs).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from types import MappingProxyType
+from typing import Any
+
+import numpy as np
+
+from study.learners.base import BatchLearners, Learner, LearnerList, LearnerSetup
+from study.learners.power import FORMATS, KIND, PoWER
+from study.learners.power_batch import BatchPoWER
+
+DEFAULT_KIND = "power"
+"""The learner of a study that does not choose one: PoWER, the paper's."""
+
+
+@dataclass(frozen=True)
+class LearnerKind:
+    """One learner a study can choose.
+
+    Attributes:
+        kind: its name (``[learner] kind``).
+        section: the configuration section holding its settings (``"power"``: ``[power]``).
+        build: (settings section, setup) → a fresh learner.
+        owns: whether a parsed JSON state (a dict) is one of this kind's.
+        from_json: the state text → the learner, continuing bit for bit.
+        build_batch: (settings section, setups) → B learners in lockstep, bit for bit each one
+            :attr:`build` makes; ``None``: a :class:`~study.learners.LearnerList` of them.
+    """
+
+    kind: str
+    section: str
+    build: Callable[[Any, LearnerSetup], Learner]
+    owns: Callable[[Mapping[str, Any]], bool]
+    from_json: Callable[[str], Learner]
+    build_batch: Callable[[Any, Sequence[LearnerSetup]], BatchLearners] | None = None
+
+
+_LEARNERS: dict[str, LearnerKind] = {}
+LEARNERS: Mapping[str, LearnerKind] = MappingProxyType(_LEARNERS)
+"""Every registered learner kind, by name."""
+
+
+def register(kind: LearnerKind) -> LearnerKind:
+    """Add a learner kind to :data:`LEARNERS` (a name registers once)."""
+    if kind.kind in _LEARNERS:
+        raise ValueError(f"learner kind {kind.kind!r} is registered already")
+    _LEARNERS[kind.kind] = kind
+    return kind
+
+
+def unregister(name: str) -> None:
+    """Remove a learner kind (for a test that registered one)."""
+    _LEARNERS.pop(name, None)
+
+
+def learner_kind(name: str) -> LearnerKind:
+    """The registered learner kind ``name``.
+
+    Raises:
+        ValueError: no such kind (the message lists the known ones).
+    """
+    try:
+        return _LEARNERS[name]
+    except KeyError:
+        raise ValueError(f"unknown learner kind {name!r}; choose from "
+                         f"{', '.join(_LEARNERS)}") from None
+
+
+def build_learner(name: str, settings: Any, setup: LearnerSetup) -> Learner:
+    """A fresh learner of kind ``name`` with its ``settings`` (its configuration section)."""
+    return learner_kind(name).build(settings, setup)
+
+
+def build_batch(name: str, settings: Any, setups: Sequence[LearnerSetup]) -> BatchLearners:
+    """B learners of kind ``name`` in lockstep, one per setup: the kind's vectorised form, or a
+    :class:`~study.learners.LearnerList` of per-trial learners."""
+    kind = learner_kind(name)
+    if kind.build_batch is not None:
+        return kind.build_batch(settings, setups)
+    return LearnerList([kind.build(settings, setup) for setup in setups])
+
+
+def learner_from_json(text: str) -> Learner:
+    """Any learner restored from its ``to_json()`` (the kind is told from the state).
+
+    Raises:
+        ValueError: not the state of any registered learner (the message says, for each
+            kind, why not).
+    """
+    state = json.loads(text)
+    if isinstance(state, dict):
+        for kind in _LEARNERS.values():
+            if kind.owns(state):
+                return kind.from_json(text)
+    why = []  # each kind's own words for why it is not its state
+    for kind in _LEARNERS.values():
+        try:
+            kind.from_json(text)
+        except ValueError as error:
+            why.append(str(error))
+    raise ValueError(f"not a learner state: {'; '.join(why)}")
+
+
+def _power() -> LearnerKind:
+    """PoWER (:mod:`study.learners.power`), its settings in ``[power]``; the batch form
+    :class:`~study.learners.power_batch.BatchPoWER`."""
+    def build(settings: Any, setup: LearnerSetup) -> Learner:
+        return PoWER(setup.theta, setup.layout, sigma_w=settings.sigma_w,
+                     sigma_g=settings.sigma_g, sigma_y0=settings.sigma_y0,
+                     n_best=settings.n_best, seed=setup.seed, tie_break=settings.tie_break)
+
+    def batch(settings: Any, setups: Sequence[LearnerSetup]) -> BatchLearners:
+        return BatchPoWER(np.stack([setup.theta for setup in setups]), setups[0].layout,
+                          sigma_w=settings.sigma_w, sigma_g=settings.sigma_g,
+                          sigma_y0=settings.sigma_y0,
+                          seeds=[setup.seed for setup in setups], n_best=settings.n_best,
+                          tie_break=settings.tie_break)
+
+    return LearnerKind(kind=KIND, section="power", build=build,
+                       owns=lambda state: state.get("format") in FORMATS,
+                       from_json=PoWER.from_json, build_batch=batch)
+
+
+register(_power())
