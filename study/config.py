@@ -24,6 +24,7 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike
 from pydantic import (
+    AfterValidator,
     BaseModel,
     BeforeValidator,
     ConfigDict,
@@ -38,6 +39,7 @@ from pydantic_core import ErrorDetails
 from sim.demonstration import Demonstration, choose_demonstration
 from sim.limits import JointLimits
 from sim.modes import PhysicsMode
+from study import conditions
 from study.dmp import ALPHA_X, ALPHA_Z, N_KERNELS, ParameterLayout
 from study.learners import DEFAULT_KIND, LEARNERS, Learner, LearnerSetup, build_learner
 from study.learners.power import PoWER, TieBreak
@@ -51,7 +53,7 @@ from study.raters import (
     RaterModel,
     Seed,
 )
-from study.rewards import REWARD_TYPES, RewardType, reward_for
+from study.rewards import reward_for
 from study.texts import (
     DEFAULT_QUESTIONNAIRE,
     ITEM_KINDS,
@@ -102,7 +104,18 @@ def _sigma(value: object) -> float | tuple[float, ...]:
     raise ValueError("must be a number ≥ 0, or a list of them (one per joint)")
 
 
+def _condition_name(name: str) -> str:
+    """A condition a study may name: one rewarded on its own (:func:`study.conditions.
+    reward_types`, read at validation, so a registered condition is one)."""
+    if name not in (kinds := conditions.reward_types()):
+        quoted = [repr(k) for k in kinds]
+        choices = quoted[0] if len(quoted) == 1 else f"{', '.join(quoted[:-1])} or {quoted[-1]}"
+        raise ValueError(f"must be {choices}")
+    return name
+
+
 Sigma = Annotated[float | tuple[float, ...], BeforeValidator(_sigma)]
+ConditionName = Annotated[str, AfterValidator(_condition_name)]
 Metres = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 
@@ -353,8 +366,10 @@ class StudyConfig(_Section):
     """Study title shown to the experimenter."""
     slug: str = Field(default="throwing", pattern=r"^[a-z0-9]+(-[a-z0-9]+)*$")
     """URL name of the study: lower-case letters, digits and single hyphens."""
-    conditions: tuple[RewardType, ...] = Field(default=("unsigned", "signed"), min_length=1)
-    """Rating conditions each participant goes through (order counterbalanced)."""
+    conditions: tuple[ConditionName, ...] = Field(default=("unsigned", "signed"), min_length=1)
+    """Rating conditions each participant goes through (order counterbalanced): conditions of
+    :mod:`study.conditions` rewarded on their own (``unsigned``, ``signed``, ``exact``, …; a
+    participant study takes those a person rates in)."""
     max_iterations: int = Field(default=120, ge=1)
     """Throws per run at most; a participant's run ends earlier at the first 5★ / hit."""
     external_id_params: tuple[Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_]*$")], ...] \
@@ -449,14 +464,16 @@ class StudyConfig(_Section):
         """The simulated rater of ``reward_type`` with these settings.
 
         Args:
-            reward_type: ``"exact"``, ``"unsigned"`` or ``"signed"``.
+            reward_type: ``"exact"``, ``"unsigned"``, ``"signed"`` (or another condition of
+                :mod:`study.conditions` rewarded on its own).
             seed: integer seed, a generator to draw from, or None.
             relative: judge against the previous throw (:class:`study.RelativeRater`,
                 unsigned or signed labels).
         """
-        if reward_type not in REWARD_TYPES or (relative and reward_type == "exact"):
+        kinds = conditions.reward_types()
+        if reward_type not in kinds or (relative and reward_type == "exact"):
             raise ValueError(f"no {'relative ' if relative else ''}rater for {reward_type!r}; "
-                             f"expected {'unsigned or signed' if relative else REWARD_TYPES}")
+                             f"expected {'unsigned or signed' if relative else kinds}")
         model = self.rater_model()
         if relative:
             return model.rater("relative", seed, relative_labels=reward_type)  # type: ignore[arg-type]

@@ -86,20 +86,19 @@ from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from scipy import optimize, stats
 
+from study import conditions
 from study.raters import Rater
 
-GRADES: dict[str, dict[str, int]] = {
-    "unsigned": {"1": 1, "2": 2, "3": 3, "4": 4, "5": 5},
-    "signed": {"too_short": 1, "too_long": 1, "short": 2, "long": 2, "hit": 3},
-}
-"""The ordered grade of each label of a rating condition (signed: by quality, not by side)."""
-HIT_GRADE = {condition: max(labels.values()) for condition, labels in GRADES.items()}
+GRADES: Mapping[str, Mapping[str, int]] = conditions.GRADES
+"""The ordered grade of each label of a rating condition (signed: by quality, not by side), as
+:mod:`study.conditions` registers them."""
+HIT_GRADE: Mapping[str, int] = conditions.HIT_GRADES
 """The grade of a hit (5★, hit) per condition."""
 
 MIN_THROWS = 6

@@ -34,9 +34,12 @@ import json
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, ClassVar, Literal, Protocol, get_args
+from typing import Any, ClassVar, Literal, Protocol, cast, get_args
 
 import numpy as np
+
+from study import conditions
+from study.conditions import Condition
 
 STAR_BORDERS = (0.25, 0.5, 1.0)
 """Default outer distances (m) of 4★, 3★ and 2★."""
@@ -52,11 +55,10 @@ RELATIVE_NOISE = 0.05
 Seed = int | np.random.Generator | None
 """An integer seed, a generator to draw from, or None for fresh OS entropy."""
 
-Condition = Literal["exact", "unsigned", "signed", "relative"]
-"""A rating condition of a simulated study: the paper's three reward types (:data:`study.rewards.
-REWARD_TYPES`, in that order) and, beyond the paper, ``relative`` (:class:`RelativeRater`)."""
-CONDITIONS: tuple[Condition, ...] = get_args(Condition)
-"""Every simulated rating condition, the paper's three first."""
+CONDITIONS = cast(tuple[Condition, ...], conditions.names())
+"""Every built-in rating condition (:mod:`study.conditions`): the paper's three reward types
+(:data:`study.rewards.REWARD_TYPES`, in that order) and, beyond the paper, ``relative``
+(:class:`RelativeRater`)."""
 
 RelativeLabels = Literal["unsigned", "signed"]
 """The labels a :class:`RelativeRater` gives: five stars or the signed buttons."""
@@ -359,28 +361,31 @@ class RaterModel:
     relative_noise: float
     exact_noise: float
 
-    def rater(self, condition: Condition, seed: Seed = None, *,
+    def rater(self, condition: str, seed: Seed = None, *,
               relative_labels: RelativeLabels = "unsigned", scale: float = 1.0
               ) -> StarRater | SignedRater | RelativeRater | ExactSensor:
         """The simulated rater of a condition.
 
         Args:
-            condition: ``exact``, ``unsigned``, ``signed`` or ``relative``.
+            condition: a registered condition (:mod:`study.conditions`: ``exact``, ``unsigned``,
+                ``signed``, ``relative``, …); its entry says which rater judges it.
             seed: integer seed, a generator to draw from, or None; one generator serves the
                 whole rater (a relative rater's absolute judgements included).
             relative_labels: the labels of a ``relative`` rater.
             scale: factor on every border and noise of the person model (:data:`BorderModel`);
                 not on the hit border (the target's rim) nor on the sensor's noise.
         """
+        if condition not in conditions.CONDITIONS:
+            raise ValueError(f"no rater for {condition!r}; expected one of "
+                             f"{', '.join(conditions.CONDITIONS)}")
+        kind = conditions.condition(condition).rater
         rng = _generator(seed)
-        if condition == "exact":
+        if kind == "exact":
             return ExactSensor(self.exact_noise, rng)
-        if condition == "relative":
+        if kind == "relative":
             return RelativeRater(self._absolute(relative_labels, rng, scale),
                                  scale * self.relative_jnd, scale * self.relative_noise)
-        if condition in RELATIVE_LABELS:
-            return self._absolute(condition, rng, scale)
-        raise ValueError(f"no rater for {condition!r}; expected one of {', '.join(CONDITIONS)}")
+        return self._absolute(kind, rng, scale)
 
     def _absolute(self, labels: str, rng: np.random.Generator, scale: float
                   ) -> StarRater | SignedRater:

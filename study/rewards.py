@@ -8,8 +8,10 @@ unsigned  ``"1"`` … ``"5"`` stars → 1/5, 2/5, 3/5, 4/5, 1
 signed    ``too_short`` −1/3, ``short`` −2/3, ``hit`` 1, ``long`` 2/3, ``too_long`` 1/3
 ========  =================================================================================
 
+The labels and their rewards are the conditions' (:mod:`study.conditions`, the one registry).
 The signed reward carries the side of the target in its sign (negative = short) and the quality
-of the throw in its magnitude; :class:`study.power.PoWER` ranks and weights by :math:`|r|`.
+of the throw in its magnitude; :class:`study.learners.power.PoWER` ranks and weights by
+:math:`|r|`.
 
 The exact reward :math:`r = \exp(-d/s)` is positive, 1 for a perfect throw and strictly
 decreasing in the distance, as PoWER's update (paper eq. 7) needs. Its ratio for two throws,
@@ -24,41 +26,41 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from types import MappingProxyType
-from typing import Literal, get_args
+from typing import cast
 
-RewardType = Literal["exact", "unsigned", "signed"]
-"""A reward type, also the name of a rating condition."""
+from study import conditions
+from study.conditions import RewardType
 
-REWARD_TYPES: tuple[RewardType, ...] = get_args(RewardType)
-"""All reward types: ``("exact", "unsigned", "signed")``."""
+__all__ = ["EXACT_SCALE", "HIT_LABELS", "REWARD_TYPES", "SIGNED_REWARDS", "UNSIGNED_REWARDS",
+           "RewardType", "UnknownLabelError", "ends_run", "exact_reward", "labels", "reward_for"]
+
+REWARD_TYPES = cast(tuple[RewardType, ...], conditions.names(paper=True))
+"""The paper's reward types: ``("exact", "unsigned", "signed")`` (:mod:`study.conditions`)."""
 
 EXACT_SCALE = 0.5
 """Default length scale :math:`s` (m) of the exact reward :math:`\\exp(-d/s)`."""
 
-UNSIGNED_REWARDS: Mapping[str, float] = MappingProxyType(
-    {"1": 1 / 5, "2": 2 / 5, "3": 3 / 5, "4": 4 / 5, "5": 1.0})
+UNSIGNED_REWARDS: Mapping[str, float] = conditions.condition("unsigned").rewards
 """Five-star labels (display order) and their rewards."""
 
-SIGNED_REWARDS: Mapping[str, float] = MappingProxyType(
-    {"too_short": -1 / 3, "short": -2 / 3, "hit": 1.0, "long": 2 / 3, "too_long": 1 / 3})
+SIGNED_REWARDS: Mapping[str, float] = conditions.condition("signed").rewards
 """Signed labels (display order, short to long) and their rewards."""
 
-HIT_LABELS: Mapping[str, str] = MappingProxyType({"unsigned": "5", "signed": "hit"})
-"""The label that ends a participant's run, per labelled reward type."""
-
-_LABELLED: Mapping[str, Mapping[str, float]] = MappingProxyType(
-    {"unsigned": UNSIGNED_REWARDS, "signed": SIGNED_REWARDS})
+HIT_LABELS: Mapping[str, str] = conditions.HIT_LABELS
+"""The label that ends a participant's run, per labelled condition (read from the registry)."""
 
 
 class UnknownLabelError(ValueError):
     """A rating that its reward type does not have; the message names the allowed ones."""
 
 
-def _check_type(reward_type: str) -> None:
-    if reward_type not in REWARD_TYPES:
+def _condition(reward_type: str) -> conditions.RatingCondition:
+    """The registered condition of a reward type (one rewarded on its own: not ``relative``)."""
+    kinds = conditions.reward_types()
+    if reward_type not in kinds:
         raise ValueError(
-            f"unknown reward type {reward_type!r}; expected one of {', '.join(REWARD_TYPES)}")
+            f"unknown reward type {reward_type!r}; expected one of {', '.join(kinds)}")
+    return conditions.condition(reward_type)
 
 
 def labels(reward_type: str) -> tuple[str, ...]:
@@ -67,8 +69,7 @@ def labels(reward_type: str) -> tuple[str, ...]:
     ``("1", …, "5")`` for unsigned, ``("too_short", "short", "hit", "long", "too_long")`` for
     signed, and ``()`` for exact (rated by a measured distance, not a label).
     """
-    _check_type(reward_type)
-    return tuple(_LABELLED.get(reward_type, {}))
+    return _condition(reward_type).labels
 
 
 def exact_reward(distance: float, scale: float = EXACT_SCALE) -> float:
@@ -93,12 +94,11 @@ def reward_for(reward_type: str, rating: str | float, *, scale: float = EXACT_SC
             labels).
         ValueError: an unknown reward type, or a bad distance for exact.
     """
-    _check_type(reward_type)
-    if reward_type == "exact":
+    table = _condition(reward_type).rewards
+    if not table:  # exact: a measured distance
         if isinstance(rating, str):
             raise ValueError(f"the exact reward takes a distance in metres, not {rating!r}")
         return exact_reward(float(rating), scale)
-    table = _LABELLED[reward_type]
     if not isinstance(rating, str) or rating not in table:
         raise UnknownLabelError(
             f"unknown {reward_type} label {rating!r}; allowed: {', '.join(table)}")
@@ -113,9 +113,9 @@ def ends_run(reward_type: str, label: str) -> bool:
         ValueError: ``reward_type`` is exact (it has no labels: a throw hits when its distance
             is within the target radius) or unknown.
     """
-    _check_type(reward_type)
-    if reward_type == "exact":
+    hit = _condition(reward_type).hit_label
+    if hit is None:
         raise ValueError("the exact reward has no labels; a throw hits when its distance from "
                          "the target centre is within the target radius")
     reward_for(reward_type, label)
-    return label == HIT_LABELS[reward_type]
+    return label == hit

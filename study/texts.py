@@ -19,6 +19,8 @@ from urllib.parse import urlsplit
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validator
 
+from study import conditions
+
 CONSENT_TEXT = """\
 # Welcome
 
@@ -59,13 +61,10 @@ There is no right or wrong: rate every throw as you see it. A part ends when you
 or press *Hit*, whatever the landing, or after {max_iterations} throws.
 """
 
-CONDITION_TEXTS = {
-    "unsigned": "Rate each throw with one to five stars: five stars for a throw that hits the "
-                "target, fewer stars the worse it is. Click a button or press its key ({keys}).",
-    "signed": "Tell the robot where the ball landed compared with the target: too short, short, "
-              "hit, long or too long. Click a button or press its key ({keys}).",
-    "exact": "The distance is measured; there is nothing to rate.",
-}
+CONDITION_TEXTS = {name: conditions.condition(name).text
+                   for name in ("unsigned", "signed", "exact")}
+"""The default explanations of the conditions' buttons
+(:attr:`study.conditions.RatingCondition.text`)."""
 
 BREAK_TEXT = """\
 # Part one is done
@@ -133,6 +132,13 @@ class ConditionTexts(_Section):
     unsigned: Markdown = CONDITION_TEXTS["unsigned"]
     signed: Markdown = CONDITION_TEXTS["signed"]
     exact: Markdown = CONDITION_TEXTS["exact"]
+
+    def of(self, condition: str) -> str:
+        """The text of ``condition``: this section's, or for a condition it has no key for, the
+        condition's default (:mod:`study.conditions`)."""
+        if condition in type(self).model_fields:
+            return str(getattr(self, condition))
+        return conditions.condition(condition).text
 
 
 class TextSettings(_Section):

@@ -17,7 +17,7 @@ SMALL = ["--targets", "2", "--trials", "3", "--iterations", "30", "--workers", "
 
 def test_small_grid_end_to_end(tmp_path: Path) -> None:
     out = tmp_path / "run"
-    result = runner.invoke(app, ["reproduce", *SMALL, "--rewards",
+    result = runner.invoke(app, ["reproduce", *SMALL, "--conditions",
                                  "exact,unsigned,signed,relative", "--out", str(out)])
     assert result.exit_code == 0, result.output
     assert "| reward | trials |" in result.output
@@ -26,7 +26,7 @@ def test_small_grid_end_to_end(tmp_path: Path) -> None:
         rows = list(csv.DictReader(f))
     assert tuple(rows[0]) == CSV_COLUMNS
     assert len(rows) == 4 * 2 * 3 * 30
-    assert {r["reward_type"] for r in rows} == {"exact", "unsigned", "signed", "relative"}
+    assert {r["condition"] for r in rows} == {"exact", "unsigned", "signed", "relative"}
     assert {r["target_distance"] for r in rows} == {"2.400000", "4.000000"}
     assert {int(r["iteration"]) for r in rows} == set(range(1, 31))
     for r in rows:
@@ -36,9 +36,9 @@ def test_small_grid_end_to_end(tmp_path: Path) -> None:
             assert 0 <= d < 5 and (r["hit"] == "1") == (d <= 0.05)
             reward = float(r["reward"])
             assert (-1 <= reward <= 1) and reward != 0
-        if r["reward_type"] == "signed" and r["feasible"] == "1":
+        if r["condition"] == "signed" and r["feasible"] == "1":
             assert r["label"] in {"too_short", "short", "hit", "long", "too_long"}
-        if r["reward_type"] in ("unsigned", "relative") and r["feasible"] == "1":
+        if r["condition"] in ("unsigned", "relative") and r["feasible"] == "1":
             assert r["label"] in {"1", "2", "3", "4", "5"}
 
     summary = (out / "summary.md").read_text()
@@ -55,11 +55,13 @@ def test_small_grid_end_to_end(tmp_path: Path) -> None:
         assert png.startswith(b"\x89PNG\r\n\x1a\n")
         assert ET.parse(out / f"{name}.svg").getroot().tag.endswith("svg")
 
-    # the same command again: everything is on disk, nothing is re-run, same results
+    # the same command again (with --conditions' old name, kept deprecated for one release):
+    # everything is on disk, nothing is re-run, same results
     before = (out / "throws.csv").read_bytes()
     again = runner.invoke(app, ["reproduce", *SMALL, "--rewards",
                                 "exact,unsigned,signed,relative", "--out", str(out)])
     assert again.exit_code == 0, again.output
+    assert "--rewards is deprecated" in again.output
     assert "0 throws run now" in again.output
     assert (out / "throws.csv").read_bytes() == before
 

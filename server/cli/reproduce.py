@@ -33,13 +33,20 @@ if TYPE_CHECKING:
     from study.batch.settings import RunSettings
 
 DEFAULT_OUT = "results/reproduce-<physics>-<date>"
+DEFAULT_CONDITIONS = "exact,unsigned,signed"
 
 
 def reproduce(
-    rewards: Annotated[
+    conditions: Annotated[
         str,
-        typer.Option(help="Comma-separated reward types: exact, unsigned, signed, relative."),
-    ] = "exact,unsigned,signed",
+        typer.Option(help="Comma-separated rating conditions: exact, unsigned, signed, "
+                     "relative."),
+    ] = DEFAULT_CONDITIONS,
+    rewards: Annotated[
+        str | None,
+        typer.Option(hidden=True, help="The old name of --conditions (deprecated: it goes in "
+                     "the next release)."),
+    ] = None,
     targets: Annotated[
         int | None,
         typer.Option(
@@ -48,7 +55,7 @@ def reproduce(
             "(default: the configuration's targets, 10 from 2.4 to 4.0 m).",
         ),
     ] = None,
-    trials: Annotated[int, typer.Option(min=1, help="Trials per reward and target.")] = 30,
+    trials: Annotated[int, typer.Option(min=1, help="Trials per condition and target.")] = 30,
     iterations: Annotated[
         int | None,
         typer.Option(min=1, help="Throws per trial (default: the configuration's maximum, 120)."),
@@ -87,7 +94,7 @@ def reproduce(
                      "proportional (to the target distance, Weber's law; sensitivity analysis)."),
     ] = "metres",
 ) -> None:
-    """Run the paper's computer-simulated study: rewards × targets × trials × iterations.
+    """Run the paper's computer-simulated study: conditions × targets × trials × iterations.
 
     Writes throws.csv (every throw), summary.md (the statistics and the paper's claims checked)
     and the figures (Fig. 2, 3, 5 as PNG and SVG) into one output folder.
@@ -98,8 +105,14 @@ def reproduce(
     from study.batch.store import check_output
 
     # ---- everything is checked before anything is written
+    if rewards is not None:
+        if conditions != DEFAULT_CONDITIONS:
+            raise fail("give --conditions only (--rewards is its old name)")
+        typer.echo("warning: --rewards is deprecated and goes in the next release; use "
+                   "--conditions", err=True)
+        conditions = rewards
     try:
-        settings = _settings(rewards, targets, trials, iterations, config, physics, seed,
+        settings = _settings(conditions, targets, trials, iterations, config, physics, seed,
                              relative_labels, borders)
         settings.validate()
     except (SettingsError, ValueError, OSError) as exc:
@@ -114,7 +127,7 @@ def reproduce(
     grid = settings.grid
     console = Console(stderr=True)
     console.print(
-        f"reproduce: {', '.join(grid.rewards)} × {len(grid.targets)} targets × {grid.trials} "
+        f"reproduce: {', '.join(grid.conditions)} × {len(grid.targets)} targets × {grid.trials} "
         f"trials × {grid.iterations} iterations = {grid.n_throws:,} throws, {physics} physics, "
         f"rater borders {settings.border_model}, {executor} executor with {pool.workers} worker(s)"
         f" → {out_dir}"
@@ -142,7 +155,7 @@ def _import_outputs() -> None:
 
 
 def _settings(
-    rewards: str,
+    conditions: str,
     targets: int | None,
     trials: int,
     iterations: int | None,
@@ -155,10 +168,10 @@ def _settings(
     from study.batch.settings import check_conditions, load_study_config, settings_from_config
 
     cfg = load_study_config(config_path)
-    conditions = check_conditions([r.strip() for r in rewards.split(",") if r.strip()])
+    names = check_conditions([c.strip() for c in conditions.split(",") if c.strip()])
     return settings_from_config(
         cfg,
-        rewards=conditions,
+        conditions=names,
         n_targets=targets,
         trials=trials,
         iterations=iterations,

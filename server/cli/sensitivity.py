@@ -98,7 +98,7 @@ def sensitivity(
     console.print(
         f"sensitivity: {len(sweep.offsets)} offsets × {len(sweep.border_scales)} border scales × "
         f"{len(sweep.sigma_scales)} σ scales = {len(sweep.cells)} cells, each "
-        f"{', '.join(sweep.cells[0].settings.grid.rewards)} × {sweep.trials} trials × "
+        f"{', '.join(sweep.cells[0].settings.grid.conditions)} × {sweep.trials} trials × "
         f"{sweep.iterations} iterations = {sweep.n_throws:,} throws, {executor} executor with "
         f"{pool.workers} worker(s) → {out_dir}"
     )

@@ -6,13 +6,17 @@ facing string written in the page, its script or the page routes). A study picks
 (its ``<html lang>``) and may override any string in its ``[strings]`` table; English ships, and a
 string a language does not have falls back to English.
 
+The rating labels' strings (``label.*``) are those the conditions' registry names
+(:mod:`study.conditions`: each label's text and, for the stars, spoken name); a study that names a
+condition whose strings are missing here is refused (:func:`missing_condition_keys`).
+
 Placeholders in braces (``{iteration}``) are filled in by whoever shows the string: the page's
 script (``t(key, values)``) or the server (:func:`fill`).
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 
 EN: dict[str, str] = {
     # The page frame
@@ -112,6 +116,16 @@ EN: dict[str, str] = {
 
 TABLE: dict[str, dict[str, str]] = {"en": EN}
 """Strings by language; ``EN`` has every key."""
+
+
+def missing_condition_keys(names: Iterable[str]) -> list[str]:
+    """The strings the rating conditions ``names`` need (their labels' texts and spoken names,
+    :mod:`study.conditions`) that the table does not have."""
+    from study.conditions import condition
+
+    needed = {key for name in names for spec in [condition(name)]
+              for key in (*spec.text_keys.values(), *spec.spoken_keys.values())}
+    return sorted(needed - set(EN))
 
 
 def unknown_keys(overrides: Mapping[str, str]) -> list[str]:

@@ -24,29 +24,34 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from server.core.schemas import LabelOut, QuestionOut
-from server.core.strings import EN, strings_for, unknown_keys
+from server.core.strings import EN, fill, missing_condition_keys, strings_for, unknown_keys
+from study import conditions
 from study.config import DEFAULT_STUDY_FILE, ConfigError, StudyConfig, default_config, parse_config
 from study.texts import QuestionnaireItem
-
-PARTICIPANT_CONDITIONS = ("unsigned", "signed")
-"""Conditions a person can rate in (``exact`` is a sensor, for batch runs only)."""
-
-_KEYS = {
-    "1": "1", "2": "2", "3": "3", "4": "4", "5": "5",
-    "too_short": "a", "short": "s", "hit": "d", "long": "f", "too_long": "g",
-}
-"""Keyboard shortcuts: 1–5 for the stars; a s d f g (left to right) for the signed buttons."""
 
 
 def condition_labels(condition: str, strings: Mapping[str, str] | None = None
                      ) -> tuple[LabelOut, ...]:
-    """The labels of a rating condition in display order (:func:`study.rewards.labels`), their
-    texts from ``strings`` (the translation table's ``label.*``; English if omitted)."""
+    """The labels of a rating condition in display order with their keyboard shortcuts
+    (:mod:`study.conditions`), their texts from ``strings`` (the translation table's keys the
+    condition names, ``label.*``; English if omitted)."""
     from study.rewards import labels
 
+    spec = conditions.condition(condition)
     table = strings or EN
-    return tuple(LabelOut(value=v, text=table.get(f"label.{v}", v), key=_KEYS.get(v, ""))
+    return tuple(LabelOut(value=v, text=table.get(spec.text_keys.get(v, ""), v),
+                          key=spec.keys.get(v, ""))
                  for v in labels(condition))
+
+
+def condition_page(condition: str, strings: Mapping[str, str]) -> dict[str, Any]:
+    """What the participant page's script knows of a condition beyond its labels
+    (:mod:`study.conditions`): the hit label, and the spoken names of labels shown as symbols
+    (stars), from ``strings``."""
+    spec = conditions.condition(condition)
+    return {"hit": spec.hit_label,
+            "spoken": {label: fill(strings[key], n=label)
+                       for label, key in spec.spoken_keys.items()}}
 
 
 def question_out(item: QuestionnaireItem) -> QuestionOut:
@@ -73,6 +78,11 @@ class StudyParams:
         """The allowed labels of ``condition`` in display order."""
         return list(condition_labels(condition, self.strings))
 
+    def page_conditions(self) -> dict[str, dict[str, Any]]:
+        """The study's conditions as the participant page's script gets them
+        (:func:`condition_page`)."""
+        return {c: condition_page(c, self.strings) for c in self.conditions}
+
     def completion_url(self, code: str) -> str | None:
         """Where the participant goes at the end: ``completion_url`` with the code filled in."""
         url = self.config.completion_url
@@ -98,12 +108,16 @@ class StudyParams:
 
 
 def _params_from(config: StudyConfig) -> StudyParams:
-    bad = [c for c in config.conditions if c not in PARTICIPANT_CONDITIONS]
+    person = conditions.person_conditions()
+    bad = [c for c in config.conditions if c not in person]
     if bad:
         raise ConfigError(
-            [f"conditions: participants rate in {' or '.join(PARTICIPANT_CONDITIONS)} "
+            [f"conditions: participants rate in {' or '.join(person)} "
              f"conditions, not {', '.join(bad)}"]
         )
+    if missing := missing_condition_keys(config.conditions):
+        raise ConfigError([f"conditions: the translation table (server/core/strings.py) has no "
+                           f"{key!r}, a string of these conditions" for key in missing])
     if unknown := unknown_keys(config.strings):
         raise ConfigError([f"strings.{key}: unknown string; the keys are those of "
                            f"server/core/strings.py" for key in unknown])

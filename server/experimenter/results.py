@@ -439,7 +439,7 @@ class BaselineCache:
         n_targets = len(params_of(config).targets)
         per_target = max(1, math.ceil(trials / n_targets))
         seed = int(config.power.seed or 0)
-        return settings_from_config(config, rewards=conditions, trials=per_target,
+        return settings_from_config(config, conditions=conditions, trials=per_target,
                                     physics=BASELINE_PHYSICS, seed=seed)
 
     def _dir(self, fingerprint: str) -> Path:
@@ -570,13 +570,13 @@ def compute_baseline(settings: RunSettings, directory: Path, success_labels: dic
     first: dict[str, list[list[int | None]]] = {}
     true: dict[str, list[list[int | None]]] = {}
     rewards: dict[str, list[list[list[float]]]] = {}
-    for cond in grid.rewards:
+    for cond in grid.conditions:
         rows[cond] = [[] for _ in grid.targets]
         rewards[cond] = [[] for _ in grid.targets]
         first[cond] = [[] for _ in grid.targets]
         true[cond] = [[] for _ in grid.targets]
     for res in results:
-        cond, ti = res.key.reward, res.key.target_index
+        cond, ti = res.key.condition, res.key.target_index
         labels = [str(x) for x in res.label]
         dist = [float(x) for x in res.distance]
         success = success_labels.get(cond)
@@ -589,7 +589,7 @@ def compute_baseline(settings: RunSettings, directory: Path, success_labels: dic
         first[cond][ti].append(None if stop is None else stop + 1)
         true[cond][ti].append(res.first_hit())
     return BaselineTrials(
-        conditions=list(grid.rewards), targets=list(grid.targets), iterations=grid.iterations,
+        conditions=list(grid.conditions), targets=list(grid.targets), iterations=grid.iterations,
         rows=rows, first_success=first, true_hit=true, trials_per_target=grid.trials,
         physics=settings.physics, fingerprint=settings.fingerprint(), seconds=0.0,
         rewards=rewards,

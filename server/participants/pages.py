@@ -54,7 +54,7 @@ def participant_page(params: StudyParams, title: str) -> str:
         "break": render_text(texts.break_, n),
         "done": render_text(texts.done, n),
         "declined": render_text(texts.declined, n),
-        "conditions": {c: Markup(render_text(getattr(texts.conditions, c), n, _keys(params, c)))
+        "conditions": {c: Markup(render_text(texts.conditions.of(c), n, _keys(params, c)))
                        for c in params.conditions},
     }
     safe = {k: (Markup(v) if isinstance(v, str) else v) for k, v in rendered.items()}
@@ -63,7 +63,8 @@ def participant_page(params: StudyParams, title: str) -> str:
             "landing_inset": config.view.landing_inset}
     return _environment().get_template("index.html").render(
         lang=config.language, title=title, texts=safe, strings=params.strings,
-        t=_translator(params.strings), return_url=config.return_url, view=view)
+        t=_translator(params.strings), return_url=config.return_url, view=view,
+        conditions=params.page_conditions())
 
 
 JOIN_SCRIPT = "document.forms[0].submit()"

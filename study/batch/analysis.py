@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import stats
 
-from study.batch.settings import PAPER_REWARDS
+from study.batch.settings import PAPER_CONDITIONS
 from study.batch.table import ThrowTable
 from study.raters import CONDITIONS
 
@@ -157,13 +157,13 @@ def fit_nakagami(first_hits: np.ndarray) -> NakagamiFit | None:
 
 def summarise(table: ThrowTable, rewards: Sequence[str] | None = None) -> list[RewardSummary]:
     """One :class:`RewardSummary` per reward type present in ``table`` (paper order)."""
-    present = set(table["reward_type"].tolist())
+    present = set(table["condition"].tolist())
     order = [r for r in (rewards or CONDITIONS) if r in present]
     return [summarise_reward(table, r) for r in order]
 
 
 def summarise_reward(table: ThrowTable, reward: str) -> RewardSummary:
-    mask = table["reward_type"] == reward
+    mask = table["condition"] == reward
     trials = np.stack([table["target_index"][mask], table["trial"][mask]], axis=1)
     iteration = table["iteration"][mask]
     n_iter = int(iteration.max())
@@ -241,7 +241,7 @@ def _signed_labels(table: ThrowTable, reward: str) -> bool:
     if reward == "signed":
         return True
     if reward == "relative":
-        values = table["reward"][table["reward_type"] == reward]
+        values = table["reward"][table["condition"] == reward]
         return bool(np.nanmin(values) < 0) if np.isfinite(values).any() else False
     return False
 
@@ -288,7 +288,7 @@ def claims(summaries: Sequence[RewardSummary]) -> list[str]:
     by = {s.reward: s for s in summaries}
     out: list[str] = []
 
-    paper = [by[r] for r in PAPER_REWARDS if r in by]
+    paper = [by[r] for r in PAPER_CONDITIONS if r in by]
     if paper:
         for policy in (False, True):
             ok = [s.reward for s in paper if s.converged(policy)]
@@ -366,7 +366,7 @@ def relative_finding(summaries: Sequence[RewardSummary], relative_labels: str) -
     if "relative" not in by:
         return (
             "The relative rater was not part of this run; add it with "
-            "`--rewards exact,unsigned,signed,relative`."
+            "`--conditions exact,unsigned,signed,relative`."
         )
     rel = by["relative"]
     base = by.get(relative_labels)

@@ -52,7 +52,7 @@ def write_outputs(settings: RunSettings, out_dir: Path, store: TrialStore | None
     csv_path = out_dir / "throws.csv"
     table.write_csv(csv_path)
     seconds["csv"] = time.perf_counter() - t0 - sum(seconds.values())
-    summaries = analysis.summarise(table, settings.grid.rewards)
+    summaries = analysis.summarise(table, settings.grid.conditions)
     seconds["summary"] = time.perf_counter() - t0 - sum(seconds.values())
     radius = params_from_config(settings.config).target_radius
     paths = figures.write_figures(
@@ -129,7 +129,7 @@ def settings_markdown(settings: RunSettings) -> str:
     g, p = settings.grid, params_from_config(settings.config)
     targets = ", ".join(f"{d:g}" for d in g.targets)
     return "\n".join([
-        f"- grid: rewards {', '.join(g.rewards)} × {len(g.targets)} targets ({targets} m) × "
+        f"- grid: conditions {', '.join(g.conditions)} × {len(g.targets)} targets ({targets} m) × "
         f"{g.trials} trials × {g.iterations} iterations = {g.n_throws:,} throws",
         f"- physics: {settings.physics}; scene preset `{p.scene_preset}`, target radius "
         f"{100 * p.target_radius:g} cm; base seed {settings.seed} (each trial's own seed is in "

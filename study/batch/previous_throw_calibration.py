@@ -39,7 +39,7 @@ def learning_runs(cfg: StudyConfig, condition: RelativeLabels, relative: bool, t
                   seed: int) -> list[pt.RunFit | None]:
     """The previous-throw model of ``trials`` simulated runs per target of ``condition``, rated
     by the configuration's absolute rater or (``relative``) its relative rater."""
-    settings = settings_from_config(cfg, rewards=("relative",) if relative else (condition,),
+    settings = settings_from_config(cfg, conditions=("relative",) if relative else (condition,),
                                     trials=trials, seed=seed, relative_labels=condition)
     fits = []
     with warnings.catch_warnings():

@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
+from study import conditions
 from study.batch.settings import (
     Params,
     RunSettings,
@@ -83,7 +84,7 @@ class RunContext:
         dmp = self.thrower.dmp
         target = None if key is None else (self.settings.grid.targets[key.target_index], 0.0)
         return LearnerSetup(theta=dmp.theta, layout=dmp.slices, seed=seed,
-                            condition=None if key is None else key.reward, target=target,
+                            condition=None if key is None else key.condition, target=target,
                             thrower=self.thrower)
 
     def learner(self, seed: int, key: TrialKey | None = None) -> Learner:
@@ -92,15 +93,18 @@ class RunContext:
         return build_learner(p.learner_kind, p, self.setup(seed, key))
 
     def reward_function(self, condition: Condition) -> Callable[[str | float], float]:
-        """``label → r`` of a condition (:func:`study.rewards.reward_for`)."""
-        from study.rewards import SIGNED_REWARDS, UNSIGNED_REWARDS, reward_for
+        """``label → r`` of a condition (its rewards in :mod:`study.conditions`; a condition
+        judged against the previous throw has those of its labels; the exact one
+        :func:`study.rewards.reward_for` of the distance)."""
+        from study.rewards import reward_for
 
-        kind = self.settings.relative_labels if condition == "relative" else condition
-        if kind == "exact":
-            scale = self.params.exact_scale
-            return lambda d: reward_for("exact", d, scale=scale)
-        table = {"unsigned": UNSIGNED_REWARDS, "signed": SIGNED_REWARDS}[kind]
-        return table.__getitem__  # type: ignore[return-value]
+        spec = conditions.condition(condition)
+        if spec.rater == "relative":
+            spec = conditions.condition(self.settings.relative_labels)
+        if not spec.labelled:
+            scale, name = self.params.exact_scale, spec.name
+            return lambda d: reward_for(name, d, scale=scale)
+        return spec.rewards.__getitem__  # type: ignore[return-value]
 
     def run_lockstep(self, keys: Sequence[TrialKey]) -> list[TrialResult]:
         """Run trials side by side: one batched rollout and one batched throw per iteration, one
@@ -119,15 +123,15 @@ class RunContext:
             learner_seed, rater_rng = trial_streams(seed)
             learner_seeds.append(learner_seed)
             scale = params.border_scale(settings.border_model, grid.targets[key.target_index])
-            raters.append(model.rater(key.reward, rater_rng,
+            raters.append(model.rater(key.condition, rater_rng,
                                       relative_labels=settings.relative_labels, scale=scale))
         learners = build_batch(params.learner_kind, params,
                                [self.setup(s, k) for s, k in zip(learner_seeds, keys, strict=True)])
         distances = np.array([grid.targets[k.target_index] for k in keys])
         targets = np.stack([distances, np.zeros(b)], axis=1)
         rate = [r.rate for r in raters]
-        reward_of = [self.reward_function(k.reward) for k in keys]
-        exact = [k.reward == "exact" for k in keys]
+        reward_of = [self.reward_function(k.condition) for k in keys]
+        exact = [conditions.condition(k.condition).rater == "exact" for k in keys]
 
         label = np.empty((b, n_iter), dtype=object)
         signed_error = np.full((b, n_iter), np.nan)

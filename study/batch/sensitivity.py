@@ -214,7 +214,7 @@ def sweep_settings(
                     params, targets=(target,), demonstration_landing=landing,
                     border_factor=b, sigma_w=_scaled(params.sigma_w, s))
                 settings = settings_from_params(
-                    cell_params, rewards=rewards, trials=trials, iterations=iterations,
+                    cell_params, conditions=rewards, trials=trials, iterations=iterations,
                     physics=physics, seed=seed, relative_labels=relative_labels)
                 cells.append(Cell(o, target, landing, b, s, settings))
     n_iter = cells[0].settings.grid.iterations
@@ -310,7 +310,7 @@ def analyse(sweep: Sweep, stores: dict[str, TrialStore]) -> list[CellResult]:
     out = []
     for cell in sweep.cells:
         results = load_results(cell.settings, stores[cell.name])
-        summaries = summarise(ThrowTable.from_trials(results), cell.settings.grid.rewards)
+        summaries = summarise(ThrowTable.from_trials(results), cell.settings.grid.conditions)
         out.append(CellResult(cell, {s.reward: s for s in summaries}))
     return out
 
@@ -443,7 +443,7 @@ def render_markdown(sweep: Sweep, results: Sequence[CellResult]) -> str:
         f"{len(sweep.cells)} cells: offsets {_fmt_offsets(sweep.offsets)} m (target − "
         f"demonstration landing) × rater border scales {_times(sweep.border_scales)} × σ_w "
         f"scales {_times(sweep.sigma_scales)}; each cell "
-        f"{', '.join(sweep.cells[0].settings.grid.rewards)} × {sweep.trials} trials × {n_iter} "
+        f"{', '.join(sweep.cells[0].settings.grid.conditions)} × {sweep.trials} trials × {n_iter} "
         f"iterations at one target ({sweep.n_throws:,} throws, "
         f"{sweep.cells[0].settings.physics} physics, base seed {sweep.cells[0].settings.seed}, "
         "the same in every cell).",
@@ -539,7 +539,7 @@ def sensitivity_figure(sweep: Sweep, results: Sequence[CellResult]) -> Figure:
     fig, axes = plt.subplots(2 * ns, nb, figsize=(3.6 * nb + 1.2, 2.5 * 2 * ns + 0.8),
                              sharex=True, squeeze=False, layout="constrained")
     by = {(r.cell.offset, r.cell.border_scale, r.cell.sigma_scale): r for r in results}
-    rewards = list(sweep.cells[0].settings.grid.rewards)
+    rewards = list(sweep.cells[0].settings.grid.conditions)
     relative = sweep.cells[0].settings.relative_labels
     x = np.array(sweep.offsets)
     n_iter = sweep.iterations

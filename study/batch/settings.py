@@ -6,7 +6,7 @@ rater of one condition. The *grid* is conditions × targets × trials. Batch tri
 the maximum number of iterations and the first hit is read off afterwards
 (:mod:`study.batch.analysis`).
 
-Conditions (:data:`study.raters.CONDITIONS`):
+Conditions (:mod:`study.conditions`, the one registry; :data:`study.raters.CONDITIONS`):
 
 - ``exact``: the exact sensor measures the distance from the target; ``reward_for("exact", d)``.
 - ``unsigned``: a simulated person gives one to five stars (absolute borders with noise).
@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -34,11 +34,11 @@ from typing import Any
 import numpy as np
 
 from sim.modes import PHYSICS_MODES, PhysicsMode
+from study import conditions
 from study.config import StudyConfig, default_config, load_config
 from study.learners import DEFAULT_KIND
 from study.raters import (
     BORDER_MODELS,
-    CONDITIONS,
     RELATIVE_LABELS,
     BorderModel,
     Condition,
@@ -48,11 +48,12 @@ from study.raters import (
 from study.rewards import REWARD_TYPES
 from study.thrower import ThrowerSettings
 
-PAPER_REWARDS: tuple[Condition, ...] = REWARD_TYPES
-"""The default grid: the paper's three reward types."""
+PAPER_CONDITIONS: tuple[Condition, ...] = REWARD_TYPES
+"""The default grid: the paper's three conditions (reward types)."""
 
-CONDITION_CODES = {name: code for code, name in enumerate(CONDITIONS)}
-"""Fixed code of each condition in the seed derivation (independent of which run in a grid)."""
+CONDITION_CODES: Mapping[str, int] = conditions.CODES
+"""Fixed code of each condition in the seed derivation (independent of which run in a grid;
+:attr:`study.conditions.RatingCondition.code`)."""
 
 DEFAULT_RELATIVE_LABELS: RelativeLabels = "unsigned"
 """Label set of the ``relative`` condition: five stars given relative to the previous throw.
@@ -75,38 +76,38 @@ class SettingsError(ValueError):
 
 @dataclass(frozen=True, order=True)
 class TrialKey:
-    """Which trial: reward type, index of the target in the grid, index of the trial."""
+    """Which trial: condition, index of the target in the grid, index of the trial."""
 
-    reward: Condition
+    condition: Condition
     target_index: int
     trial: int
 
     @property
     def name(self) -> str:
         """File stem of this trial in the store."""
-        return f"{self.reward}-t{self.target_index:03d}-k{self.trial:04d}"
+        return f"{self.condition}-t{self.target_index:03d}-k{self.trial:04d}"
 
 
 @dataclass(frozen=True)
 class Grid:
-    """Rewards × targets × trials × iterations.
+    """Conditions × targets × trials × iterations.
 
     Attributes:
-        rewards: conditions, each one of :data:`study.raters.CONDITIONS`.
+        conditions: conditions, each one of :mod:`study.conditions`.
         targets: target distances (m from the robot base along +x).
-        trials: trials per (reward, target).
+        trials: trials per (condition, target).
         iterations: throws per trial.
     """
 
-    rewards: tuple[Condition, ...]
+    conditions: tuple[Condition, ...]
     targets: tuple[float, ...]
     trials: int
     iterations: int
 
     def validate(self) -> None:
-        check_conditions(self.rewards)
-        if len(set(self.rewards)) != len(self.rewards):
-            raise SettingsError(f"reward types repeated: {', '.join(self.rewards)}")
+        check_conditions(self.conditions)
+        if len(set(self.conditions)) != len(self.conditions):
+            raise SettingsError(f"reward types repeated: {', '.join(self.conditions)}")
         if not self.targets:
             raise SettingsError("no targets given")
         if any(not np.isfinite(d) or d <= 0 for d in self.targets):
@@ -117,17 +118,17 @@ class Grid:
             raise SettingsError(f"iterations must be at least 1, got {self.iterations}")
 
     def keys(self) -> list[TrialKey]:
-        """Every trial of the grid, in a fixed order (reward, target, trial)."""
+        """Every trial of the grid, in a fixed order (condition, target, trial)."""
         return [
-            TrialKey(reward, target_index, trial)
-            for reward in self.rewards
+            TrialKey(condition, target_index, trial)
+            for condition in self.conditions
             for target_index in range(len(self.targets))
             for trial in range(self.trials)
         ]
 
     @property
     def n_trials(self) -> int:
-        return len(self.rewards) * len(self.targets) * self.trials
+        return len(self.conditions) * len(self.targets) * self.trials
 
     @property
     def n_throws(self) -> int:
@@ -135,18 +136,19 @@ class Grid:
 
 
 def check_conditions(names: Sequence[str]) -> tuple[Condition, ...]:
-    """``names`` as conditions of a grid (:data:`study.raters.CONDITIONS`).
+    """``names`` as conditions of a grid (the registered ones, :mod:`study.conditions`).
 
     Raises:
         SettingsError: none given, or one unknown.
     """
     if not names:
         raise SettingsError("no reward types given")
-    unknown = [r for r in names if r not in CONDITIONS]
+    known = conditions.names()
+    unknown = [r for r in names if r not in known]
     if unknown:
         raise SettingsError(
             f"unknown reward type(s) {', '.join(map(repr, unknown))}; "
-            f"choose from {', '.join(CONDITIONS)}"
+            f"choose from {', '.join(known)}"
         )
     return tuple(names)  # type: ignore[arg-type]
 
@@ -202,7 +204,10 @@ class RunSettings:
 
     def to_json(self) -> dict[str, Any]:
         data = asdict(self)
-        data["grid"]["rewards"] = list(self.grid.rewards)
+        # settings.json keeps the grid's conditions under "rewards", its name before 2026-12:
+        # runs from before resume with the same fingerprint
+        data["grid"] = {"rewards" if k == "conditions" else k: v for k, v in data["grid"].items()}
+        data["grid"]["rewards"] = list(self.grid.conditions)
         data["grid"]["targets"] = list(self.grid.targets)
         data["store_format"] = STORE_FORMAT
         if self.border_model == "metres":  # the default: runs from before the option match
@@ -214,7 +219,7 @@ class RunSettings:
         grid = data["grid"]
         return cls(
             grid=Grid(
-                rewards=tuple(grid["rewards"]),
+                conditions=tuple(grid["rewards"]),
                 targets=tuple(float(d) for d in grid["targets"]),
                 trials=int(grid["trials"]),
                 iterations=int(grid["iterations"]),
@@ -234,14 +239,14 @@ class RunSettings:
 
 
 def trial_seed(base_seed: int, key: TrialKey) -> int:
-    """The seed a trial owns: from the base seed and (reward type, target index, trial index).
+    """The seed a trial owns: from the base seed and (condition, target index, trial index).
 
-    ``SeedSequence(base_seed, spawn_key=(reward code, target index, trial index))`` hashed down to
-    one 63-bit integer, which is what ``throws.csv`` records; :func:`trial_streams` splits it into
-    the learner's and the rater's generators.
+    ``SeedSequence(base_seed, spawn_key=(condition code, target index, trial index))`` hashed
+    down to one 63-bit integer, which is what ``throws.csv`` records; :func:`trial_streams` splits
+    it into the learner's and the rater's generators.
     """
     ss = np.random.SeedSequence(
-        base_seed, spawn_key=(CONDITION_CODES[key.reward], key.target_index, key.trial)
+        base_seed, spawn_key=(CONDITION_CODES[key.condition], key.target_index, key.trial)
     )
     return int(ss.generate_state(1, np.uint64)[0] >> np.uint64(1))
 
@@ -388,7 +393,7 @@ def load_study_config(path: Path | None) -> StudyConfig:
 def settings_from_config(
     cfg: StudyConfig,
     *,
-    rewards: Sequence[Condition] = PAPER_REWARDS,
+    conditions: Sequence[Condition] = PAPER_CONDITIONS,
     n_targets: int | None = None,
     trials: int = 30,
     iterations: int | None = None,
@@ -401,10 +406,10 @@ def settings_from_config(
 
     Args:
         cfg: a :class:`study.config.StudyConfig`.
-        rewards: reward types of the grid.
+        conditions: conditions of the grid.
         n_targets: number of targets evenly spaced over the configuration's target range;
             None takes the configuration's targets as they are.
-        trials: trials per (reward, target).
+        trials: trials per (condition, target).
         iterations: throws per trial; None takes the configuration's maximum iterations.
         physics: ``kinematic`` or ``dynamic``.
         seed: base seed; None takes the configuration's ``power.seed``, or 0.
@@ -415,7 +420,7 @@ def settings_from_config(
     if seed is None:
         seed = cfg.power.seed if cfg.power.seed is not None else 0
     return settings_from_params(
-        params_of(cfg), rewards=rewards, n_targets=n_targets, trials=trials,
+        params_of(cfg), conditions=conditions, n_targets=n_targets, trials=trials,
         iterations=iterations, physics=physics, seed=seed, relative_labels=relative_labels,
         border_model=border_model,
     )
@@ -424,7 +429,7 @@ def settings_from_config(
 def settings_from_params(
     params: Params,
     *,
-    rewards: Sequence[Condition] = PAPER_REWARDS,
+    conditions: Sequence[Condition] = PAPER_CONDITIONS,
     n_targets: int | None = None,
     trials: int = 30,
     iterations: int | None = None,
@@ -438,7 +443,7 @@ def settings_from_params(
     if n_targets is not None:
         targets = target_distances(min(targets), max(targets), n_targets)
     grid = Grid(
-        rewards=tuple(rewards),
+        conditions=tuple(conditions),
         targets=tuple(targets),
         trials=int(trials),
         iterations=int(iterations if iterations is not None else params.max_iterations),

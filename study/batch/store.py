@@ -117,7 +117,7 @@ class TrialStore:
                                   for name in TrialResult.ARRAYS}
         arrays["names"] = np.array([r.key.name for r in results])
         arrays["meta"] = np.array(json.dumps([
-            {"key": asdict(r.key), "target_distance": r.target_distance, "seed": r.seed}
+            {"key": _stored_key(r.key), "target_distance": r.target_distance, "seed": r.seed}
             for r in results]))
         path = self.dir / f"{results[0].key.name}+{len(results)}.npz"
         atomic_write_bytes(path, lambda f: np.savez(f, **arrays))
@@ -141,7 +141,7 @@ class TrialStore:
                 arrays = {name: data[name] for name in TrialResult.ARRAYS}
             for key in file_keys:
                 row = where[key.name][1]
-                stored = TrialKey(**meta[row]["key"])
+                stored = _key_from_store(meta[row]["key"])
                 if stored != key:
                     raise SettingsError(f"{path} holds {stored} in row {row}, not {key}")
                 loaded[key] = TrialResult(
@@ -217,3 +217,13 @@ def load_results(settings: RunSettings, store: TrialStore) -> list[TrialResult]:
     return store.load_all(keys)
 
 
+def _stored_key(key: TrialKey) -> dict[str, Any]:
+    """A trial's key as the store's files hold it: the condition under ``"reward"``, its name
+    before 2026-12, so the files of older runs and of new ones read alike."""
+    return {"reward" if name == "condition" else name: value
+            for name, value in asdict(key).items()}
+
+
+def _key_from_store(stored: dict[str, Any]) -> TrialKey:
+    """The :class:`TrialKey` of a stored key (:func:`_stored_key`)."""
+    return TrialKey(stored["reward"], int(stored["target_index"]), int(stored["trial"]))

@@ -15,7 +15,7 @@ from study.atomicfile import atomic_write_bytes
 from study.batch.settings import CONDITION_CODES
 from study.batch.store import TrialResult
 
-KEY_COLUMNS = ("reward_type", "target_index", "target_distance", "trial", "seed", "iteration")
+KEY_COLUMNS = ("condition", "target_index", "target_distance", "trial", "seed", "iteration")
 """The columns that say which trial and iteration a row of ``throws.csv`` is."""
 
 CSV_COLUMNS = KEY_COLUMNS + TrialResult.ARRAYS
@@ -36,7 +36,7 @@ class ThrowTable:
 
     @classmethod
     def from_trials(cls, results: Sequence[TrialResult]) -> ThrowTable:
-        results = sorted(results, key=lambda r: (CONDITION_CODES[r.key.reward], r.key))
+        results = sorted(results, key=lambda r: (CONDITION_CODES[r.key.condition], r.key))
         n = [len(r.reward) for r in results]
 
         def rep(values: Sequence[Any], dtype: Any) -> np.ndarray:
@@ -48,7 +48,7 @@ class ThrowTable:
             return np.concatenate([getattr(r, name) for r in results])
 
         cols: dict[str, np.ndarray] = {
-            "reward_type": rep([r.key.reward for r in results], object),
+            "condition": rep([r.key.condition for r in results], object),
             "target_index": rep([r.key.target_index for r in results], np.int64),
             "target_distance": rep([r.target_distance for r in results], np.float64),
             "trial": rep([r.key.trial for r in results], np.int64),

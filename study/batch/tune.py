@@ -56,7 +56,7 @@ import numpy as np
 from study.batch import analysis, executors
 from study.batch.runner import chunks, default_chunk_size, run_chunk
 from study.batch.settings import (
-    PAPER_REWARDS,
+    PAPER_CONDITIONS,
     load_study_config,
     params_of,
     settings_from_params,
@@ -80,7 +80,7 @@ N_CONFIRM = 4
 """Stage 1b: how many of the best stage-1 settings are confirmed on more trials."""
 SEED = 1
 """Base seed of the sweep (the reproduce run uses 0)."""
-REWARDS = PAPER_REWARDS
+REWARDS = PAPER_CONDITIONS
 
 TUNING_FILE = Path(__file__).with_name("tuning.md")
 """Where ``--write`` puts the sweep's report (shipped with the package)."""
@@ -155,7 +155,7 @@ def evaluate(candidate: Candidate, executor: executors.Executor, *, trials: int 
     base = params_of(load_study_config(None))
     params = replace(base, sigma_w=candidate.sigma_w, sigma_g=candidate.sigma_g,
                      sigma_y0=candidate.sigma_y0, n_best=candidate.n_best)
-    settings = settings_from_params(params, rewards=REWARDS, trials=trials,
+    settings = settings_from_params(params, conditions=REWARDS, trials=trials,
                                     iterations=iterations, seed=seed,
                                     border_model=border_model)
     t0 = time.perf_counter()

@@ -48,7 +48,7 @@ PARAMS = Params(
 
 
 def _settings(**kw: object) -> RunSettings:
-    args: dict = {"rewards": ("exact", "unsigned", "signed", "relative"), "n_targets": 2,
+    args: dict = {"conditions": ("exact", "unsigned", "signed", "relative"), "n_targets": 2,
                   "trials": 2, "iterations": 12}
     args.update(kw)
     return settings_from_params(PARAMS, **args)
@@ -95,7 +95,7 @@ def test_results_identical_across_workers_chunks_and_lockstep(tmp_path: Path) ->
 
 
 def test_trial_contents_are_sane() -> None:
-    settings = _settings(rewards=("exact", "unsigned", "signed", "relative"), iterations=20)
+    settings = _settings(conditions=("exact", "unsigned", "signed", "relative"), iterations=20)
     results = run_trials(settings, settings.grid.keys())
     for r in results:
         assert r.seed == trial_seed(settings.seed, r.key)
@@ -106,10 +106,10 @@ def test_trial_contents_are_sane() -> None:
         assert np.array_equal(r.hit, ok & (r.distance <= PARAMS.target_radius))
         assert np.all((r.proposals >= 1) & (r.proposals <= MAX_PROPOSALS + 1))
         labels = set(r.label[ok].tolist())
-        if r.key.reward in ("unsigned", "relative"):
+        if r.key.condition in ("unsigned", "relative"):
             assert labels <= {"1", "2", "3", "4", "5"}
             assert np.all(np.isin(r.reward[ok], [0.2, 0.4, 0.6, 0.8, 1.0]))
-        elif r.key.reward == "signed":
+        elif r.key.condition == "signed":
             assert labels <= {"too_short", "short", "hit", "long", "too_long"}
             short = r.signed_error[ok] < -PARAMS.target_radius
             assert np.all(r.reward[ok][short] < 0)
@@ -120,7 +120,7 @@ def test_trial_contents_are_sane() -> None:
 
 
 def test_resume_keeps_finished_trials_and_refuses_other_settings(tmp_path: Path) -> None:
-    settings = _settings(rewards=("exact",), iterations=8)
+    settings = _settings(conditions=("exact",), iterations=8)
     out = tmp_path / "run"
     store = prepare_output(out, settings)
     keys = settings.grid.keys()
@@ -150,7 +150,7 @@ def test_resume_keeps_finished_trials_and_refuses_other_settings(tmp_path: Path)
     assert _csv_of(settings, out) == _csv_of(settings, fresh)
     assert not list((out / "trials").glob(".*"))  # no temporary files left
 
-    other = _settings(rewards=("exact",), iterations=9)
+    other = _settings(conditions=("exact",), iterations=9)
     with pytest.raises(SettingsError, match=r"grid\.iterations: 8 on disk vs 9 now"):
         run_grid(other, out, executors.SerialExecutor())
     with pytest.raises(SettingsError, match="not a ThrowLab run folder"):
@@ -184,7 +184,7 @@ def test_a_killed_run_resumes_where_it_stopped(tmp_path: Path) -> None:
     """A run on a local pool (this process and a spawned worker) killed with SIGKILL after a
     few chunks: the resumed run keeps every chunk on disk untouched, runs only the rest, and
     ends with the fresh run's throws.csv."""
-    settings = _settings(rewards=("exact", "signed"), trials=6, iterations=30)
+    settings = _settings(conditions=("exact", "signed"), trials=6, iterations=30)
     keys = settings.grid.keys()
     out = tmp_path / "run"
     settings_path = tmp_path / "settings.json"
@@ -228,7 +228,7 @@ def test_a_killed_run_resumes_where_it_stopped(tmp_path: Path) -> None:
 
 def test_bad_settings_are_rejected() -> None:
     with pytest.raises(SettingsError, match="unknown reward type"):
-        _settings(rewards=("exact", "stars"))
+        _settings(conditions=("exact", "stars"))
     with pytest.raises(SettingsError, match="unknown physics"):
         _settings(physics="magic")
     with pytest.raises(SettingsError, match="at least 1"):
@@ -239,7 +239,7 @@ def test_bad_settings_are_rejected() -> None:
 
 def test_ray_executor_gives_identical_results(tmp_path: Path) -> None:
     pytest.importorskip("ray")
-    settings = _settings(rewards=("exact", "signed"), iterations=10)
+    settings = _settings(conditions=("exact", "signed"), iterations=10)
     a = _csv(settings, tmp_path / "a", executors.SerialExecutor(), chunk_size=None)
     pool = executors.RayExecutor(None, 2)
     try:
@@ -272,9 +272,9 @@ def _one_at_a_time(settings: RunSettings, key: TrialKey) -> TrialResult:
     seed = trial_seed(settings.seed, key)
     learner_seed, rater_rng = trial_streams(seed)
     learner = ctx.learner(learner_seed)
-    rater = ctx.params.rater_model().rater(key.reward, rater_rng,
+    rater = ctx.params.rater_model().rater(key.condition, rater_rng,
                                            relative_labels=settings.relative_labels)
-    reward_of = ctx.reward_function(key.reward)
+    reward_of = ctx.reward_function(key.condition)
     target = np.array([[settings.grid.targets[key.target_index], 0.0]])
     rows: dict[str, list] = {n: [] for n in ("signed_error", "reward", "label", "proposals")}
     for _ in range(settings.grid.iterations):
@@ -315,7 +315,7 @@ def test_batched_re_proposals_equal_proposing_one_at_a_time(
     with a σ large enough that most iterations need re-proposals)."""
     params = Params(**{**PARAMS.__dict__, "sigma_w": (0.0, 60.0, 0.0, 120.0, 0.0, 400.0, 0.0),
                           "sigma_g": 0.0, "sigma_y0": 0.0, "n_best": 5})
-    settings = settings_from_params(params, rewards=("exact", "signed"), n_targets=2,
+    settings = settings_from_params(params, conditions=("exact", "signed"), n_targets=2,
                                        trials=trials, iterations=iterations, physics=physics)
     keys = settings.grid.keys()
     batched = run_trials(settings, keys)
@@ -332,7 +332,7 @@ def test_batched_re_proposals_equal_proposing_one_at_a_time(
 def test_csv_round_trip_and_blank_cells_for_infeasible_throws(tmp_path: Path) -> None:
     import csv
 
-    settings = _settings(rewards=("exact", "signed"), iterations=6)
+    settings = _settings(conditions=("exact", "signed"), iterations=6)
     results = run_trials(settings, settings.grid.keys())
     r = results[1]
     for name in ("reward", "landing_x", "landing_y", "signed_error", "lateral_error", "distance"):
@@ -369,8 +369,8 @@ def test_csv_round_trip_and_blank_cells_for_infeasible_throws(tmp_path: Path) ->
 
 
 def test_proportional_borders_scale_with_the_target_distance() -> None:
-    metres = _settings(rewards=("unsigned", "signed", "relative"), n_targets=3)
-    weber = _settings(rewards=("unsigned", "signed", "relative"), n_targets=3,
+    metres = _settings(conditions=("unsigned", "signed", "relative"), n_targets=3)
+    weber = _settings(conditions=("unsigned", "signed", "relative"), n_targets=3,
                       border_model="proportional")
     assert "border_model" not in metres.to_json()  # the default: old runs still match
     assert weber.to_json()["border_model"] == "proportional"
@@ -415,7 +415,7 @@ def test_mean_policy_columns_are_the_rollouts_of_each_iterations_mean() -> None:
     from study.learners import LearnerList
     from study.learners.power import PoWER
 
-    settings = _settings(rewards=("exact", "signed"), n_targets=2, trials=1, iterations=6)
+    settings = _settings(conditions=("exact", "signed"), n_targets=2, trials=1, iterations=6)
     keys = settings.grid.keys()
     results = run_trials(settings, keys)
     ctx = RunContext(settings)

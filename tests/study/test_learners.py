@@ -1,4 +1,4 @@
-"""study.learners: the one learner protocol, the registry a study chooses from, and PoWER behind it."""
+"""study.learners: the one learner protocol, the registry a study chooses from, PoWER behind it."""
 
 from __future__ import annotations
 
@@ -110,7 +110,7 @@ def test_a_kind_without_a_batch_form_runs_the_batch_study_as_a_list(plain_power:
     assert plain.learner_settings() is plain.power
     results = {}
     for name, config in (("power", power), ("plain", plain)):
-        settings = settings_from_config(config, rewards=("signed", "unsigned"), n_targets=2,
+        settings = settings_from_config(config, conditions=("signed", "unsigned"), n_targets=2,
                                         trials=2, iterations=15, seed=11)
         results[name] = run_trials(settings, settings.grid.keys())
     for a, b in zip(results["power"], results["plain"], strict=True):

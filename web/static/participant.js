@@ -30,6 +30,11 @@
 
   const $ = (id) => document.getElementById(id);
   const t = window.ThrowLabText.t;
+  // What the page knows of the study's rating conditions beyond their labels (the server's
+  // registry, study/conditions.py): each one's hit label and the spoken names of labels shown as
+  // symbols (the stars).
+  const CONDITIONS = JSON.parse($("throwlab-conditions").textContent);
+  const conditionOf = (name) => CONDITIONS[name] || { hit: null, spoken: {} };
   const questionnaire = window.ThrowLabQuestionnaire;
 
   let state = null; // last ParticipantState from the server
@@ -207,18 +212,16 @@
 
   // ---- rating ----------------------------------------------------------------------------
 
-  function labelName(label, condition) {
-    if (condition === "unsigned") {
-      return label.value === "1" ? t("label.stars_one") : t("label.stars_many", { n: label.value });
-    }
-    return label.text;
-  }
+  // A label shown as a symbol (a star) has a spoken name; a worded label is its words.
+  const spokenName = (label, condition) => conditionOf(condition).spoken[label.value];
+  const labelName = (label, condition) => spokenName(label, condition) || label.text;
 
   function labelButton(label, condition, preview) {
     const button = document.createElement("button");
+    const symbols = Object.keys(conditionOf(condition).spoken).length > 0;
     button.type = "button";
-    button.className = `label-button${condition === "unsigned" ? " stars" : ""}`
-      + `${label.value === "hit" ? " hit" : ""}`;
+    button.className = `label-button${symbols ? " stars" : ""}`
+      + `${label.value === conditionOf(condition).hit ? " hit" : ""}`;
     button.dataset.label = label.value;
     const text = document.createElement("span");
     text.className = "label-text";
@@ -232,7 +235,7 @@
     } else {
       // Stars are shown as symbols: they get a spoken name. A worded label keeps its visible
       // words as its name (a different aria-label would not match what a voice user says).
-      if (condition === "unsigned") {
+      if (spokenName(label, condition)) {
         button.setAttribute("aria-label", t("rating.button_name",
           { name: labelName(label, condition), key: label.key.toUpperCase() }));
       }

@@ -17,8 +17,8 @@ import pytest
 from server.core.strings import EN, TABLE, fill, strings_for
 from server.core.studyconfig import check_config, study_params
 from server.participants.pages import participant_page
+from study.conditions import CONDITIONS
 from study.config import ConfigError
-from study.rewards import labels
 
 ROOT = Path(__file__).resolve().parents[3]
 TEMPLATES = [ROOT / "web" / "participant" / name for name in ("index.html", "message.html")]
@@ -144,7 +144,9 @@ def _used_keys() -> set[str]:
     for module in PAGE_MODULES:
         used |= set(re.findall(r'"((?:message|join)\.(?!html")[a-z_]+)"',
                                module.read_text("utf-8")))
-    used |= {f"label.{v}" for condition in ("unsigned", "signed") for v in labels(condition)}
+    # the rating labels' texts and spoken names: the strings the conditions' registry names
+    used |= {key for spec in CONDITIONS.values()
+             for key in (*spec.text_keys.values(), *spec.spoken_keys.values())}
     return used
 
 
