@@ -7,6 +7,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
+from typing import Any
 
 from study.atomicfile import atomic_write_text
 from study.batch import analysis, figures
@@ -19,6 +20,7 @@ from study.batch.settings import (
 )
 from study.batch.store import SETTINGS_FILE, TrialStore, load_results
 from study.batch.table import CSV_COLUMNS, ThrowTable
+from study.learners import DEFAULT_KIND
 from study.thrower import MAX_PROPOSALS
 
 
@@ -110,8 +112,7 @@ def learner_markdown(settings: RunSettings, tuning: str | None) -> str:
     """Why these learner settings: the shipped ones come from the sweep in ``tuning.md``."""
     p = params_from_config(settings.config)
     shipped = params_of(load_study_config(None))
-    same = all(getattr(p, name) == getattr(shipped, name)
-               for name in ("sigma_w", "sigma_g", "sigma_y0", "n_best", "tie_break"))
+    same = p.learner_kind == shipped.learner_kind and p.learner == shipped.learner
     if not same:
         return ("- learner: settings from the given configuration (not the shipped default, "
                 f"whose choice `{TUNING_NAME}` documents).")
@@ -127,24 +128,34 @@ def learner_markdown(settings: RunSettings, tuning: str | None) -> str:
 def settings_markdown(settings: RunSettings) -> str:
     """The settings section of ``summary.md``."""
     g, p = settings.grid, params_from_config(settings.config)
+    t = p.thrower
     targets = ", ".join(f"{d:g}" for d in g.targets)
     return "\n".join([
         f"- grid: conditions {', '.join(g.conditions)} × {len(g.targets)} targets ({targets} m) × "
         f"{g.trials} trials × {g.iterations} iterations = {g.n_throws:,} throws",
-        f"- physics: {settings.physics}; scene preset `{p.scene_preset}`, target radius "
+        f"- physics: {settings.physics}; scene preset `{p.thrower.scene_preset}`, target radius "
         f"{100 * p.target_radius:g} cm; base seed {settings.seed} (each trial's own seed is in "
         "`throws.csv`)",
-        f"- PoWER: σ_w = {_sig(p.sigma_w)}, σ_g = {_sig(p.sigma_g)} rad, σ_y0 = "
-        f"{_sig(p.sigma_y0)} rad (per joint S1…W2 where a list), "
-        f"L = {p.n_best} (importance sampler), ties broken {p.tie_break} first; infeasible "
-        f"proposals re-proposed up to {MAX_PROPOSALS} times per iteration, then θ_m",
-        f"- DMP: {p.n_kernels} kernels per joint, α_z = {p.alpha_z:g}, β_z = α_z/4, "
-        f"α_x = {p.alpha_x:g}, rollout dt = {p.dt:.6g} s, fitted to the shipped demonstration",
+        _learner_line(p.learner_kind, p.learner),
+        f"- DMP: {t.n_kernels} kernels per joint, α_z = {t.alpha_z:g}, β_z = α_z/4, "
+        f"α_x = {t.alpha_x:g}, rollout dt = {t.dt:.6g} s, fitted to the shipped demonstration",
         f"- exact reward: r = exp(−d / {p.exact_scale:g} m), sensor noise "
-        f"{100 * p.exact_noise:g} cm",
+        f"{100 * p.raters.exact_noise:g} cm",
         f"- relative condition: {settings.relative_labels} labels",
         f"- rater borders: {settings.border_model}",
     ])
+
+
+def _learner_line(kind: str, settings: Any) -> str:
+    """The learner's line of the settings section: PoWER's σ, L and tie-break, another
+    learner's settings as they are."""
+    rounds = f"infeasible proposals re-proposed up to {MAX_PROPOSALS} times per iteration, then θ_m"
+    if kind != DEFAULT_KIND:
+        return f"- learner `{kind}`: {settings.model_dump(mode='json')}; {rounds}"
+    return (f"- PoWER: σ_w = {_sig(settings.sigma_w)}, σ_g = {_sig(settings.sigma_g)} rad, "
+            f"σ_y0 = {_sig(settings.sigma_y0)} rad (per joint S1…W2 where a list), "
+            f"L = {settings.n_best} (importance sampler), ties broken {settings.tie_break} "
+            f"first; {rounds}")
 
 
 def _sig(v: float | tuple[float, ...]) -> str:
@@ -156,7 +167,8 @@ def _sig(v: float | tuple[float, ...]) -> str:
 def raters_markdown(settings: RunSettings) -> str:
     """The simulated raters' section of ``summary.md`` (values and why)."""
     p = params_from_config(settings.config)
-    b = ", ".join(f"{100 * x:g}" for x in p.star_borders)
+    r = p.raters
+    b = ", ".join(f"{100 * x:g}" for x in r.star_borders)
     if settings.border_model == "metres":
         model = (
             "- Borders in metres (the default person model): the same distances on the floor "
@@ -177,14 +189,14 @@ def raters_markdown(settings: RunSettings) -> str:
         model,
         f"- unsigned (five stars): 5★ within the target radius ({100 * p.target_radius:g} cm, "
         f"no noise: the rim is seen unambiguously), 4★/3★/2★ out to {b} cm, 1★ beyond; each "
-        f"border moved by N(0, ({100 * p.star_noise:g} cm)²) at every judgement.",
-        f"- signed: hit within the radius, short/long out to {100 * p.signed_short_border:g} / "
-        f"{100 * p.signed_long_border:g} cm along the throw, too short/too long beyond; borders "
-        f"moved by N(0, ({100 * p.signed_noise:g} cm)²) at every judgement.",
+        f"border moved by N(0, ({100 * r.star_noise:g} cm)²) at every judgement.",
+        f"- signed: hit within the radius, short/long out to {100 * r.signed_short_border:g} / "
+        f"{100 * r.signed_long_border:g} cm along the throw, too short/too long beyond; borders "
+        f"moved by N(0, ({100 * r.signed_noise:g} cm)²) at every judgement.",
         f"- relative: the first throw, a throw after a hit and (signed) a change of side are "
         f"judged absolutely; otherwise one grade up or down when the throw is perceived closer or "
-        f"farther than the previous one by more than {100 * p.relative_jnd:g} cm (perception "
-        f"noise N(0, ({100 * p.relative_noise:g} cm)²)), else the previous grade.",
-        f"- exact: the distance measured with N(0, ({100 * p.exact_noise:g} cm)²) noise per "
+        f"farther than the previous one by more than {100 * r.relative_jnd:g} cm (perception "
+        f"noise N(0, ({100 * r.relative_noise:g} cm)²)), else the previous grade.",
+        f"- exact: the distance measured with N(0, ({100 * r.exact_noise:g} cm)²) noise per "
         "coordinate.",
     ])

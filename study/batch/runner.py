@@ -90,7 +90,7 @@ class RunContext:
     def learner(self, seed: int, key: TrialKey | None = None) -> Learner:
         """A fresh learner at the demonstration's DMP (:meth:`setup`)."""
         p = self.params
-        return build_learner(p.learner_kind, p, self.setup(seed, key))
+        return build_learner(p.learner_kind, p.learner, self.setup(seed, key))
 
     def reward_function(self, condition: Condition) -> Callable[[str | float], float]:
         """``label → r`` of a condition (its rewards in :mod:`study.conditions`; a condition
@@ -118,14 +118,14 @@ class RunContext:
         seeds = [trial_seed(settings.seed, k) for k in keys]
         learner_seeds = []
         raters = []
-        model = params.rater_model()
+        model = params.raters
         for key, seed in zip(keys, seeds, strict=True):
             learner_seed, rater_rng = trial_streams(seed)
             learner_seeds.append(learner_seed)
             scale = params.border_scale(settings.border_model, grid.targets[key.target_index])
             raters.append(model.rater(key.condition, rater_rng,
                                       relative_labels=settings.relative_labels, scale=scale))
-        learners = build_batch(params.learner_kind, params,
+        learners = build_batch(params.learner_kind, params.learner,
                                [self.setup(s, k) for s, k in zip(learner_seeds, keys, strict=True)])
         distances = np.array([grid.targets[k.target_index] for k in keys])
         targets = np.stack([distances, np.zeros(b)], axis=1)

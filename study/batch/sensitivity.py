@@ -186,10 +186,10 @@ def sweep_settings(
     offsets = _check_values("offsets", offsets, positive=False)
     border_scales = _check_values("border scales", border_scales, positive=True)
     sigma_scales = _check_values("σ scales", sigma_scales, positive=True)
-    if params.demonstration != "centre":
+    if params.thrower.demonstration != "centre":
         raise SettingsError(
             f"the sweep moves the demonstration's landing, so it needs [throw] demonstration = "
-            f"\"centre\"; this configuration has {params.demonstration!r}"
+            f"\"centre\"; this configuration has {params.thrower.demonstration!r}"
         )
     if trials < 1:
         raise SettingsError(f"trials must be at least 1, got {trials}")
@@ -211,8 +211,10 @@ def sweep_settings(
         for b in border_scales:
             for s in sigma_scales:
                 cell_params = replace(
-                    params, targets=(target,), demonstration_landing=landing,
-                    border_factor=b, sigma_w=_scaled(params.sigma_w, s))
+                    params, targets=(target,),
+                    thrower=replace(params.thrower, demonstration_landing=landing),
+                    border_factor=b, learner=params.learner.model_copy(
+                        update={"sigma_w": _scaled(params.learner.sigma_w, s)}))
                 settings = settings_from_params(
                     cell_params, conditions=rewards, trials=trials, iterations=iterations,
                     physics=physics, seed=seed, relative_labels=relative_labels)

@@ -27,16 +27,17 @@ from __future__ import annotations
 import hashlib
 import json
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from pydantic import BaseModel
 
 from sim.modes import PHYSICS_MODES, PhysicsMode
 from study import conditions
 from study.config import StudyConfig, default_config, load_config
-from study.learners import DEFAULT_KIND
+from study.learners import DEFAULT_KIND, LEARNERS
 from study.raters import (
     BORDER_MODELS,
     RELATIVE_LABELS,
@@ -257,64 +258,55 @@ def trial_streams(seed: int) -> tuple[int, np.random.Generator]:
     learner_seed = int(learner_ss.generate_state(1, np.uint64)[0] >> np.uint64(1))
     return learner_seed, np.random.default_rng(rater_ss)
 
+_POWER_KEYS = ("sigma_w", "sigma_g", "sigma_y0", "n_best", "tie_break")
+"""PoWER's settings (``[power]`` without its seed) as ``settings.json`` holds them."""
+_RATER_KEYS = tuple(f.name for f in fields(RaterModel))
+"""The rater model's fields: the same names in ``settings.json``."""
+_THROWER_KEYS = ("n_kernels", "alpha_z", "alpha_x", "dt", "scene_preset", "ball_radius",
+                 "release_time", "demonstration", "demonstration_landing")
+"""The thrower's settings ``settings.json`` holds (its target radius is the raters'; its mode is
+the run's physics; a batch run keeps the scene's limits, never a robot's)."""
+
+
 @dataclass(frozen=True)
 class Params:
-    """What a batch run needs from the study configuration (see :func:`params_from_config`).
+    """What a batch run needs from the study configuration: the simulated raters, the thrower
+    and the learner's settings, each built by the function the web engine uses
+    (:meth:`study.config.StudyConfig.rater_model`,
+    :meth:`study.thrower.ThrowerSettings.from_config`,
+    :meth:`study.config.StudyConfig.learner_settings`; :func:`params_of`), and the targets.
 
-    Lengths in metres, angles in radians.
+    ``RunSettings.config`` holds them as flat JSON data (:meth:`to_json`, the keys ``settings.json``
+    always had), read back by :func:`params_from_config`. Lengths in metres, angles in radians.
     """
 
-    target_radius: float
     targets: tuple[float, ...]
     max_iterations: int
-    sigma_w: float | tuple[float, ...]
-    sigma_g: float | tuple[float, ...]
-    sigma_y0: float | tuple[float, ...]
-    n_best: int
-    tie_break: str
-    star_borders: tuple[float, float, float]
-    star_noise: float
-    signed_short_border: float
-    signed_long_border: float
-    signed_noise: float
-    relative_jnd: float
-    relative_noise: float
-    exact_noise: float
     exact_scale: float
-    n_kernels: int
-    alpha_z: float
-    alpha_x: float
-    dt: float
-    scene_preset: str
-    ball_radius: float | None = None
-    release_time: float | None = None
-    demonstration: str = "centre"
-    demonstration_landing: float | None = None
+    raters: RaterModel
+    """The simulated people and the sensor (``[raters.*]``, the target radius)."""
+    thrower: ThrowerSettings
+    """The DMP, rollout and scene (``[dmp]``, ``[throw]``, ``[targets]``); its mode is replaced
+    by the run's physics (:meth:`thrower_settings`)."""
+    learner: Any
+    """The learner's settings: its configuration section (``[power]``, a
+    :class:`study.config.PowerSettings`, without the seed: a batch run has its own)."""
+    learner_kind: str = DEFAULT_KIND
+    """The learner (``[learner] kind``, :mod:`study.learners`). Left out of ``settings.json``
+    when ``"power"``, so runs from before the field keep their settings."""
     border_factor: float = 1.0
     """Factor on every simulated-rater border and noise, on top of :meth:`border_scale`'s (not
     on the hit border nor the sensor): ``throwlab sensitivity`` sweeps it. Left out of
     ``settings.json`` when 1, so runs from before the field keep their settings."""
-    learner_kind: str = DEFAULT_KIND
-    """The learner (``[learner] kind``, :mod:`study.learners`); its settings are this object's
-    (PoWER's: ``sigma_*``, ``n_best``, ``tie_break``). Left out of ``settings.json`` when
-    ``"power"``, so runs from before the field keep their settings."""
 
-    def rater_model(self) -> RaterModel:
-        """The simulated people and sensor of these settings."""
-        return RaterModel(
-            target_radius=self.target_radius, star_borders=self.star_borders,
-            star_noise=self.star_noise, signed_short_border=self.signed_short_border,
-            signed_long_border=self.signed_long_border, signed_noise=self.signed_noise,
-            relative_jnd=self.relative_jnd, relative_noise=self.relative_noise,
-            exact_noise=self.exact_noise)
+    @property
+    def target_radius(self) -> float:
+        """Hit radius (m)."""
+        return self.raters.target_radius
 
     def thrower_settings(self, physics: PhysicsMode) -> ThrowerSettings:
         """The thrower of these settings in a physics mode."""
-        return ThrowerSettings(
-            n_kernels=self.n_kernels, alpha_z=self.alpha_z, alpha_x=self.alpha_x, dt=self.dt,
-            scene_preset=self.scene_preset, target_radius=self.target_radius,
-            ball_radius=self.ball_radius, release_time=self.release_time, mode=physics,
-            demonstration=self.demonstration, demonstration_landing=self.demonstration_landing)
+        return replace(self.thrower, mode=physics)
 
     def border_scale(self, border_model: BorderModel, target_distance: float) -> float:
         """Factor on the raters' borders and noise for a target (:data:`study.raters.BorderModel`):
@@ -325,50 +317,70 @@ class Params:
         reference = (min(self.targets) + max(self.targets)) / 2
         return self.border_factor * float(target_distance) / reference
 
+    def to_json(self) -> dict[str, Any]:
+        """These settings as ``settings.json`` holds them: flat JSON data (PoWER's settings,
+        the raters' and the thrower's under their own names; another learner's section under
+        ``"learner"``)."""
+        data: dict[str, Any] = {"target_radius": self.raters.target_radius,
+                                "targets": self.targets, "max_iterations": self.max_iterations}
+        settings = self.learner.model_dump(mode="json", exclude={"seed"})
+        if self.learner_kind == DEFAULT_KIND:
+            data.update({key: settings[key] for key in _POWER_KEYS})
+        data.update({key: getattr(self.raters, key) for key in _RATER_KEYS
+                     if key != "target_radius"})
+        data["exact_scale"] = self.exact_scale
+        data.update({key: getattr(self.thrower, key) for key in _THROWER_KEYS})
+        if self.border_factor != 1.0:  # the default: runs from before the field match
+            data["border_factor"] = self.border_factor
+        if self.learner_kind != DEFAULT_KIND:  # likewise
+            data["learner_kind"] = self.learner_kind
+            data["learner"] = settings
+        return json.loads(json.dumps(data))  # tuples → lists: what settings.json holds
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> Params:
+        """The :class:`Params` of :meth:`to_json`'s data (``RunSettings.config``)."""
+        def floats(value: Any) -> Any:
+            return tuple(float(v) for v in value) if isinstance(value, list | tuple) else value
+
+        kind = data.get("learner_kind", DEFAULT_KIND)
+        section = StudyConfig.model_fields[LEARNERS[kind].section].annotation
+        assert isinstance(section, type) and issubclass(section, BaseModel)
+        learner = section.model_validate(
+            {key: data[key] for key in _POWER_KEYS} if kind == DEFAULT_KIND
+            else data["learner"])
+        raters = RaterModel(**{key: floats(data[key]) for key in _RATER_KEYS})
+        thrower = ThrowerSettings(
+            n_kernels=int(data["n_kernels"]), alpha_z=float(data["alpha_z"]),
+            alpha_x=float(data["alpha_x"]), dt=float(data["dt"]),
+            scene_preset=data["scene_preset"], target_radius=raters.target_radius,
+            ball_radius=data.get("ball_radius"), release_time=data.get("release_time"),
+            mode="kinematic", demonstration=data.get("demonstration", "centre"),
+            demonstration_landing=data.get("demonstration_landing"))
+        return cls(targets=floats(data["targets"]), max_iterations=int(data["max_iterations"]),
+                   exact_scale=float(data["exact_scale"]), raters=raters, thrower=thrower,
+                   learner=learner, learner_kind=kind,
+                   border_factor=float(data.get("border_factor", 1.0)))
+
 
 def params_from_config(config: dict[str, Any]) -> Params:
     """The :class:`Params` stored in ``RunSettings.config`` (JSON data) back as an object."""
-    data = dict(config)
-    for name in ("targets", "star_borders", "sigma_w", "sigma_g", "sigma_y0"):
-        if isinstance(data.get(name), list):
-            data[name] = tuple(float(d) for d in data[name])
-    return Params(**data)
+    return Params.from_json(config)
 
 
 def params_of(cfg: StudyConfig) -> Params:
-    """What a batch run takes from a :class:`study.config.StudyConfig`."""
-    t, power, raters = cfg.targets, cfg.power, cfg.raters
-
-    def sigma(v: Any) -> float | tuple[float, ...]:
-        return tuple(float(x) for x in v) if isinstance(v, (tuple, list)) else float(v)
-
+    """What a batch run takes from a :class:`study.config.StudyConfig`: its raters, thrower and
+    learner settings as the web engine builds them."""
+    learner = cfg.learner_settings()
+    if "seed" in type(learner).model_fields:  # a batch run has its own base seed
+        learner = learner.model_copy(update={"seed": None})
     return Params(
-        target_radius=float(t.radius),
-        targets=tuple(float(d) for d in t.distances),
+        targets=tuple(float(d) for d in cfg.targets.distances),
         max_iterations=int(cfg.max_iterations),
-        sigma_w=sigma(power.sigma_w),
-        sigma_g=sigma(power.sigma_g),
-        sigma_y0=sigma(power.sigma_y0),
-        n_best=int(power.n_best),
-        tie_break=str(power.tie_break),
-        star_borders=tuple(float(b) for b in raters.unsigned.borders),  # type: ignore[arg-type]
-        star_noise=float(raters.unsigned.noise),
-        signed_short_border=float(raters.signed.short_border),
-        signed_long_border=float(raters.signed.long_border),
-        signed_noise=float(raters.signed.noise),
-        relative_jnd=float(raters.relative.jnd),
-        relative_noise=float(raters.relative.noise),
-        exact_noise=float(raters.exact.noise),
         exact_scale=float(cfg.rewards.exact_scale),
-        n_kernels=int(cfg.dmp.n_kernels),
-        alpha_z=float(cfg.dmp.alpha_z),
-        alpha_x=float(cfg.dmp.alpha_x),
-        dt=float(cfg.throw.dt),
-        scene_preset="sim" if t.preset == "simulation" else "real",
-        ball_radius=float(t.ball_diameter) / 2,
-        release_time=None if cfg.throw.release_time is None else float(cfg.throw.release_time),
-        demonstration=cfg.throw.demonstration,
-        demonstration_landing=(min(t.distances) + max(t.distances)) / 2,
+        raters=cfg.rater_model(),
+        thrower=replace(ThrowerSettings.from_config(cfg, mode="kinematic"), robot_limits=None),
+        learner=learner,
         learner_kind=cfg.learner.kind,
     )
 
@@ -448,12 +460,8 @@ def settings_from_params(
         trials=int(trials),
         iterations=int(iterations if iterations is not None else params.max_iterations),
     )
-    data = json.loads(json.dumps(asdict(params)))  # tuples → lists: what settings.json holds
-    if data.get("border_factor") == 1.0:  # the default: runs from before the field match
-        del data["border_factor"]
-    if data.get("learner_kind") == DEFAULT_KIND:  # the default: runs from before it match
-        del data["learner_kind"]
-    settings = RunSettings(grid, physics, int(seed), data, relative_labels, border_model)
+    settings = RunSettings(grid, physics, int(seed), params.to_json(), relative_labels,
+                           border_model)
     settings.validate()
     return settings
 

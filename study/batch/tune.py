@@ -153,8 +153,9 @@ def evaluate(candidate: Candidate, executor: executors.Executor, *, trials: int 
              seed: int = SEED, iterations: int = 120, border_model: BorderModel = "metres") -> Row:
     """Run the reduced grid with this learner setting (the shipped configuration otherwise)."""
     base = params_of(load_study_config(None))
-    params = replace(base, sigma_w=candidate.sigma_w, sigma_g=candidate.sigma_g,
-                     sigma_y0=candidate.sigma_y0, n_best=candidate.n_best)
+    params = replace(base, learner=base.learner.model_copy(update={
+        "sigma_w": candidate.sigma_w, "sigma_g": candidate.sigma_g,
+        "sigma_y0": candidate.sigma_y0, "n_best": candidate.n_best}))
     settings = settings_from_params(params, conditions=REWARDS, trials=trials,
                                     iterations=iterations, seed=seed,
                                     border_model=border_model)

@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -38,13 +39,14 @@ from study.batch.table import CSV_COLUMNS, ThrowTable
 from study.learners import Rating
 from study.thrower import MAX_PROPOSALS
 
-PARAMS = Params(
+PARAMS = Params.from_json(dict(
     target_radius=0.05, targets=(2.4, 3.2, 4.0), max_iterations=120, sigma_w=30.0,
     sigma_g=0.05, sigma_y0=0.005, n_best=10, tie_break="newest", star_borders=(0.25, 0.5, 1.0),
     star_noise=0.05, signed_short_border=0.4, signed_long_border=0.4, signed_noise=0.05,
     relative_jnd=0.1, relative_noise=0.05, exact_noise=0.0, exact_scale=0.5, n_kernels=25,
     alpha_z=48.0, alpha_x=2.0, dt=1 / 240, scene_preset="sim",
-)
+))
+RATERS = PARAMS.raters
 
 
 def _settings(**kw: object) -> RunSettings:
@@ -272,7 +274,7 @@ def _one_at_a_time(settings: RunSettings, key: TrialKey) -> TrialResult:
     seed = trial_seed(settings.seed, key)
     learner_seed, rater_rng = trial_streams(seed)
     learner = ctx.learner(learner_seed)
-    rater = ctx.params.rater_model().rater(key.condition, rater_rng,
+    rater = ctx.params.raters.rater(key.condition, rater_rng,
                                            relative_labels=settings.relative_labels)
     reward_of = ctx.reward_function(key.condition)
     target = np.array([[settings.grid.targets[key.target_index], 0.0]])
@@ -313,8 +315,9 @@ def test_batched_re_proposals_equal_proposing_one_at_a_time(
     one batch (limit-checking them all, throwing only the first within limits); each trial must
     still see exactly the proposals, rewards and labels of the plain one-at-a-time loop (here
     with a σ large enough that most iterations need re-proposals)."""
-    params = Params(**{**PARAMS.__dict__, "sigma_w": (0.0, 60.0, 0.0, 120.0, 0.0, 400.0, 0.0),
-                          "sigma_g": 0.0, "sigma_y0": 0.0, "n_best": 5})
+    params = replace(PARAMS, learner=PARAMS.learner.model_copy(update={
+        "sigma_w": (0.0, 60.0, 0.0, 120.0, 0.0, 400.0, 0.0), "sigma_g": 0.0, "sigma_y0": 0.0,
+        "n_best": 5}))
     settings = settings_from_params(params, conditions=("exact", "signed"), n_targets=2,
                                        trials=trials, iterations=iterations, physics=physics)
     keys = settings.grid.keys()
@@ -382,15 +385,15 @@ def test_proportional_borders_scale_with_the_target_distance() -> None:
     scale = params.border_scale("proportional", 4.0)
     assert scale == pytest.approx(1.25)
     rng = np.random.default_rng(0)
-    model = params.rater_model()
+    model = params.raters
     stars = model.rater("unsigned", rng, scale=scale)
-    assert stars.borders == pytest.approx(tuple(1.25 * b for b in PARAMS.star_borders))
-    assert stars.noise == pytest.approx(1.25 * PARAMS.star_noise)
+    assert stars.borders == pytest.approx(tuple(1.25 * b for b in RATERS.star_borders))
+    assert stars.noise == pytest.approx(1.25 * RATERS.star_noise)
     assert stars.target_radius == PARAMS.target_radius  # the rim does not scale
     signed = model.rater("signed", rng, scale=scale)
-    assert signed.short_border == pytest.approx(1.25 * PARAMS.signed_short_border)
+    assert signed.short_border == pytest.approx(1.25 * RATERS.signed_short_border)
     relative = model.rater("relative", rng, relative_labels="unsigned", scale=scale)
-    assert relative.jnd == pytest.approx(1.25 * PARAMS.relative_jnd)
+    assert relative.jnd == pytest.approx(1.25 * RATERS.relative_jnd)
     assert relative.absolute.borders == stars.borders
     with pytest.raises(SettingsError, match="border model"):
         _settings(border_model="weber")

@@ -50,7 +50,7 @@ def test_cells_carry_their_settings() -> None:
     assert one.settings.config["demonstration_landing"] == landing
     assert "border_factor" not in one.settings.config  # ×1: the settings.json of old runs
     assert four.settings.config["border_factor"] == 4.0
-    assert one.settings.config["sigma_w"] == [0.5 * s for s in params.sigma_w]  # type: ignore
+    assert one.settings.config["sigma_w"] == [0.5 * s for s in params.learner.sigma_w]
     assert one.name != four.name
 
 
