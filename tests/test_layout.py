@@ -100,3 +100,26 @@ def test_one_definition_of_the_re_proposal_limit() -> None:
     definitions = [str(p.relative_to(ROOT)) for p in MODULES.values()
                    if re.search(r"^MAX_PROPOSALS\s*[:=]", p.read_text(encoding="utf-8"), re.M)]
     assert definitions == ["study/thrower.py"]
+
+
+TESTS = ROOT / "tests"
+
+
+def test_tests_import_their_helpers_by_full_name() -> None:
+    """A test module imported by its bare name (``from conftest import BACKENDS``, ``from
+    server_helpers import …``, ``from test_security import routes``) resolves to whichever folder
+    pytest put first on ``sys.path``, so a selection of folders in one order collects and in
+    another fails; what tests share lives in ``tests/utils`` and is imported as
+    ``tests.utils.…``."""
+    stems = {p.stem for p in TESTS.rglob("*.py")
+             if "node_modules" not in p.parts} - {*PACKAGES, "tests"}
+    bare = []
+    for path in TESTS.rglob("*.py"):
+        if "node_modules" in path.parts:
+            continue
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            names = ([node.module] if isinstance(node, ast.ImportFrom) and node.level == 0
+                     and node.module else [a.name for a in node.names]
+                     if isinstance(node, ast.Import) else [])
+            bare += [f"{path.relative_to(ROOT)}: {n}" for n in names if n.split(".")[0] in stems]
+    assert not bare, f"test helpers imported by bare name (use tests.utils.…): {bare}"

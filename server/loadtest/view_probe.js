@@ -24,7 +24,7 @@
     complete: (doc) => complete(doc), census: (doc) => census(doc) };
   window.__viewProbe = probe;
 
-  // The pixel rule (the same as tests/browser/view_pixels.py): a picture is complete when it
+  // The pixel rule (the same as tests/utils/view_pixels.py): a picture is complete when it
   // shows the robot (its blue joint housings: the overview, the start of the flight), or the
   // floor (light neutral grey) with the yellow ball or the red target (the landing shot).
   const SAMPLE_WIDTH = 240;

@@ -1,6 +1,6 @@
 """Fixtures of the browser tests: headless Chromium with the project's flags, and pages at a
 viewport in contexts of their own. The helpers that are not fixtures (the live server, the
-participant page's steps) are in ``browser_helpers.py``."""
+participant page's steps) are in :mod:`tests.utils.browser`."""
 
 from __future__ import annotations
 
@@ -8,7 +8,8 @@ from collections.abc import Iterator
 from typing import Any
 
 import pytest
-from browser_helpers import CHROMIUM, CHROMIUM_ARGS, OpenPage, Tab
+
+from tests.utils.browser import CHROMIUM, CHROMIUM_ARGS, OpenPage, Tab
 
 
 @pytest.fixture(scope="module")

@@ -22,8 +22,10 @@ from collections.abc import Iterator
 from typing import Any
 
 import pytest
-from axe_helpers import VIEWER_IFRAME, check_accessible
-from browser_helpers import (
+
+from server.core.studyconfig import default_config_toml
+from tests.utils.axe import VIEWER_IFRAME, check_accessible
+from tests.utils.browser import (
     LiveServer,
     OpenPage,
     Tab,
@@ -34,8 +36,6 @@ from browser_helpers import (
     wait_phase,
     wait_rateable,
 )
-
-from server.core.studyconfig import default_config_toml
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 

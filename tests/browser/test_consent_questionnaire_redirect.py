@@ -15,7 +15,16 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from browser_helpers import (
+from sqlalchemy import select
+
+from server.cli.serve import prepare_database
+from server.core.db import make_engine, make_sessionmaker
+from server.core.models import Event, Participant
+from server.core.settings import Settings
+from server.experimenter.answers_export import ANSWERS_FILE, export_answers
+from server.experimenter.studies import create_study
+from server.loadtest.live import free_port
+from tests.utils.browser import (
     THROW_TIMEOUT_MS,
     LiveServer,
     OpenPage,
@@ -26,15 +35,6 @@ from browser_helpers import (
     wait_next_throw,
     wait_rateable,
 )
-from sqlalchemy import select
-
-from server.cli.serve import prepare_database
-from server.core.db import make_engine, make_sessionmaker
-from server.core.models import Event, Participant
-from server.core.settings import Settings
-from server.experimenter.answers_export import ANSWERS_FILE, export_answers
-from server.experimenter.studies import create_study
-from server.loadtest.live import free_port
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 

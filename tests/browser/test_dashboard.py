@@ -25,8 +25,6 @@ from urllib.parse import urlparse
 
 import httpx
 import pytest
-from axe_helpers import VIEWER_IFRAME, check_accessible
-from browser_helpers import OpenPage, shot_path
 from sqlalchemy import select
 
 from server.core.db import make_engine, make_sessionmaker
@@ -36,6 +34,8 @@ from server.experimenter import export
 from server.loadtest.bots import BotsReport, run_bots
 from server.loadtest.live import live_server
 from server.participants.recording import HOLD_SECONDS
+from tests.utils.axe import VIEWER_IFRAME, check_accessible
+from tests.utils.browser import OpenPage, shot_path
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 

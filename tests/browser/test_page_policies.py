@@ -27,9 +27,9 @@ from typing import Any
 
 import httpx
 import pytest
-from browser_helpers import THROW_TIMEOUT_MS, OpenPage, Tab, join
 
 from server.loadtest.live import free_port
+from tests.utils.browser import THROW_TIMEOUT_MS, OpenPage, Tab, join
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 

@@ -13,15 +13,17 @@ landing shot: the target, the ball and the landing cross.
 
 from __future__ import annotations
 
-import re
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 from urllib.parse import urlparse
 
 import numpy as np
 import pytest
-from browser_helpers import (
+from sqlalchemy import select
+
+from server.core.db import make_engine, make_sessionmaker
+from server.core.models import Event, Participant, Run, Throw
+from tests.utils.browser import (
     THROW_TIMEOUT_MS,
     LiveServer,
     OpenPage,
@@ -30,39 +32,14 @@ from browser_helpers import (
     join_and_consent,
     page_state,
     shot_path,
-    study_server,
     wait_next_throw,
     wait_phase,
     wait_rateable,
 )
-from sqlalchemy import select
-
-from server.core.db import make_engine, make_sessionmaker
-from server.core.models import Event, Participant, Run, Throw
-from server.core.studyconfig import default_config_toml
+from tests.utils.session_study import COMPLETION_CODE, ITERATIONS, SLUG, server
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
-
-SLUG = "browser"
-ITERATIONS = 3
-COMPLETION_CODE = "BROWSER-OK-42"
-
-
-def _study_toml() -> str:
-    toml = default_config_toml()
-    toml, n = re.subn(r"(?m)^max_iterations\s*=\s*\d+", f"max_iterations = {ITERATIONS}", toml)
-    assert n == 1
-    toml, n = re.subn(r"(?m)^#\s*completion_code\s*=.*$", f'completion_code = "{COMPLETION_CODE}"',
-                      toml)
-    assert n == 1
-    return toml
-
-
-@pytest.fixture(scope="module")
-def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
-    studies = {SLUG: ("Browser test study", _study_toml())}
-    with study_server(tmp_path_factory.mktemp("data"), studies) as live:
-        yield live
+__all__ = ["server"]  # the fixture (tests.utils.session_study), shared with test_run_ending_rating
 
 
 def _label_for(state: dict[str, Any]) -> str:

@@ -8,7 +8,7 @@ page. The view is sampled two ways while the next throw loads and during a repla
   is complete (the benchmark's probe, ``server/loadtest/view_probe.js``, reads the front viewer's
   canvas), with the state of the rating buttons and the viewer's playback clock;
 - every frame Chromium paints (the DevTools screencast), each picture cut to the view and checked
-  with the pixel rule of :mod:`tests.browser.view_pixels`.
+  with the pixel rule of :mod:`tests.utils.view_pixels`.
 """
 
 from __future__ import annotations
@@ -22,10 +22,10 @@ from typing import Any
 
 import numpy as np
 import pytest
-from browser_helpers import join_and_consent
 
 from server.loadtest.live import live_server
-from tests.browser.view_pixels import census
+from tests.utils.browser import join_and_consent
+from tests.utils.view_pixels import census
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 

@@ -19,12 +19,12 @@ from typing import Any
 
 import httpx
 import pytest
-from browser_helpers import LiveServer, OpenPage, consent, study_server
 from sqlalchemy import select
 
 from server.core.db import make_engine, make_sessionmaker
 from server.core.models import Event, RobotThrow, Throw
 from server.core.studyconfig import default_config_toml
+from tests.utils.browser import LiveServer, OpenPage, consent, study_server
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 

@@ -4,7 +4,8 @@ The first throw of each condition gets the label that ends a run (five stars, or
 goes to the break after the first, the second condition's run starts from the break, and the
 second ends the session's rating part (the questionnaire). Elements are found by id and by the
 ``data-phase`` / ``data-label`` attributes, never by their texts (which the study may word
-differently). The server is that of ``test_participant_session.py``.
+differently). The study is that of ``test_participant_session.py``
+(:mod:`tests.utils.session_study`).
 """
 
 from __future__ import annotations
@@ -13,12 +14,12 @@ from pathlib import Path
 
 import httpx
 import pytest
-from browser_helpers import LiveServer, OpenPage, page_state, wait_phase, wait_rateable
 from sqlalchemy import select
-from test_participant_session import SLUG, server
 
 from server.core.db import make_engine, make_sessionmaker
 from server.core.models import Event, Participant, Run, Throw
+from tests.utils.browser import LiveServer, OpenPage, page_state, wait_phase, wait_rateable
+from tests.utils.session_study import SLUG, server
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 __all__ = ["server"]  # the fixture, shared with the whole-session test

@@ -20,12 +20,12 @@ from typing import Any
 import httpx
 import numpy as np
 import pytest
-from browser_helpers import ROOT, LiveServer, study_server
 
 from server.core.studyconfig import default_config_toml
 from server.participants import camera
 from server.participants.recording import LEAD_IN_SECONDS
 from study.config import parse_config
+from tests.utils.browser import ROOT, LiveServer, study_server
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 

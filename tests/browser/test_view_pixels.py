@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tests.browser.view_pixels import census
+from tests.utils.view_pixels import census
 
 DOCS = Path(__file__).resolve().parents[2] / "docs" / "view"
 VIEW_1366 = (slice(66, 582), slice(115, 1251))  # the view box of the throw page at 1366×768

@@ -4,7 +4,7 @@ One cycle is what a bot does per throw: look up the recording
 (:func:`server.participants.throws.recording_path`; ``throw_for_recording`` before it), report
 the throw shown (:func:`~server.participants.throws.shown`) and rate it
 (:func:`~server.participants.throws.rate`), in-process, single-threaded, with the instant
-:class:`server_helpers.ScriptedEngine`, on an SQLite file (synchronous FULL, as served) and on a
+:class:`tests.utils.server.ScriptedEngine`, on an SQLite file (synchronous FULL, as served) and on a
 throwaway PostgreSQL database (``THROWLAB_TEST_POSTGRES_URL``, as ``tests/run.sh`` sets it).
 
 It compares the working tree's ``server/participants/protocol.py`` +
@@ -40,12 +40,11 @@ from typing import Any
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
-sys.path[:0] = [str(ROOT), str(HERE)]
-
-from server_helpers import ScriptedEngine, prepare  # noqa: E402
+sys.path[:0] = [str(ROOT)]
 
 from server.core.schemas import NextRequest, Phase, RatingRequest  # noqa: E402
 from server.loadtest.pgtemp import temporary_database  # noqa: E402
+from tests.utils.server import ScriptedEngine, prepare  # noqa: E402
 
 LAYOUTS = (
     {"db": "server.core.db", "protocol": "server.participants.protocol",

@@ -11,21 +11,18 @@ cannot be reached, the PostgreSQL variants *fail* (never a silent skip).
 
 from __future__ import annotations
 
-import os
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 from fastapi.testclient import TestClient
-from server_helpers import ScriptedEngine, prepare
 from sqlalchemy.exc import OperationalError
 
 from server.app import create_app
 from server.core.settings import Settings
 from server.loadtest.pgtemp import check_server, temporary_database
-
-POSTGRES_URL = os.environ.get("THROWLAB_TEST_POSTGRES_URL")
-BACKENDS = ["sqlite", pytest.param("postgres", marks=pytest.mark.postgres)]
+from tests.utils.databases import BACKENDS, POSTGRES_URL
+from tests.utils.server import ScriptedEngine, prepare
 
 
 @pytest.fixture(scope="session")

@@ -11,10 +11,7 @@ from pathlib import Path
 
 import httpx
 import pytest
-from live_helpers import LiveServer
-from server_helpers import prepare
 from sqlalchemy import func, select
-from test_reliability import STUDY, make_study
 from typer.testing import CliRunner
 
 from server.cli import app as cli_app
@@ -23,6 +20,9 @@ from server.core.db import make_engine, make_sessionmaker
 from server.core.models import Event, Throw
 from server.core.studyconfig import rater_factory
 from server.loadtest.bots import Bot, RatingAck
+from tests.utils.durability import STUDY, make_study
+from tests.utils.live import LiveServer
+from tests.utils.server import prepare
 
 pytestmark = pytest.mark.slow
 

@@ -30,14 +30,14 @@ from typing import Any
 
 import httpx
 import pytest
-from durability_helpers import RATING_COLUMNS, check_consistent, recording_files
-from live_helpers import LiveServer
-from server_helpers import prepare
 from sqlalchemy import func, select
 
 from server.core.db import make_engine, make_sessionmaker
 from server.core.faults import RATING_AFTER_COMMIT, RATING_BEFORE_COMMIT
 from server.core.models import Event, Run, Throw
+from tests.utils.durability import RATING_COLUMNS, check_consistent, recording_files
+from tests.utils.live import LiveServer
+from tests.utils.server import prepare
 
 pytestmark = pytest.mark.slow
 

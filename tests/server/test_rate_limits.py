@@ -16,14 +16,14 @@ from typing import Any
 
 import pytest
 from fastapi.testclient import TestClient
-from live_helpers import ADMIN_TOKEN, BEARER
 from pydantic import SecretStr, ValidationError
-from server_helpers import ScriptedEngine
 
 from server.app import create_app
 from server.core.ratelimit import RateLimits
 from server.core.settings import Settings
 from server.experimenter import auth
+from tests.utils.live import ADMIN_TOKEN, BEARER
+from tests.utils.server import ScriptedEngine
 
 
 class Clock:

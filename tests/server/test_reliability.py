@@ -26,7 +26,6 @@ recording) on a loopback port, on SQLite and on PostgreSQL (the ``database_url``
 from __future__ import annotations
 
 import asyncio
-import re
 import threading
 from collections import Counter
 from pathlib import Path
@@ -34,34 +33,19 @@ from typing import Any
 
 import httpx
 import pytest
-from durability_helpers import check_consistent, recording_files
-from live_helpers import LiveServer
-from server_helpers import prepare
 from sqlalchemy import func, select
 
 from server.core.db import make_engine, make_sessionmaker
 from server.core.models import Event, Participant, Run, Throw
-from server.core.studyconfig import default_config_toml, rater_factory
-from server.experimenter.studies import create_study
+from server.core.studyconfig import rater_factory
 from server.loadtest.bots import Bot
+from tests.utils.durability import STUDY, check_consistent, make_study, recording_files
+from tests.utils.live import LiveServer
+from tests.utils.server import prepare
 
 pytestmark = pytest.mark.slow
 
-STUDY = "crash"
 PHASES = ["consent", "instructions", "rating", "break", "questionnaire", "done"]
-
-
-def make_study(database_url: str, max_iterations: int) -> None:
-    """A study like the demo one, with short runs (so the bots finish quickly)."""
-    text = re.sub(r"(?m)^max_iterations = \d+", f"max_iterations = {max_iterations}",
-                  default_config_toml())
-    assert f"max_iterations = {max_iterations}" in text
-    engine = make_engine(database_url)
-    try:
-        with make_sessionmaker(engine)() as s:
-            create_study(s, STUDY, "Crash test", text)
-    finally:
-        engine.dispose()
 
 
 async def drive(url: str, n: int, seed: int, kill_after: int | None = None,
@@ -262,10 +246,10 @@ def test_a_recording_download_holds_no_database_connection_while_the_file_is_sen
     """One connection, given back before the response: a slow download (or many) cannot
     exhaust the connection pool (they did under load: a reload after the rollback)."""
     from fastapi.testclient import TestClient
-    from server_helpers import ScriptedEngine, join, to_rating
     from sqlalchemy import event
 
     from server.app import create_app
+    from tests.utils.server import ScriptedEngine, join, to_rating
 
     app = create_app(settings, engine_factory=ScriptedEngine)
     pool = app.state.db_engine.pool

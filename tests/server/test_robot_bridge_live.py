@@ -16,15 +16,15 @@ from typing import Any
 import httpx
 import numpy as np
 import pytest
-from live_helpers import THROWLAB, LiveServer
-from robot_helpers import ROBOT_TOKEN, SLUG, add_robot_study
-from server_helpers import prepare
 from sqlalchemy import select
 
 from server.core.db import make_engine, make_sessionmaker
 from server.core.models import Event, RobotThrow, Run, Throw
 from study.config import parse_config
 from study.trajectory import TrajectoryPlanner
+from tests.utils.live import THROWLAB, LiveServer
+from tests.utils.robot import ROBOT_TOKEN, SLUG, add_robot_study
+from tests.utils.server import prepare
 
 pytestmark = pytest.mark.timeout(600)
 

@@ -39,14 +39,12 @@ from typing import Any
 
 import pytest
 import schemathesis
-from conftest import BACKENDS
 from fastapi.testclient import TestClient
 from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
 from pydantic import SecretStr
 from schemathesis.generation import GenerationMode
 from schemathesis.specs.openapi import checks as oas_checks
-from server_helpers import prepare
 from sqlalchemy import select
 
 from server.app import create_app
@@ -55,6 +53,8 @@ from server.core.models import Participant, RobotThrow, Throw
 from server.core.studyconfig import default_config_toml
 from server.experimenter.studies import create_study
 from server.loadtest.pgtemp import temporary_database
+from tests.utils.databases import BACKENDS
+from tests.utils.server import prepare
 
 pytestmark = pytest.mark.slow
 

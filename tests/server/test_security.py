@@ -27,9 +27,7 @@ from typing import Any
 import httpx
 import pytest
 from fastapi.testclient import TestClient
-from live_helpers import ADMIN_TOKEN, BEARER, LiveServer
 from pydantic import SecretStr
-from server_helpers import ScriptedEngine, join, non_ending, rate, show, to_rating
 from sqlalchemy import select
 from sqlalchemy.engine import make_url
 
@@ -42,6 +40,8 @@ from server.core.studyconfig import default_config_toml, rater_factory
 from server.experimenter import auth
 from server.loadtest.bots import run_bots
 from server.participants import protocol
+from tests.utils.live import ADMIN_TOKEN, BEARER, LiveServer
+from tests.utils.server import ScriptedEngine, join, non_ending, rate, routes, show, to_rating
 
 URLSAFE = re.compile(r"^[A-Za-z0-9_-]+$")
 
@@ -62,17 +62,6 @@ PUBLIC = {
 }
 """Routes anyone may call: joining a study, its public description, health, the API document,
 the dashboard's log-in form. Everything else needs a participant token or the experimenter's."""
-
-
-def routes(app: Any) -> list[tuple[str, str]]:
-    """(method, path template) of every HTTP route of the app (HEAD/OPTIONS left out)."""
-    try:
-        from fastapi.routing import iter_route_contexts
-        pairs = [(rc.path, set(rc.methods)) for rc in iter_route_contexts(app.routes)
-                 if rc.path is not None and rc.methods]
-    except ImportError:  # pragma: no cover - older FastAPI keeps a flat list
-        pairs = [(r.path, set(r.methods)) for r in app.routes if hasattr(r, "methods")]
-    return sorted((m, p) for p, methods in pairs for m in methods - {"HEAD", "OPTIONS"})
 
 
 # ------------------------------------------------------------------------------ tokens
@@ -243,7 +232,7 @@ def test_redaction_of_log_lines() -> None:
 
 @pytest.fixture
 def live(database_url: str, data_dir: Path) -> Iterator[LiveServer]:
-    from server_helpers import prepare
+    from tests.utils.server import prepare
 
     prepare(database_url, data_dir)
     with LiveServer(data_dir, database_url) as server:

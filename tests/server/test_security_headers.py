@@ -19,14 +19,13 @@ from typing import Any
 
 import pytest
 from fastapi.testclient import TestClient
-from live_helpers import ADMIN_TOKEN
 from pydantic import SecretStr
-from server_helpers import ScriptedEngine, join
-from test_security import routes
 
 from server.app import create_app, viser_client_dir, viser_index_html
 from server.core import csp
 from server.core.settings import Settings
+from tests.utils.live import ADMIN_TOKEN
+from tests.utils.server import ScriptedEngine, join, routes
 
 KNOWN_HTML = {"/", "/join/{slug}", "/p/{token}", "/docs", "/admin/", "/admin/login",
               "/admin/studies/{slug}", "/admin/studies/{slug}/results",

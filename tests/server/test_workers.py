@@ -18,13 +18,13 @@ from pathlib import Path
 
 import httpx
 import pytest
-from live_helpers import BEARER, LiveServer
 from sqlalchemy import func, select, text
 
 from server.core.db import make_engine, make_sessionmaker
 from server.core.models import Event, Participant, Run, Study, Throw
 from server.core.studyconfig import rater_factory
 from server.loadtest.bots import Bot
+from tests.utils.live import BEARER, LiveServer
 
 pytestmark = pytest.mark.slow
 

@@ -24,7 +24,7 @@
 
   // True when the viewer's opening picture (the overview) is complete: its 3D canvas shows the
   // robot (its blue joint housings) and the floor (light neutral grey). The strict half of the
-  // rule in tests/browser/view_pixels.py and the benchmark's probe (which also accept the ball in
+  // rule in tests/utils/view_pixels.py and the benchmark's probe (which also accept the ball in
   // flight or the target of the landing shot, where the camera has left the robot).
   let sampler = null;
   function viewComplete(doc) {

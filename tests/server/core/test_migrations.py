@@ -44,10 +44,10 @@ def test_mean_policy_columns_migrate_down_and_up_keeping_the_data(
     """0002 adds the throws' mean-policy columns; its downgrade drops only them (the throws and
     the events pointing at them stay: SQLite's batch copy must not cascade), upgrade re-adds."""
     from fastapi.testclient import TestClient
-    from server_helpers import ScriptedEngine, join, non_ending, prepare, rate, to_rating
 
     from alembic import command
     from server.app import create_app
+    from tests.utils.server import ScriptedEngine, join, non_ending, prepare, rate, to_rating
 
     settings = prepare(database_url, data_dir)
     with TestClient(create_app(settings, engine_factory=ScriptedEngine)) as client:

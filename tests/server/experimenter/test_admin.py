@@ -10,12 +10,19 @@ import threading
 from pathlib import Path
 
 import pytest
-from admin_helpers import BEARER, TOKEN, admin_client, create_study, run_participant, small_config
 from pydantic import SecretStr
 
 from server.core.settings import Settings
 from server.experimenter import auth
 from study.config import ConfigError, parse_config
+from tests.utils.admin import (
+    BEARER,
+    TOKEN,
+    admin_client,
+    create_study,
+    run_participant,
+    small_config,
+)
 
 # ------------------------------------------------------------------------------ the token
 

@@ -10,8 +10,6 @@ from typing import Any
 
 import numpy as np
 import pytest
-from admin_helpers import BEARER, admin_client, create_study, run_participant, small_config
-from server_helpers import ScriptedEngine
 from sqlalchemy import select
 
 from server.core.db import make_engine, make_sessionmaker
@@ -19,6 +17,8 @@ from server.core.models import Run
 from server.core.settings import Settings
 from server.experimenter import results
 from study.config import parse_config
+from tests.utils.admin import BEARER, admin_client, create_study, run_participant, small_config
+from tests.utils.server import ScriptedEngine
 
 pytestmark = pytest.mark.filterwarnings("ignore::RuntimeWarning")
 

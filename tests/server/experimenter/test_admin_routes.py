@@ -13,12 +13,12 @@ from __future__ import annotations
 import re
 from typing import Any
 
-from admin_helpers import BEARER, admin_client, create_study, run_participant
 from fastapi.routing import APIRoute
 from fastapi.testclient import TestClient
 
 from server.core.settings import Settings
 from server.experimenter import auth
+from tests.utils.admin import BEARER, admin_client, create_study, run_participant
 
 PUBLIC = {("GET", "/admin"), ("GET", "/admin/login"), ("POST", "/admin/login"),
           ("POST", "/admin/logout")}

@@ -11,8 +11,6 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from admin_helpers import BEARER, admin_client, create_study, run_participant
-from server_helpers import ScriptedEngine
 from sqlalchemy import select
 from typer.testing import CliRunner
 
@@ -21,6 +19,8 @@ from server.core.db import make_engine, make_sessionmaker
 from server.core.models import Event, Participant, Run, Throw
 from server.core.settings import Settings
 from server.experimenter import export
+from tests.utils.admin import BEARER, admin_client, create_study, run_participant
+from tests.utils.server import ScriptedEngine
 
 DICTIONARY = Path(__file__).resolve().parents[3] / "docs" / "data-dictionary.md"
 

@@ -9,7 +9,6 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from admin_helpers import BEARER, admin_client, create_study, run_participant
 from fastapi.testclient import TestClient
 from sqlalchemy import String, Text, cast, func, select
 from typer.testing import CliRunner
@@ -20,6 +19,7 @@ from server.core.models import Base, Event, Participant, Run, Throw
 from server.core.settings import Settings
 from server.experimenter import export
 from server.experimenter.participants import KEPT_AFTER_WITHDRAWAL
+from tests.utils.admin import BEARER, admin_client, create_study, run_participant
 
 SECRET_ID = "PID-5f3e-secret"
 SECRET_ANSWER = "my cat is called Ferdinand"

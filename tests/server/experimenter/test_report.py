@@ -9,10 +9,10 @@ import zipfile
 from types import SimpleNamespace
 
 import pytest
-from admin_helpers import BEARER, admin_client, create_study, run_participant
 
 from server.core.settings import Settings
 from server.experimenter import report, results
+from tests.utils.admin import BEARER, admin_client, create_study, run_participant
 
 pytestmark = pytest.mark.filterwarnings("ignore::RuntimeWarning")
 

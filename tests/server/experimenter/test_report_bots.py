@@ -11,7 +11,6 @@ from pathlib import Path
 
 import httpx
 import pytest
-from admin_helpers import BEARER, TOKEN, small_config
 from sqlalchemy import select
 from typer.testing import CliRunner
 
@@ -22,6 +21,7 @@ from server.core.studyconfig import rater_factory
 from server.experimenter import report
 from server.loadtest.bots import run_bots
 from server.loadtest.live import live_server
+from tests.utils.admin import BEARER, TOKEN, small_config
 
 pytestmark = [pytest.mark.slow, pytest.mark.filterwarnings("ignore::RuntimeWarning")]
 

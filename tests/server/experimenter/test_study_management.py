@@ -6,13 +6,13 @@ from __future__ import annotations
 import datetime as dt
 from typing import Any
 
-from admin_helpers import BEARER, admin_client, create_study, run_participant, small_config
 from fastapi.testclient import TestClient
 from sqlalchemy import select, update
 
 from server.core.db import make_engine, make_sessionmaker
 from server.core.models import Event, Participant
 from server.core.settings import Settings
+from tests.utils.admin import BEARER, admin_client, create_study, run_participant, small_config
 
 
 def _studies(c: TestClient, **params: Any) -> dict[str, dict[str, Any]]:

@@ -7,7 +7,14 @@ from typing import Any
 import pytest
 import sqlalchemy
 from fastapi.testclient import TestClient
-from server_helpers import (
+from sqlalchemy import select, update
+
+from server.app import create_app
+from server.core.db import make_engine, make_sessionmaker
+from server.core.models import Event, Participant, Run, Study, Throw
+from server.core.settings import Settings
+from server.participants.engine import Attempt, Iteration
+from tests.utils.server import (
     SIGNED,
     UNSIGNED,
     ScriptedEngine,
@@ -19,13 +26,6 @@ from server_helpers import (
     show,
     to_rating,
 )
-from sqlalchemy import select, update
-
-from server.app import create_app
-from server.core.db import make_engine, make_sessionmaker
-from server.core.models import Event, Participant, Run, Study, Throw
-from server.core.settings import Settings
-from server.participants.engine import Attempt, Iteration
 
 
 def test_join_gives_a_secret_token_and_the_page_url(client: TestClient) -> None:

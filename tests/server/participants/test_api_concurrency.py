@@ -8,13 +8,13 @@ from typing import Any
 
 import httpx
 from fastapi.testclient import TestClient
-from server_helpers import ScriptedEngine, join, non_ending, show, to_rating
 from sqlalchemy import select
 
 from server.app import create_app
 from server.core.db import make_engine, make_sessionmaker
 from server.core.models import Event, Participant, Run, Throw
 from server.core.settings import Settings
+from tests.utils.server import ScriptedEngine, join, non_ending, show, to_rating
 
 
 def participants(settings: Settings) -> list[Participant]:

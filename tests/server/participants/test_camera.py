@@ -170,7 +170,7 @@ def test_the_moving_camera_keeps_the_ball_in_view_at_every_frame_of_the_flight()
 
 def test_the_moving_camera_keeps_floor_in_view_at_every_frame_of_the_flight() -> None:
     """The browser tests call a picture of the view complete when it shows the robot or the floor
-    with the ball (tests/browser/view_pixels.py: floor on at least 8 % of it). The landing shot
+    with the ball (tests/utils/view_pixels.py: floor on at least 8 % of it). The landing shot
     has no robot, so at every frame of the flight at least 12 % of the view is floor at the
     designed aspect, and 8.5 % on a phone held upright (a 375 × 560 px view: the taller view
     also shows the background in front of the slab), over 120 throws at both targets."""

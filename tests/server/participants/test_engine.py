@@ -8,7 +8,6 @@ from typing import Any
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
-from server_helpers import join, non_ending, prepare, rate, to_rating
 from sqlalchemy import select
 
 from server.app import create_app
@@ -18,6 +17,7 @@ from server.participants.engine import LearningEngine
 from server.participants.recording import HOLD_SECONDS, LEAD_IN_SECONDS, read_recording
 from study.config import default_config
 from study.thrower import Thrower, ThrowerSettings
+from tests.utils.server import join, non_ending, prepare, rate, to_rating
 
 
 def _rate_n(client: TestClient, token: str, state: dict[str, Any], n: int) -> dict[str, Any]:

@@ -4,13 +4,13 @@ docs/mutation.md): where its time went, a call without timings, a configuration 
 from __future__ import annotations
 
 from fastapi.testclient import TestClient
-from server_helpers import ScriptedEngine, join, non_ending, show, to_rating
 
 from server.app import create_app
 from server.core.schemas import RatingRequest
 from server.core.settings import Settings
 from server.participants import throws
 from server.participants.protocol import Context
+from tests.utils.server import ScriptedEngine, join, non_ending, show, to_rating
 
 
 def _rating_url(token: str, state: dict[str, object]) -> str:

@@ -26,9 +26,6 @@ from typing import Any
 
 import pytest
 from fastapi.testclient import TestClient
-from robot_helpers import SLUG as ROBOT_SLUG
-from robot_helpers import add_robot_study
-from server_helpers import ScriptedEngine, ending, join, prepare, rate, show, to_rating
 from sqlalchemy import Engine, func, select, update
 
 from server.app import create_app
@@ -45,6 +42,9 @@ from server.participants.protocol import (
     load_study_params,
     participant_state,
 )
+from tests.utils.robot import SLUG as ROBOT_SLUG
+from tests.utils.robot import add_robot_study
+from tests.utils.server import ScriptedEngine, ending, join, prepare, rate, show, to_rating
 
 P, R, T, E = (Base.metadata.tables[n] for n in ("participants", "runs", "throws", "events"))
 RT = Base.metadata.tables["robot_throws"]

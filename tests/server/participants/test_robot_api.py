@@ -11,15 +11,6 @@ from typing import Any
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
-from robot_helpers import (
-    ADMIN,
-    ADMIN_TOKEN,
-    ROBOT,
-    add_robot_study,
-    robot_client,
-    robot_config,
-    start,
-)
 from sqlalchemy import Engine, event, select, update
 from typer.testing import CliRunner
 
@@ -29,6 +20,15 @@ from server.core.models import Event, RobotThrow, Throw, utcnow
 from server.core.settings import Settings
 from server.experimenter import export
 from study.config import parse_config
+from tests.utils.robot import (
+    ADMIN,
+    ADMIN_TOKEN,
+    ROBOT,
+    add_robot_study,
+    robot_client,
+    robot_config,
+    start,
+)
 
 RATING = {"label": "3", "response_time_ms": 800.0}
 

@@ -10,7 +10,6 @@ from typing import Any
 
 import pytest
 from fastapi.testclient import TestClient
-from server_helpers import ending, rate, to_rating
 from sqlalchemy import select
 
 from server.core.db import make_engine, make_sessionmaker
@@ -19,6 +18,7 @@ from server.core.settings import Settings
 from server.experimenter import export
 from server.experimenter.answers_export import ANSWERS_FILE, export_answers
 from server.experimenter.studies import create_study
+from tests.utils.server import ending, rate, to_rating
 
 SLUG = "texts"
 TITLE = "Teaching a robot to throw"

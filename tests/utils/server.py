@@ -145,3 +145,14 @@ def rows(settings: Settings, model: Any) -> int:
             return int(s.scalar(select(func.count()).select_from(model)) or 0)
     finally:
         engine.dispose()
+
+
+def routes(app: Any) -> list[tuple[str, str]]:
+    """(method, path template) of every HTTP route of the app (HEAD/OPTIONS left out)."""
+    try:
+        from fastapi.routing import iter_route_contexts
+        pairs = [(rc.path, set(rc.methods)) for rc in iter_route_contexts(app.routes)
+                 if rc.path is not None and rc.methods]
+    except ImportError:  # pragma: no cover - older FastAPI keeps a flat list
+        pairs = [(r.path, set(r.methods)) for r in app.routes if hasattr(r, "methods")]
+    return sorted((m, p) for p, methods in pairs for m in methods - {"HEAD", "OPTIONS"})

@@ -1,5 +1,5 @@
-"""What the browser tests share besides their fixtures (``conftest.py``): the Chromium they drive,
-a live server for a prepared database, and the steps of a participant's page.
+"""What the browser tests share besides their fixtures (``tests/browser/conftest.py``): the
+Chromium they drive, a live server for a prepared database, and the steps of a participant's page.
 
 The steps find elements by id and ``data-*`` attributes, never by their words (a study may word
 its texts differently).

@@ -10,11 +10,11 @@ from typing import Any
 
 from fastapi.testclient import TestClient
 from pydantic import SecretStr
-from server_helpers import ScriptedEngine
 
 from server.app import create_app
 from server.core.settings import Settings
 from server.core.studyconfig import default_config_toml
+from tests.utils.server import ScriptedEngine
 
 TOKEN = "test-experimenter-token-0123456789"
 BEARER = {"Authorization": f"Bearer {TOKEN}"}

@@ -4,12 +4,16 @@ without its event or its recording, no recording that no throw owns beyond the a
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Any
 
 from sqlalchemy import func, select
 
+from server.core.db import make_engine, make_sessionmaker
 from server.core.models import Event, Throw
+from server.core.studyconfig import default_config_toml
+from server.experimenter.studies import create_study
 
 RATING_COLUMNS = ("rated_at", "label", "reward", "response_time_ms", "server_response_ms")
 """The columns a rating fills, all at once."""
@@ -38,3 +42,19 @@ def check_consistent(s: Any, data_dir: Path, orphans_allowed: set[str]) -> None:
     on_disk = recording_files(data_dir)
     assert owned <= on_disk, owned - on_disk  # every throw's recording is there
     assert on_disk - owned <= orphans_allowed, on_disk - owned - orphans_allowed
+
+
+STUDY = "crash"
+
+
+def make_study(database_url: str, max_iterations: int) -> None:
+    """A study like the demo one, with short runs (so the bots finish quickly)."""
+    text = re.sub(r"(?m)^max_iterations = \d+", f"max_iterations = {max_iterations}",
+                  default_config_toml())
+    assert f"max_iterations = {max_iterations}" in text
+    engine = make_engine(database_url)
+    try:
+        with make_sessionmaker(engine)() as s:
+            create_study(s, STUDY, "Crash test", text)
+    finally:
+        engine.dispose()

@@ -12,7 +12,6 @@ from typing import Any
 import numpy as np
 from fastapi.testclient import TestClient
 from pydantic import SecretStr
-from server_helpers import ScriptedEngine
 
 from server.app import create_app
 from server.core.db import make_engine, make_sessionmaker
@@ -22,6 +21,7 @@ from server.experimenter.studies import create_study
 from server.participants.engine import Iteration
 from study.config import parse_config
 from study.trajectory import TrajectoryPlanner
+from tests.utils.server import ScriptedEngine
 
 ROBOT_TOKEN = "robot-bridge-test-token-5d1e8b"
 ADMIN_TOKEN = "robot-test-experimenter-token-91c2"

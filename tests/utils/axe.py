@@ -17,7 +17,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-AXE_JS = Path(__file__).resolve().parent / "axe" / "node_modules" / "axe-core" / "axe.min.js"
+AXE_JS = (Path(__file__).resolve().parents[1] / "browser" / "axe" / "node_modules" / "axe-core"
+          / "axe.min.js")
 FAILING_IMPACTS = ("moderate", "serious", "critical")
 """What fails the check in our own pages."""
 THIRD_PARTY_FAILING_IMPACTS = ("serious", "critical")
