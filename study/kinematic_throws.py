@@ -31,10 +31,11 @@ computes the same landings with much less work:
   demonstration. A joint whose parameters are one value in every row of a batch has its check
   remembered for that value (a joint's check depends on its own parameters only).
 - **The four release samples come from the operator's own response matrix**, multiplied on
-  two-sample windows of its columns. That gives the full product's bits when the BLAS computes
-  each element of a product the same way wherever it sits (true of the kernels seen here); it
-  is checked once per object against the full product on random parameters
-  (:func:`_windows_exact`), and without it every θ takes the operator's full product.
+  windows of its columns around the release samples. That gives the full product's bits when
+  the BLAS computes each element of a product the same way wherever it sits; it is checked
+  once per object against the full product on random parameters
+  (:func:`_exact_windows`, widened to whole blocks where the BLAS's narrow products differ),
+  and without it every θ takes the operator's full product.
 - The release state is interpolated as ``throw_batch`` interpolates it and the landing comes
   from the scene's own :meth:`~sim.ThrowScene.release_landing`.
 """
@@ -124,10 +125,11 @@ class KinematicThrows:
         tr = np.asarray(release_time, dtype=float)
         i = int(np.clip(np.searchsorted(t, tr, side="right") - 1, 0, n - 2))
         self._weight = (tr - t[i]) / (t[i + 1] - t[i])
-        self._windows = (self._columns[:, i: i + 2], self._columns[:, n + i: n + i + 2])
         self._release_columns = np.array([i, i + 1, n + i, n + i + 1])
-        self._windows_exact = _windows_exact(self._columns, self._windows,
-                                             self._release_columns, n_joints)
+        windows = _exact_windows(self._columns, self._release_columns, n_joints)
+        self._windows_exact = windows is not None
+        self._windows: tuple[FloatArray, ...] = windows[0] if windows else ()
+        self._window_offsets: tuple[int, ...] = windows[1] if windows else ()
         # per joint, the one remembered value (bit patterns) and whether it keeps the limits
         self._known = np.zeros(n_joints, dtype=bool)
         self._bits = np.zeros(self._index.shape, dtype=np.int64)
@@ -161,8 +163,9 @@ class KinematicThrows:
         come down through the target plane (the limits are not checked here)."""
         params = self._params(thetas)
         if self._windows_exact:
-            (q0, q1), (qd0, qd1) = (np.matmul(params, window).transpose(2, 0, 1)
-                                    for window in self._windows)
+            (q0, q1), (qd0, qd1) = (
+                np.matmul(params, window)[:, :, offset: offset + 2].transpose(2, 0, 1)
+                for window, offset in zip(self._windows, self._window_offsets, strict=True))
         else:
             full = np.matmul(params, self._columns)  # the operator's own product: (B, J, 2T)
             q0, q1, qd0, qd1 = full[:, :, self._release_columns].transpose(2, 0, 1)
@@ -215,10 +218,34 @@ class KinematicThrows:
         return ~((peak_q > _POSITION_LIMIT[joints]) | (peak_qd > _VELOCITY_LIMIT[joints]))
 
 
+WINDOW_WIDTHS = (2, 4, 8, 16)
+"""Widths tried for the release windows, smallest first. A BLAS computes the columns of a narrow
+product with the kernel it uses for a product's edge, whose sums may be ordered otherwise than
+in the full product's blocks (OpenBLAS's Haswell kernel on AMD EPYC: 2 columns differ, 4 aligned
+ones agree), so a window is widened to whole blocks of its width until its bits agree."""
+
+
+def _exact_windows(columns: FloatArray, release_columns: IndexArray, n_joints: int
+                   ) -> tuple[tuple[FloatArray, FloatArray], tuple[int, int]] | None:
+    """The narrowest windows of ``columns`` (one around the two release positions, one around
+    the two release velocities, each widened to whole blocks of a width in
+    :data:`WINDOW_WIDTHS`) whose products give, bit for bit, the full product's
+    ``release_columns``, with where those sit in each window; ``None`` if no width does."""
+    for width in WINDOW_WIDTHS:
+        spans = [(first // width * width, min(-(-(first + 2) // width) * width, columns.shape[1]))
+                 for first in (int(release_columns[0]), int(release_columns[2]))]
+        windows = (np.ascontiguousarray(columns[:, spans[0][0]: spans[0][1]]),
+                   np.ascontiguousarray(columns[:, spans[1][0]: spans[1][1]]))
+        offsets = (int(release_columns[0]) - spans[0][0], int(release_columns[2]) - spans[1][0])
+        if _windows_exact(columns, windows, offsets, release_columns, n_joints):
+            return windows, offsets
+    return None
+
+
 def _windows_exact(columns: FloatArray, windows: tuple[FloatArray, FloatArray],
-                   release_columns: IndexArray, n_joints: int) -> bool:
-    """Whether products on the two-column ``windows`` of ``columns`` give, bit for bit, the full
-    product's columns ``release_columns``: checked on random parameters of very different
+                   offsets: tuple[int, int], release_columns: IndexArray, n_joints: int) -> bool:
+    """Whether products on the ``windows`` of ``columns`` give, at ``offsets``, bit for bit the
+    full product's columns ``release_columns``: checked on random parameters of very different
     sizes, in stacks whose matrices sit at every alignment the stacked product meets."""
     rng = np.random.default_rng(20261218)
     for _ in range(3):
@@ -226,7 +253,8 @@ def _windows_exact(columns: FloatArray, windows: tuple[FloatArray, FloatArray],
             * 10.0 ** rng.integers(-3, 4, (16, n_joints, 1))
         full = np.matmul(params, columns)[:, :, release_columns].view(np.int64)
         for start in (0, 1, 3):  # the same matrices at other alignments
-            part = np.concatenate([np.matmul(params[start:], window) for window in windows],
+            part = np.concatenate([np.matmul(params[start:], window)[:, :, offset: offset + 2]
+                                   for window, offset in zip(windows, offsets, strict=True)],
                                   axis=2)
             if not np.array_equal(part.view(np.int64), full[start:]):
                 return False

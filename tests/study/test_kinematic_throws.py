@@ -146,6 +146,29 @@ def test_without_exact_windows_every_theta_takes_the_operators_product(
     thrower.close()
 
 
+def test_windows_narrower_than_the_blas_block_are_widened(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Where the 2-column windows do not give the full product's bits (as on OpenBLAS's Haswell
+    kernel), wider windows are taken and the throws stay the operator's, bit for bit."""
+    check = kt._windows_exact
+    widths = []
+
+    def no_two_column_windows(columns: np.ndarray, windows: tuple[np.ndarray, ...],
+                              offsets: tuple[int, ...], release: np.ndarray,
+                              n_joints: int) -> bool:
+        widths.append(windows[0].shape[1])
+        return windows[0].shape[1] > 2 and check(columns, windows, offsets, release, n_joints)
+
+    monkeypatch.setattr(kt, "_windows_exact", no_two_column_windows)
+    thrower = _thrower()
+    assert thrower.kinematic._windows_exact
+    assert widths[0] == 2 and thrower.kinematic._windows[0].shape[1] > 2
+    thetas = _proposals(thrower, (0.0, 60.0, 0.0, 120.0, 0.0, 400.0, 0.0), 150, seed=4)
+    ok, landing = _reference(thrower, thetas)
+    assert np.array_equal(thrower.kinematic.within_limits(thetas), ok)
+    assert _same_bits(thrower.kinematic.landings(thetas), landing)
+    thrower.close()
+
+
 def test_windows_are_exact_on_this_machine() -> None:
     """The fast release samples are in use here (otherwise the speed figures do not apply)."""
     thrower = _thrower()
