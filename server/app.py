@@ -34,7 +34,7 @@ from server.core.http import (
 from server.core.ratelimit import RateLimits
 from server.core.settings import Settings, get_settings
 from server.participants.engine import LearningEngineProtocol
-from server.participants.protocol import ProtocolError
+from server.participants.errors import ProtocolError
 
 log = logging.getLogger(__name__)
 

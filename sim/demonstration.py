@@ -168,7 +168,7 @@ class Demonstration:
     @property
     def speed_fractions(self) -> np.ndarray:
         """(7,) each joint's peak speed as a fraction of its limit (the scene's differences)."""
-        from sim.scene import derivative
+        from sim.trajectory_checks import derivative
 
         return np.abs(derivative(self.q, self.t, axis=0)).max(axis=0) / _VEL_LIM
 
@@ -293,7 +293,7 @@ def _flight(preset: ScenePreset) -> tuple[float, float, float, float]:
 def _release_state(demo: Demonstration, stand_height: float) -> tuple[np.ndarray, np.ndarray]:
     """Ball position and velocity at the release, exactly as the kinematic mode computes them."""
     from sim import kinematics as kin
-    from sim.scene import derivative
+    from sim.trajectory_checks import derivative
 
     qd = derivative(demo.q, demo.t, axis=0)
     q_r = np.array([np.interp(demo.release_time, demo.t, demo.q[:, j]) for j in range(7)])
@@ -601,7 +601,7 @@ def validate_demonstration(times: np.ndarray | Sequence[float], q: np.ndarray,
             f"{source}: joint {JOINT_NAMES[j]} at {q[i, j]:+.4f} rad "
             f"({math.degrees(q[i, j]):+.1f}°) is beyond its position limit ±{_POS_LIM[j]:.4f} rad "
             f"(±{math.degrees(_POS_LIM[j]):.0f}°) at sample {i} (t = {t[i]:.4f} s)")
-    from sim.scene import derivative
+    from sim.trajectory_checks import derivative
 
     qd = derivative(q, t, axis=0)
     fast = np.abs(qd) > _VEL_LIM

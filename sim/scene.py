@@ -54,20 +54,17 @@ import numpy as np
 import pybullet as pb
 
 from sim import kinematics as kin
+from sim import trajectory_checks as checks
 from sim.modes import PhysicsMode, physics_mode
 from sim.presets import PRESETS, ScenePreset
 from sim.results import BatchResult, Frames, ThrowResult, Violation
 from sim.robot import (
     JOINT_NAMES,
-    POSITION_LIMITS,
     SHIPPED_URDF_DIR,
     TORQUE_LIMITS,
-    VELOCITY_LIMITS,
     pa10_urdf,
 )
 
-_POS_LIM: Final = np.asarray(POSITION_LIMITS)
-_VEL_LIM: Final = np.asarray(VELOCITY_LIMITS)
 _TAU_LIM: Final = np.asarray(TORQUE_LIMITS)
 _MAX_FLIGHT: Final = 10.0
 
@@ -114,100 +111,6 @@ def _interp_rows(t: np.ndarray, y: np.ndarray, ts: np.ndarray) -> np.ndarray:
     i = np.clip(np.searchsorted(t, ts, side="right") - 1, 0, len(t) - 2)
     w = ((ts - t[i]) / (t[i + 1] - t[i]))[:, None]
     return (1.0 - w) * y[i] + w * y[i + 1]
-
-
-def derivative(y: np.ndarray, t: np.ndarray, axis: int = 0) -> np.ndarray:
-    """Finite-difference time derivative of samples y along ``axis`` (times t).
-
-    Central differences inside, one-sided at the two ends (like ``np.gradient``); a fast path
-    for uniform grids. Every mode uses this, so they see the same velocities.
-    """
-    y = np.asarray(y, dtype=float)
-    dt = np.diff(t)
-    if not np.allclose(dt, dt[0], rtol=1e-9, atol=0.0):
-        return np.gradient(y, t, axis=axis)
-    h = float(t[-1] - t[0]) / (len(t) - 1)
-    y = np.moveaxis(y, axis, 0)
-    out = np.empty_like(y)
-    np.subtract(y[2:], y[:-2], out=out[1:-1])
-    out[1:-1] *= 0.5 / h
-    out[0] = (y[1] - y[0]) / h
-    out[-1] = (y[-1] - y[-2]) / h
-    return np.moveaxis(out, 0, axis)
-
-
-def first_violation(t: np.ndarray, q: np.ndarray, qd: np.ndarray) -> tuple[
-        np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The first limit each trajectory of a batch leaves.
-
-    Args:
-        t: (T,) times.
-        q: (B, T, 7) joint angles (rad).
-        qd: (B, T, 7) joint velocities (rad/s).
-
-    Returns:
-        ``(joint, kind, time, value, limit)``, each (B,): joint index (−1 when within limits),
-        kind ``"position"``/``"velocity"``/``""``, time (NaN when none), offending value, limit.
-        Earliest in time first; at the same sample a position violation comes before a velocity
-        one, then the lower joint index.
-    """
-    b, n, _ = q.shape
-    joint = np.full(b, -1)
-    kind = np.full(b, "", dtype=object)
-    time = np.full(b, np.nan)
-    value = np.full(b, np.nan)
-    limit = np.full(b, np.nan)
-    rows = np.flatnonzero(~_within(q, qd))
-    if rows.size == 0:
-        return joint, kind, time, value, limit
-    qb, qdb = q[rows], qd[rows]
-    pos_bad = np.abs(qb) > _POS_LIM  # (R, T, 7)
-    vel_bad = np.abs(qdb) > _VEL_LIM
-    pos_at = pos_bad.any(axis=2)  # (R, T): some position limit left at this sample
-    vel_at = vel_bad.any(axis=2)
-    r = np.arange(rows.size)
-    ti = np.argmax(pos_at | vel_at, axis=1)  # the first offending sample
-    is_pos = pos_at[r, ti]  # a position violation comes first at the same sample
-    j = np.where(is_pos, np.argmax(pos_bad[r, ti], axis=1), np.argmax(vel_bad[r, ti], axis=1))
-    joint[rows] = j
-    kind[rows] = np.where(is_pos, "position", "velocity")
-    time[rows] = t[ti]
-    value[rows] = np.where(is_pos, qb[r, ti, j], qdb[r, ti, j])
-    limit[rows] = np.where(is_pos, _POS_LIM[j], _VEL_LIM[j])
-    return joint, kind, time, value, limit
-
-
-def _within(q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-    """(B,) whether each trajectory stays within the position and speed limits.
-
-    The peak of |x| over time as max(max x, −min x): the same number as ``abs(x).max()`` (abs is
-    exact) without a temporary of the whole batch.
-    """
-    peak_q = np.maximum(q.max(axis=1), -q.min(axis=1))
-    peak_qd = np.maximum(qd.max(axis=1), -qd.min(axis=1))
-    return np.asarray(~((peak_q > _POS_LIM) | (peak_qd > _VEL_LIM)).any(axis=1))
-
-
-def _violations(t: np.ndarray, q: np.ndarray, qd: np.ndarray) -> list[Violation | None]:
-    """:func:`first_violation` as one :class:`Violation` (or ``None``) per trajectory."""
-    joint, kind, time, value, limit = first_violation(t, q, qd)
-    return [None if j < 0 else Violation(joint=JOINT_NAMES[j], joint_index=int(j), kind=str(k),
-                                         time=float(ti), value=float(v), limit=float(lim))
-            for j, k, ti, v, lim in zip(joint.tolist(), kind, time, value, limit, strict=True)]
-
-
-def _candidates(t: np.ndarray, q: np.ndarray, qd: np.ndarray | None
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(t, q, qd)`` of a batch to limit-check, shapes checked; ``qd`` from ``q`` if omitted."""
-    t = np.asarray(t, dtype=float)
-    q = np.asarray(q, dtype=float)
-    if q.ndim != 3 or q.shape[1:] != (t.shape[0], 7):
-        raise ValueError(f"q must have shape (B, {t.shape[0]}, 7), got {q.shape}")
-    if qd is None:
-        return t, q, derivative(q, t, axis=1)
-    if np.shape(qd) != q.shape:
-        raise ValueError(f"qd must have shape {q.shape}, got {np.shape(qd)}")
-    return t, q, np.asarray(qd, dtype=float)
 
 
 class ThrowScene:
@@ -384,7 +287,7 @@ class ThrowScene:
         t, q, qd = self._validate(t, q, qd)
         self._check_release(t, release_time)
         tgt = self._target(target)
-        violation = _violations(t, q[None], qd[None])[0]
+        violation = checks.violations(t, q[None], qd[None])[0]
         if violation is not None:
             return self._infeasible(t, q, release_time, tgt, mode, violation)
         if mode == "kinematic":
@@ -404,8 +307,8 @@ class ThrowScene:
             q: (B, T, 7) joint angles (rad).
             qd: optional (B, T, 7) joint velocities; finite differences of ``q`` otherwise.
         """
-        _, q, qd = _candidates(t, q, qd)
-        return _within(q, qd)
+        _, q, qd = checks.candidates(t, q, qd)
+        return checks.within(q, qd)
 
     def violations(self, t: np.ndarray, q: np.ndarray, qd: np.ndarray | None = None
                    ) -> list[Violation | None]:
@@ -414,7 +317,7 @@ class ThrowScene:
 
         Args: as :meth:`within_limits`.
         """
-        return _violations(*_candidates(t, q, qd))
+        return checks.violations(*checks.candidates(t, q, qd))
 
     def throw_batch(
         self,
@@ -460,12 +363,12 @@ class ThrowScene:
         for r in np.unique(tr):
             self._check_release(t, float(r))
         if qd is None:
-            qd = derivative(q, t, axis=1)
+            qd = checks.derivative(q, t, axis=1)
         else:
             qd = np.asarray(qd, dtype=float)
             if qd.shape != q.shape:
                 raise ValueError(f"qd must have shape {q.shape}, got {qd.shape}")
-        joint, kind, vtime, _, _ = first_violation(t, q, qd)
+        joint, kind, vtime, _, _ = checks.first_violation(t, q, qd)
         i = np.clip(np.searchsorted(t, tr, side="right") - 1, 0, len(t) - 2)
         w = ((tr - t[i]) / (t[i + 1] - t[i]))[:, None]
         rows = np.arange(b)
@@ -512,7 +415,7 @@ class ThrowScene:
         if np.any(np.diff(t) <= 0):
             raise ValueError("t must be strictly increasing")
         if qd is None:
-            qd = derivative(q, t, axis=0)
+            qd = checks.derivative(q, t, axis=0)
         else:
             qd = np.asarray(qd, dtype=float)
             if qd.shape != q.shape or not np.all(np.isfinite(qd)):
@@ -627,7 +530,7 @@ class ThrowScene:
         n_steps = k_rel + 2
         ks = np.arange(n_steps + 1)
         ts = t0 + dt * ks
-        qdd = derivative(qd, t, axis=0)
+        qdd = checks.derivative(qd, t, axis=0)
         q_cmd = _interp_rows(t, q, ts)
         qd_half = _interp_rows(t, qd, ts - 0.5 * dt)  # what Bullet's velocity at step k means
         qdd_cmd = _interp_rows(t, qdd, ts)

@@ -1,8 +1,9 @@
 """The house rules of the layout (README "Where things live"), checked on the source.
 
-Arrows point one way (``server → study → sim``), no import circle (module-level or inside a
-function), one room per file (no Python file outside ``tests/`` longer than 800 lines), and one
-definition of the re-proposal limit.
+Arrows point one way (``server → study → sim``; inside the server, ``experimenter`` may use
+``participants``, never the reverse), no import circle (module-level, inside a function or
+under ``if TYPE_CHECKING:``), one room per file (no Python file outside ``tests/`` longer than 800
+lines), one definition of the re-proposal limit, and the tests' helpers imported by full name.
 """
 
 from __future__ import annotations
@@ -30,15 +31,11 @@ MODULES = _modules()
 
 
 def _imports(path: Path) -> Iterator[str]:
-    """Every project module ``path`` imports, at module level or in a function; not the imports
-    under ``if TYPE_CHECKING:`` (types only, never executed)."""
+    """Every project module ``path`` imports: at module level, in a function or under
+    ``if TYPE_CHECKING:`` (a circle of type-only imports is a circle all the same: the two
+    modules cannot be read, or split, one without the other)."""
     tree = ast.parse(path.read_text(encoding="utf-8"))
-    typing_only = {id(n) for node in ast.walk(tree) if isinstance(node, ast.If)
-                   and ast.unparse(node.test) in ("TYPE_CHECKING", "typing.TYPE_CHECKING")
-                   for n in ast.walk(node)}
     for node in ast.walk(tree):
-        if id(node) in typing_only:
-            continue
         if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
             for alias in node.names:
                 full = f"{node.module}.{alias.name}"
@@ -57,6 +54,15 @@ def test_arrows_point_one_way() -> None:
     upward = sorted((m, t) for m, targets in GRAPH.items() for t in targets
                     if rank[t.split(".")[0]] > rank[m.split(".")[0]])
     assert not upward, f"imports against server → study → sim: {upward}"
+
+
+def test_participants_never_import_the_experimenter() -> None:
+    """The experimenter's side manages participants and may use their side; what both need lives
+    in ``server.core`` (the token helpers: ``server.core.tokens``)."""
+    reverse = sorted((m, t) for m, targets in GRAPH.items() for t in targets
+                     if m.startswith("server.participants")
+                     and t.startswith("server.experimenter"))
+    assert not reverse, f"server.participants imports server.experimenter: {reverse}"
 
 
 def test_no_import_circle() -> None:

@@ -17,9 +17,7 @@ from __future__ import annotations
 
 import asyncio
 import datetime as dt
-import html
 from enum import StrEnum
-from pathlib import Path as FilePath
 from typing import Annotated
 from urllib.parse import parse_qs, urlencode
 
@@ -39,6 +37,7 @@ from server.core.http import RATE_LIMITED
 from server.core.schemas import ErrorOut, JoinOut
 from server.core.settings import Settings
 from server.experimenter import auth, dashboard, export, report, results
+from server.experimenter import pages as admin_pages
 from server.experimenter import participants as participant_admin
 from server.experimenter.dashboard import (
     ConfigCreate,
@@ -54,8 +53,6 @@ from server.experimenter.dashboard import (
 )
 from server.experimenter.participants import ExclusionIn, WithdrawalOut
 from server.participants import robot
-
-WEB_ADMIN = FilePath(__file__).resolve().parent.parent.parent / "web" / "admin"
 
 ERRORS: dict[int | str, dict[str, object]] = {
     401: {"model": ErrorOut, "description": "The experimenter token is missing or wrong"},
@@ -114,7 +111,7 @@ def get_studies(
              summary="Create a study from a configuration")
 def post_study(body: StudyCreate, session: SessionDep) -> StudySummary:
     """Create an open study; the configuration is validated with the CLI's messages (422)."""
-    return dashboard.create_study(session, body)
+    return dashboard.add_study(session, body)
 
 
 @router.get("/config/default", response_model=DefaultConfigOut,
@@ -434,10 +431,7 @@ def _safe_next(target: str | None) -> str:
 
 def login_page(next_path: str, error: str | None = None, status_code: int = 200) -> HTMLResponse:
     """The login form, then ``next_path``; 401 only after a wrong token."""
-    text = (WEB_ADMIN / "login.html").read_text(encoding="utf-8")
-    text = text.replace("{{next}}", html.escape(_safe_next(next_path), quote=True))
-    text = text.replace("{{error}}", html.escape(error) if error else "")
-    text = text.replace("{{error_hidden}}", "" if error else "hidden")
+    text = admin_pages.login_page(_safe_next(next_path), error)
     headers = dict(PAGE_HEADERS)
     if status_code == 401:
         headers.update(auth.UNAUTHORIZED_HEADERS)
@@ -450,7 +444,7 @@ def _page(request: Request, name: str) -> Response:
         path = request.url.path + (f"?{request.url.query}" if request.url.query else "")
         return RedirectResponse(f"/admin/login?{urlencode({'next': _safe_next(path)})}",
                                 status_code=303, headers={"Cache-Control": "no-store"})
-    return FileResponse(WEB_ADMIN / name, media_type="text/html", headers=PAGE_HEADERS)
+    return HTMLResponse(admin_pages.dashboard_page(name), headers=PAGE_HEADERS)
 
 
 @pages.get("/admin")

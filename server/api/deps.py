@@ -11,8 +11,8 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from server.core.ratelimit import client_address, get_rate_limits
 from server.core.settings import Settings
+from server.participants.context import Context
 from server.participants.engine import LearningEngineProtocol
-from server.participants.protocol import Context
 
 
 def get_settings(request: Request) -> Settings:

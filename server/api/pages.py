@@ -8,7 +8,7 @@ from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from server.api.deps import EnrolmentLimit, SessionDep, Token
 from server.core import csp
 from server.core.studyconfig import StudyParams, newest_study_params
-from server.participants import pages, protocol
+from server.participants import context, errors, pages, protocol
 
 EXTERNAL_ID_PARAMS = ("PROLIFIC_PID", "external_id", "workerId", "participant")
 """Where an external id is looked for when the study is not known (the page says so anyway)."""
@@ -35,7 +35,7 @@ def _external_ids(params: StudyParams | None, request: Request) -> dict[str, str
     return {n: request.query_params[n][:200] for n in names if request.query_params.get(n)}
 
 
-def _refusal(exc: protocol.ProtocolError, known: tuple[str, StudyParams] | None) -> Response:
+def _refusal(exc: errors.ProtocolError, known: tuple[str, StudyParams] | None) -> Response:
     """Why the study link cannot be followed, with the study's title and what to do next."""
     title, params = known if known is not None else (None, None)
     text = "message.unknown_study" if exc.status == 404 else "message.closed"
@@ -56,7 +56,7 @@ def join_page(slug: str, request: Request, session: SessionDep) -> Response:
     ids = _external_ids(known[1] if known else None, request)
     try:
         title = protocol.check_join(session, slug, next(iter(ids.values()), None))
-    except protocol.ProtocolError as exc:
+    except errors.ProtocolError as exc:
         return _refusal(exc, known)
     action = request.url.path + (f"?{request.url.query}" if request.url.query else "")
     page = pages.message_page(None, None, title=title, params=known[1] if known else None,
@@ -80,7 +80,7 @@ def join(slug: str, request: Request, session: SessionDep) -> Response:
     try:
         joined = protocol.join(session, slug, next(iter(ids.values()), None), base_url(request),
                                external_ids=ids)
-    except protocol.ProtocolError as exc:
+    except errors.ProtocolError as exc:
         return _refusal(exc, known)
     return RedirectResponse(joined.url, status_code=303)
 
@@ -90,10 +90,10 @@ def participant_page(token: Token, session: SessionDep) -> Response:
     """The participant page (an app shell that reads ``GET /api/participants/{token}``), in the
     language and with the texts of the participant's configuration version."""
     try:
-        participant = protocol.participant_by_token(session, token)
-        params = protocol.load_study_params(session, participant.config_id)
-        title = protocol.study_title(session, participant.study_id)
-    except protocol.ProtocolError:
+        participant = context.participant_by_token(session, token)
+        params = context.load_study_params(session, participant.config_id)
+        title = context.study_title(session, participant.study_id)
+    except errors.ProtocolError:
         return HTMLResponse(pages.message_page("message.link_invalid",
                                                "message.unknown_participant"), status_code=404)
     finally:

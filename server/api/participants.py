@@ -20,7 +20,7 @@ from server.core.schemas import (
     ParticipantState,
     RatingRequest,
 )
-from server.participants import protocol, throws
+from server.participants import errors, protocol, state, throws
 
 ERRORS: dict[int | str, dict[str, object]] = {
     404: {"model": ErrorOut, "description": "Unknown participant token, study or throw"},
@@ -61,7 +61,7 @@ def join_study(
 @router.get("/participants/{token}", response_model=ParticipantState, summary="Current state")
 def get_state(token: Token, session: SessionDep) -> ParticipantState:
     """Where the participant is: phase, condition, the current throw, the allowed labels."""
-    return protocol.participant_state(session, token)
+    return state.participant_state(session, token)
 
 
 @router.post("/participants/{token}/consent", response_model=ParticipantState)
@@ -146,7 +146,7 @@ def throw_recording(
     """The throw's ``.viser`` scene recording (for the viser client's ``?playbackPath=``)."""
     path = settings.recordings_dir / throws.recording_path(session, token, throw_id)
     if not path.is_file():
-        raise protocol.not_found(f"the recording of throw {throw_id} is missing")
+        raise errors.not_found(f"the recording of throw {throw_id} is missing")
     return FileResponse(
         path,
         media_type="application/octet-stream",

@@ -62,7 +62,7 @@ def fail(message: str, code: int = 2) -> typer.Exit:
 
 
 class ProgressBar:
-    """A rich progress bar behind :class:`study.batch.runner.RunProgress`, counted in trials or
+    """A rich progress bar behind :class:`study.batch.runner.GridProgress`, counted in trials or
     (``unit="throws"``, for runs whose trials all have the same length) in throws."""
 
     def __init__(self, progress: Progress, unit: str = "trials") -> None:

@@ -277,8 +277,27 @@ class Event(Base):
     data: Mapped[dict[str, Any] | None] = mapped_column()
 
 
+# The tables as Core ``Table`` objects, for the Core statements of the hot path (the throw
+# requests, the robot queue, the event log: there the ORM's unit of work costs more than the
+# statements themselves).
+STUDIES = Base.metadata.tables["studies"]
+STUDY_CONFIGS = Base.metadata.tables["study_configs"]
+PARTICIPANTS = Base.metadata.tables["participants"]
+RUNS = Base.metadata.tables["runs"]
+THROWS = Base.metadata.tables["throws"]
+ROBOT_THROWS = Base.metadata.tables["robot_throws"]
+EVENTS = Base.metadata.tables["events"]
+
+
 __all__ = [
+    "EVENTS",
+    "PARTICIPANTS",
+    "ROBOT_THROWS",
+    "RUNS",
     "SHOWN_KINDS",
+    "STUDIES",
+    "STUDY_CONFIGS",
+    "THROWS",
     "Base",
     "Event",
     "Participant",

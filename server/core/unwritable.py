@@ -3,8 +3,9 @@
 Such a request is answered ``503 Service Unavailable`` with a JSON message and ``Retry-After``,
 and the cause is logged. Nothing acknowledged is lost: a rating is acknowledged only after its
 transaction committed, and a request that fails on the way rolls back (and deletes the recordings
-it had written, :func:`server.participants.protocol.cleanup`). The participant page retries 5xx
-answers with backoff, keeping the rating, so it goes through once the storage is writable again.
+it had written, :func:`server.participants.recording_files.cleanup`). The participant page
+retries 5xx answers with backoff, keeping the rating, so it goes through once the storage is
+writable again.
 
 Recognised causes: ``OSError`` with ``ENOSPC``, ``EDQUOT``, ``EROFS``, ``EACCES`` or ``EPERM``
 (writing a recording); SQLite's ``SQLITE_FULL``, ``SQLITE_READONLY*``, ``SQLITE_IOERR*`` and

@@ -44,6 +44,7 @@ from fastapi import Depends, HTTPException, Request, Response, status
 
 from server.core.ratelimit import client_address, get_rate_limits
 from server.core.settings import Settings
+from server.core.tokens import bearer_token, token_hash, token_matches
 
 log = logging.getLogger(__name__)
 
@@ -62,11 +63,6 @@ MIN_TOKEN_CHARS = 16
 UNSAFE_METHODS = frozenset({"POST", "PUT", "PATCH", "DELETE"})
 
 
-def token_hash(token: str) -> str:
-    """SHA-256 of a token, hex."""
-    return hashlib.sha256(token.encode("utf-8")).hexdigest()
-
-
 @dataclass(frozen=True)
 class AdminAuth:
     """What the process knows of the experimenter token: its hash, never the token.
@@ -81,7 +77,7 @@ class AdminAuth:
 
     def check_token(self, token: str) -> bool:
         """Whether ``token`` is the experimenter token (constant-time)."""
-        return hmac.compare_digest(token_hash(token), self.hash_hex)
+        return token_matches(token, self.hash_hex)
 
     @property
     def _session_key(self) -> bytes:
@@ -184,15 +180,6 @@ def get_auth(request: Request) -> AdminAuth:
     """The app's :class:`AdminAuth` (set by :func:`install`)."""
     auth: AdminAuth = request.app.state.admin_auth
     return auth
-
-
-def bearer_token(request: Request) -> str | None:
-    """The token of an ``Authorization: Bearer`` header, if any."""
-    header = request.headers.get("authorization", "")
-    scheme, _, value = header.partition(" ")
-    if scheme.lower() != "bearer" or not value.strip():
-        return None
-    return value.strip()
 
 
 def _same_origin(request: Request) -> bool:

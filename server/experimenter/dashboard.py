@@ -356,7 +356,7 @@ def _clean_source(source: str | None) -> str:
     return re.sub(r"[^\w.\- ]", "_", source.rsplit("/", 1)[-1].rsplit("\\", 1)[-1])[:100]
 
 
-def create_study(session: Session, body: StudyCreate) -> StudySummary:
+def add_study(session: Session, body: StudyCreate) -> StudySummary:
     """A new open study from a configuration text (validated as by the CLI)."""
     from server.experimenter import studies
 
@@ -600,7 +600,7 @@ __all__ = [
     "StudyPatch",
     "StudySummary",
     "add_config",
-    "create_study",
+    "add_study",
     "default_config_toml",
     "duplicate_study",
     "list_participants",

@@ -31,6 +31,7 @@ from server.core.models import Event, Participant, Run, Throw, utcnow
 from server.core.schemas import JoinOut
 from server.experimenter.dashboard import DashboardError
 from server.participants import protocol
+from server.participants.errors import ProtocolError
 
 log = logging.getLogger(__name__)
 
@@ -74,7 +75,7 @@ def preview(session: Session, slug: str, base_url: str) -> JoinOut:
     """A new test participant of study ``slug`` (open or closed): their link."""
     try:
         return protocol.join(session, slug, None, base_url, is_test=True)
-    except protocol.ProtocolError as exc:
+    except ProtocolError as exc:
         raise DashboardError(exc.status, exc.detail) from None
 
 

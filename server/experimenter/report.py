@@ -40,7 +40,6 @@ import threading
 import zipfile
 from collections import Counter
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -52,6 +51,14 @@ from sqlalchemy.orm import Session
 
 from server.core.models import Participant, Study, StudyConfigVersion, Throw
 from server.experimenter import results
+from server.experimenter.report_data import (
+    FirstSuccess,
+    PairedComparison,
+    PreviousThrowResult,
+    RatedThrow,
+    Report,
+    ReportRun,
+)
 from study import previous_throw
 from study.atomicfile import atomic_write_text
 
@@ -76,29 +83,6 @@ def counted_participants(session: Session, config: StudyConfigVersion) -> list[P
     (the dashboard's results count the same ones: :func:`results.in_results`)."""
     query = select(Participant).where(Participant.config_id == config.id, results.in_results())
     return list(session.scalars(query.order_by(Participant.id)))
-
-
-@dataclass
-class RatedThrow:
-    """One rated throw of a run, as the report needs it."""
-
-    iteration: int
-    distance: float
-    signed_error: float
-    lateral_error: float
-    label: str | None
-    reward: float  # |r| (NaN if not rated)
-
-
-@dataclass
-class ReportRun:
-    """A run with its rated throws in order."""
-
-    run: results.RunData
-    throws: list[RatedThrow]
-
-    def series(self, name: str) -> np.ndarray:
-        return np.asarray([getattr(t, name) for t in self.throws], dtype=float)
 
 
 def load_report_runs(session: Session, config: StudyConfigVersion, counted: set[int]
@@ -129,80 +113,12 @@ def _num(value: float | None) -> float:
 # --------------------------------------------------------------------------- statistics
 
 
-@dataclass
-class FirstSuccess:
-    """One condition's first-success iterations (censored at ``max_iterations + 1``)."""
-
-    condition: str
-    iterations: list[int]
-    max_iterations: int
-
-    @property
-    def n(self) -> int:
-        return len(self.iterations)
-
-    @property
-    def censored(self) -> int:
-        return sum(i > self.max_iterations for i in self.iterations)
-
-    @property
-    def mean(self) -> float:
-        return float(np.mean(self.iterations)) if self.iterations else math.nan
-
-    @property
-    def sd(self) -> float:
-        return float(np.std(self.iterations, ddof=1)) if self.n > 1 else math.nan
-
-    @property
-    def median(self) -> float:
-        return float(np.median(self.iterations)) if self.iterations else math.nan
-
-    @property
-    def worst(self) -> int:
-        return max(self.iterations, default=0)
-
-    @property
-    def share_within_max(self) -> float:
-        return (self.n - self.censored) / self.n if self.n else math.nan
-
-    def worst_text(self) -> str:
-        if not self.iterations:
-            return "–"
-        return f"none within {self.max_iterations}" if self.censored else str(self.worst)
-
-
 def first_success(condition: str, runs: Sequence[results.RunData], max_iterations: int
                   ) -> FirstSuccess:
     """First-success iterations of a condition's finished runs (no success: maximum + 1)."""
     return FirstSuccess(condition, [r.first_success_iteration or max_iterations + 1
                                     for r in runs if r.status == "finished"
                                     and r.condition == condition], max_iterations)
-
-
-@dataclass
-class PairedComparison:
-    """Within participants: first-success iteration of condition ``a`` minus ``b``."""
-
-    a: str
-    b: str
-    differences: list[float]
-    wilcoxon_statistic: float | None = None
-    p: float | None = None
-    rank_biserial: float | None = None
-    ci_low: float | None = None
-    ci_high: float | None = None
-
-    @property
-    def n(self) -> int:
-        return len(self.differences)
-
-    @property
-    def mean(self) -> float:
-        return float(np.mean(self.differences)) if self.differences else math.nan
-
-    @property
-    def median(self) -> float:
-        return float(np.median(self.differences)) if self.differences else math.nan
 
 
 def paired_comparison(a: str, b: str, pairs: Sequence[tuple[float, float]]) -> PairedComparison:
@@ -262,17 +178,6 @@ def _is_number(value: Any) -> bool:
 # ---------------------------------------------------------------- the previous throw
 
 
-@dataclass
-class PreviousThrowResult:
-    """The previous-throw analysis of one condition: the participants' ratings, and the same
-    throws re-rated by the simulated absolute rater and by the relative rater."""
-
-    condition: str
-    participants: previous_throw.PreviousThrowSummary
-    absolute: previous_throw.PreviousThrowSummary
-    relative: previous_throw.PreviousThrowSummary
-
-
 def run_fit(run: ReportRun, labels: Sequence[str | None] | None = None
             ) -> previous_throw.RunFit | None:
     """The previous-throw model of one run, on its own labels or on ``labels``."""
@@ -310,24 +215,6 @@ def previous_throw_analysis(runs: Sequence[ReportRun], conditions: Sequence[str]
 
 
 # ----------------------------------------------------------------------------- the report
-
-
-@dataclass
-class Report:
-    """Everything ``report.md`` and the figures show."""
-
-    study: results.StudyResults
-    params: Any
-    runs: list[ReportRun]
-    participants: list[Participant]
-    first_success: list[FirstSuccess]
-    paired: PairedComparison | None
-    questionnaire: list[dict[str, Any]]
-    previous: list[PreviousThrowResult]
-    baseline: results.BaselineTrials | None
-    baseline_status: str
-    dropped: int = 0
-    notes: list[str] = field(default_factory=list)
 
 
 def build_report(session: Session, study: Study, cache: results.BaselineCache | None, *,
@@ -382,6 +269,7 @@ def build_report(session: Session, study: Study, cache: results.BaselineCache | 
 
 def write_report(report: Report, out_dir: Path) -> list[Path]:
     """Write the figures (PNG and SVG) and ``report.md`` into ``out_dir``; returns the paths."""
+    # the writers import matplotlib: only when a report is written
     from server.experimenter.report_figures import write_report_figures
     from server.experimenter.report_text import render_report
 

@@ -1,20 +1,17 @@
-"""The report's figures from a :class:`server.experimenter.report.Report`, drawn by
+"""The report's figures from a :class:`server.experimenter.report_data.Report`, drawn by
 :mod:`study.batch.figures` (the code of ``throwlab reproduce``); see the report module for what
 each shows."""
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from server.experimenter import results
+from server.experimenter.report_data import Report
 from study.batch import figures
 from study.batch.analysis import fit_nakagami
-
-if TYPE_CHECKING:
-    from server.experimenter.report import Report
 
 BAND = "± 1 standard error"
 

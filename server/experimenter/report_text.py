@@ -1,14 +1,12 @@
-"""``report.md``: a :class:`server.experimenter.report.Report` in words and tables."""
+"""``report.md``: a :class:`server.experimenter.report_data.Report` in words and tables."""
 
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
+from server.experimenter.report_data import PairedComparison, Report
 from study import previous_throw
-
-if TYPE_CHECKING:
-    from server.experimenter.report import PairedComparison, Report
 
 
 def _f(x: float | None, digits: int = 1) -> str:

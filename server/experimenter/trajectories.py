@@ -10,7 +10,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from server.core.models import Participant, Run, Throw
-from server.participants.protocol import load_study_params
+from server.participants.context import load_study_params
 from study.config import StudyConfig
 
 

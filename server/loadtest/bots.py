@@ -30,13 +30,14 @@ import httpx
 import numpy as np
 
 
-class Rater(Protocol):
-    """A simulated person: a throw's errors (m) to a label."""
+class LabelRater(Protocol):
+    """A simulated person: a throw's errors (m) to a label (what :class:`study.raters.Rater`
+    offers for the conditions people rate in)."""
 
     def rate(self, signed_error: float, lateral_error: float) -> str: ...
 
 
-RaterFactory = Callable[[str, int], Rater]
+RaterFactory = Callable[[str, int], LabelRater]
 """(condition, seed) -> rater."""
 
 
@@ -175,7 +176,7 @@ class Bot:
         self.fetch_recordings = fetch_recordings
         self.max_errors = max_errors
         self.deadline = deadline
-        self._raters: dict[int, Rater] = {}
+        self._raters: dict[int, LabelRater] = {}
 
     async def _call(self, method: str, path: str, **kw: Any) -> dict[str, Any]:
         data, _ = await self._call_headers(method, path, **kw)

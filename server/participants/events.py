@@ -8,9 +8,9 @@ from typing import Any
 
 from sqlalchemy import insert
 
-from server.core.models import Base
+from server.core.models import EVENTS
 
-INSERT_EVENTS = insert(Base.metadata.tables["events"])
+INSERT_EVENTS = insert(EVENTS)
 """One insert of a list of :func:`event_row` rows."""
 
 

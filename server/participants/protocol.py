@@ -7,9 +7,12 @@ raises :class:`ProtocolError` (turned into a JSON error with its status by the A
 
 The requests about one throw (shown, replayed, rated, its recording fetched) are in
 :mod:`server.participants.throws`, written with SQLAlchemy Core; this module has the phases (join,
-consent, ``next``, the questionnaire, a run's start), the participant's state, and what both share:
-the errors, :class:`Context`, the configuration, the state's composition, the throws' rows and
-events.
+consent, ``next``, the questionnaire, a run's start). What both share has a module per concept:
+the errors (:mod:`~server.participants.errors`), the request context and lookups
+(:mod:`~server.participants.context`), the participant's state
+(:mod:`~server.participants.state`), the throws' rows (:mod:`~server.participants.throw_rows`),
+their recordings on disk (:mod:`~server.participants.recording_files`) and the event log
+(:mod:`~server.participants.events`).
 
 Design decisions (also in the README's "Participant protocol" section):
 
@@ -38,30 +41,22 @@ Design decisions (also in the README's "Participant protocol" section):
 
 from __future__ import annotations
 
-import contextlib
 import datetime as dt
-import logging
 import secrets
-import time
-import uuid
-from dataclasses import dataclass
 from itertools import permutations
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import Connection, delete, func, insert, select, update
+from sqlalchemy import delete, func, select, update
 from sqlalchemy.orm import Session
 
-from server.core.db import begin_read, begin_write
+from server.core.db import begin_write
 from server.core.models import (
-    Base,
     Event,
     Participant,
-    RobotThrow,
     Run,
     Study,
     StudyConfigVersion,
-    Throw,
     utcnow,
 )
 from server.core.schemas import (
@@ -71,62 +66,17 @@ from server.core.schemas import (
     PageEventRequest,
     ParticipantState,
     Phase,
-    RobotStatus,
-    RunSummary,
-    StudyOut,
-    ThrowOut,
 )
 from server.core.studyconfig import StudyParams, study_params
 from server.participants import enrolment
 from server.participants.answers import answer_problem
-from server.participants.engine import Attempt, Iteration, LearningEngineProtocol
-from server.participants.events import INSERT_EVENTS, event_row
+from server.participants.context import Context, load_study_params, participant_by_token
+from server.participants.errors import ProtocolError, has_control_chars, not_found
+from server.participants.events import INSERT_EVENTS
+from server.participants.recording_files import cleanup
 from server.participants.robot_queue import queue
-from study.atomicfile import atomic_write_bytes
-
-log = logging.getLogger(__name__)
-
-ROBOT_STATUS = {
-    "queued": RobotStatus.waiting,
-    "leased": RobotStatus.executing,
-    "executed": RobotStatus.executed,
-    "aborted": RobotStatus.paused,
-}
-"""What the participant page is told of each status of a throw queued for the robot."""
-
-# Core inserts of the throws and events a run's start and a rating make (the ones of
-# :mod:`server.participants.throws`' statements are there).
-_T = Base.metadata.tables["throws"]
-# One statement for all of an iteration's attempts on PostgreSQL (SQLite: one per row); the ids
-# come back in the order of the rows.
-_INSERT_THROWS = insert(_T).returning(_T.c.id, sort_by_parameter_order=True)
-
-
-class ProtocolError(Exception):
-    """A request the protocol refuses: HTTP ``status`` with a human-readable ``detail``."""
-
-    def __init__(self, status: int, detail: str) -> None:
-        super().__init__(detail)
-        self.status = status
-        self.detail = detail
-
-
-def not_found(what: str) -> ProtocolError:
-    """404 for an unknown token, study or throw."""
-    return ProtocolError(404, what)
-
-
-@dataclass
-class Context:
-    """What the protocol functions share: the engine, where recordings go and (tests only) the
-    directory arming the pause points of :mod:`server.core.faults`."""
-
-    engine: LearningEngineProtocol
-    recordings_dir: Path
-    test_pause_dir: Path | None = None
-
-
-# --------------------------------------------------------------------------------- helpers
+from server.participants.state import refetch, state
+from server.participants.throw_rows import insert_throws, throw_rows
 
 
 def _event(
@@ -149,270 +99,6 @@ def _event(
             data=data or None,
         )
     )
-
-
-def load_study_params(session: Session, config_id: int) -> StudyParams:
-    """The parsed configuration version ``config_id`` (cached: versions never change)."""
-    row = session.get(StudyConfigVersion, config_id)
-    if row is None:  # pragma: no cover - foreign key
-        raise not_found(f"configuration {config_id} not found")
-    return study_params(row.id, row.toml)
-
-
-def has_control_chars(text: str) -> bool:
-    """Whether ``text`` holds a control character (NUL cannot even be stored by PostgreSQL)."""
-    return any(ord(ch) < 32 or ord(ch) == 127 for ch in text)
-
-
-def participant_by_token(session: Session, token: str) -> Participant:
-    """The participant holding ``token``; 404 otherwise."""
-    if has_control_chars(token):  # never a token; PostgreSQL refuses a NUL in a query
-        raise not_found("unknown participant token")
-    participant = session.scalars(select(Participant).where(Participant.token == token)).first()
-    if participant is None:
-        raise not_found("unknown participant token")
-    return participant
-
-
-def study_title(session: Session, study_id: int) -> str:
-    """The title of study ``study_id``."""
-    study = session.get(Study, study_id)
-    if study is None:  # pragma: no cover - foreign key
-        raise not_found(f"study {study_id} not found")
-    return study.title
-
-
-def _runs(session: Session, participant: Participant) -> list[Run]:
-    return list(
-        session.scalars(
-            select(Run).where(Run.participant_id == participant.id).order_by(Run.condition_index)
-        )
-    )
-
-
-def recording_url(token: str, throw_id: int) -> str:
-    """Where a participant's throw recording is served (relative: works behind a proxy)."""
-    return f"/api/participants/{token}/throws/{throw_id}/recording"
-
-
-def compose_throw(
-    params: StudyParams,
-    token: str,
-    throw_id: int,
-    iteration: int,
-    landing: tuple[float | None, float | None],
-    target: tuple[float, float],
-    shown: bool,
-    robot: RobotStatus | None = None,
-) -> ThrowOut:
-    x, y = landing
-    return ThrowOut(
-        id=throw_id,
-        iteration=iteration,
-        recording_url=recording_url(token, throw_id),
-        landing=(x, y) if x is not None and y is not None else None,
-        target=target,
-        target_radius=params.target_radius,
-        shown=shown,
-        robot=robot,
-    )
-
-
-def compose_state(
-    params: StudyParams,
-    phase: Phase,
-    study: StudyOut,
-    condition_order: list[str],
-    current_run: int | None,
-    runs: list[RunSummary],
-    throw: ThrowOut | None,
-    completion_code: str | None,
-) -> ParticipantState:
-    """The state from what is known of the participant (``runs`` in condition order)."""
-    cond_index: int | None = None
-    if phase in (Phase.consent, Phase.instructions):
-        cond_index = 0
-    elif phase in (Phase.rating, Phase.break_):
-        cond_index = current_run if phase is Phase.rating else len(runs)
-    condition = condition_order[cond_index] if cond_index is not None else None
-    return ParticipantState(
-        phase=phase,
-        study=study,
-        condition=condition,
-        condition_index=cond_index,
-        n_conditions=len(condition_order),
-        iteration=throw.iteration if throw is not None else None,
-        max_iterations=params.max_iterations,
-        throw=throw,
-        labels=params.labels(condition) if condition is not None else [],
-        runs=runs,
-        questionnaire=params.questions if phase is Phase.questionnaire else [],
-        completion_code=completion_code if phase is Phase.done else None,
-        completion_url=(params.completion_url(completion_code)
-                        if phase is Phase.done and completion_code else None),
-        return_url=params.config.return_url,
-    )
-
-
-def build_state(session: Session, participant: Participant) -> ParticipantState:
-    """The participant's state as the API returns it (reads only)."""
-    params = load_study_params(session, participant.config_id)
-    study = session.get(Study, participant.study_id)
-    assert study is not None
-    runs = _runs(session, participant)
-    phase = Phase(participant.phase)
-    throw_out: ThrowOut | None = None
-    if phase is Phase.rating:
-        run = next((r for r in runs if r.condition_index == participant.current_run), None)
-        # the throw and its robot status in one statement: on PostgreSQL each statement of a
-        # read sees its own snapshot (begin_read), and a robot report sets both at once
-        row = session.execute(
-            select(Throw, RobotThrow.status)
-            .outerjoin(RobotThrow, RobotThrow.throw_id == Throw.id)
-            .where(Throw.id == run.current_throw_id)
-        ).first() if run is not None and run.current_throw_id else None
-        if run is not None and row is not None:
-            throw, robot_status = row
-            throw_out = compose_throw(
-                params, participant.token, throw.id, throw.iteration,
-                (throw.landing_x, throw.landing_y), (run.target_x, run.target_y),
-                throw.shown_at is not None,
-                None if robot_status is None else ROBOT_STATUS[robot_status])
-    return compose_state(
-        params,
-        phase,
-        StudyOut(slug=study.slug, title=study.title),
-        participant.condition_order,
-        participant.current_run,
-        [
-            RunSummary(condition=r.condition, iterations=r.iterations, status=r.status,
-                       end_reason=r.end_reason)
-            for r in runs
-        ],
-        throw_out,
-        participant.completion_code,
-    )
-
-
-def state(session: Session, participant: Participant) -> ParticipantState:
-    """Read the state and end the (read) transaction."""
-    try:
-        return build_state(session, participant)
-    finally:
-        session.rollback()
-
-
-def participant_state(session: Session, token: str) -> ParticipantState:
-    """The state of the participant holding ``token`` (404 otherwise), read in a new
-    transaction (a read: :func:`~server.core.db.begin_read`) that ends here."""
-    begin_read(session)
-    return state(session, participant_by_token(session, token))
-
-
-def refetch(session: Session, token: str) -> ParticipantState:
-    session.rollback()
-    return participant_state(session, token)
-
-
-# ------------------------------------------------------------------------------ recordings
-
-
-def _write_recording(ctx: Context, participant_id: int, run_index: int, a: Attempt,
-                     iteration: int) -> tuple[str, int]:
-    """Write a recording atomically; returns (path relative to recordings/, size)."""
-    assert a.recording is not None
-    name = f"r{run_index}-i{iteration:03d}-{uuid.uuid4().hex[:12]}.viser"
-    rel = Path(f"p{participant_id}") / name
-    recording = a.recording
-    # No fsync: this is on every rating's path; the file survives a killed server, as the rating.
-    atomic_write_bytes(ctx.recordings_dir / rel, lambda fh: fh.write(recording), fsync=False)
-    return rel.as_posix(), len(recording)
-
-
-def throw_rows(
-    ctx: Context,
-    participant_id: int,
-    run_index: int,
-    it: Iteration,
-    iteration: int,
-    written: list[Path],
-    timings: dict[str, float] | None = None,
-) -> list[dict[str, Any]]:
-    """An iteration's attempts as ``throws`` rows (without ``run_id`` and ``created_at``), their
-    recordings written (and listed in ``written``): all of it before the write transaction, so
-    an SQLite writer holds the write lock only for the statements."""
-    rows: list[dict[str, Any]] = []
-    for n, a in enumerate(it.attempts):
-        rel, size = (None, None)
-        if a.recording is not None and a.showable:
-            tw = time.perf_counter()
-            rel, size = _write_recording(ctx, participant_id, run_index, a, iteration)
-            written.append(ctx.recordings_dir / rel)
-            if timings is not None:
-                timings["files"] = timings.get("files", 0.0) + elapsed_ms(tw)
-        landing, mean_landing = a.landing, a.mean_landing
-        rows.append({
-            "iteration": iteration,
-            "attempt": n,
-            "kind": a.kind,
-            "theta": a.theta,
-            "feasible": a.feasible,
-            "violation": a.violation,
-            "landing_x": landing[0] if landing is not None else None,
-            "landing_y": landing[1] if landing is not None else None,
-            "signed_error": a.signed_error,
-            "lateral_error": a.lateral_error,
-            "distance": a.distance,
-            "flight_time": a.flight_time,
-            "mean_landing_x": mean_landing[0] if mean_landing is not None else None,
-            "mean_landing_y": mean_landing[1] if mean_landing is not None else None,
-            "mean_distance": a.mean_distance,
-            "recording_path": rel,
-            "recording_bytes": size,
-            "timings": dict(it.timings) if a is it.shown else (a.timings or None),
-        })
-    return rows
-
-
-def insert_throws(
-    conn: Connection,
-    events: list[dict[str, Any]],
-    participant_id: int,
-    run_id: int,
-    it: Iteration,
-    rows: list[dict[str, Any]],
-    now: dt.datetime,
-) -> int | None:
-    """Insert an iteration's attempts (``rows`` from :func:`throw_rows`: infeasible ones, then
-    the shown one) in one call and queue their events; returns the shown throw's id."""
-    if not rows:
-        return None
-    for row in rows:
-        row["run_id"] = run_id
-        row["created_at"] = now
-    ids = conn.execute(_INSERT_THROWS, rows).scalars().all()
-    shown_id: int | None = None
-    shown = it.shown
-    for a, row, throw_id in zip(it.attempts, rows, ids, strict=True):
-        if a is shown:
-            shown_id = throw_id
-            events.append(event_row(participant_id, "throw_created", now, run_id, throw_id,
-                                    iteration=row["iteration"], throw_kind=a.kind))
-        else:
-            events.append(event_row(participant_id, "throw_rejected", now, run_id, throw_id,
-                                    iteration=row["iteration"], throw_kind=a.kind,
-                                    violation=a.violation))
-    return shown_id
-
-
-def elapsed_ms(t0: float) -> float:
-    return (time.perf_counter() - t0) * 1000.0
-
-
-def cleanup(paths: list[Path]) -> None:
-    for p in paths:
-        with contextlib.suppress(FileNotFoundError):
-            p.unlink()
 
 
 # ------------------------------------------------------------------------------------ join
@@ -762,29 +448,11 @@ def phase_after_run(condition_index: int, n_conditions: int) -> Phase:
 
 
 __all__ = [
-    "Context",
-    "ProtocolError",
     "advance",
-    "build_state",
-    "cleanup",
-    "compose_state",
-    "compose_throw",
+    "check_join",
     "consent",
     "decline",
-    "elapsed_ms",
-    "has_control_chars",
-    "insert_throws",
     "join",
-    "load_study_params",
-    "not_found",
-    "participant_by_token",
-    "check_join",
     "page_event",
-    "participant_state",
     "phase_after_run",
-    "recording_url",
-    "refetch",
-    "state",
-    "study_title",
-    "throw_rows",
 ]

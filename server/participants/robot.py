@@ -35,7 +35,12 @@ from sqlalchemy import and_, or_, select, update
 from sqlalchemy.orm import Session
 
 from server.core.db import begin_read, begin_write
-from server.core.models import Base, utcnow
+from server.core.models import PARTICIPANTS as _P
+from server.core.models import ROBOT_THROWS as _RT
+from server.core.models import RUNS as _R
+from server.core.models import STUDIES as _S
+from server.core.models import THROWS as _T
+from server.core.models import utcnow
 from server.core.schemas import (
     JointTrajectoryOut,
     RobotReportOut,
@@ -43,16 +48,12 @@ from server.core.schemas import (
     RobotStatus,
     RobotThrowOut,
 )
+from server.participants.context import load_study_params
+from server.participants.errors import ProtocolError
 from server.participants.events import INSERT_EVENTS, event_row
-from server.participants.protocol import ROBOT_STATUS, ProtocolError, load_study_params
+from server.participants.state import ROBOT_STATUS
 from study.config import StudyConfig
 from study.trajectory import TrajectoryPlanner, UnsafeTrajectoryError
-
-_RT = Base.metadata.tables["robot_throws"]
-_T = Base.metadata.tables["throws"]
-_R = Base.metadata.tables["runs"]
-_P = Base.metadata.tables["participants"]
-_S = Base.metadata.tables["studies"]
 
 CLAIM_BATCH = 8
 """Candidates read per hand-out attempt (more than one: another bridge may win the first)."""

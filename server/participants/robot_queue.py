@@ -9,10 +9,8 @@ from typing import Any
 
 from sqlalchemy import Connection, insert
 
-from server.core.models import Base
+from server.core.models import ROBOT_THROWS as _RT
 from server.participants.events import event_row
-
-_RT = Base.metadata.tables["robot_throws"]
 
 
 def queue(conn: Connection, events: list[dict[str, Any]], participant_id: int, run_id: int,

@@ -7,7 +7,7 @@ requests are written with SQLAlchemy Core statements built once, at import (the 
 happen a few times per participant, stay with the ORM in :mod:`server.participants.protocol`).
 Like the functions there, each takes a :class:`~sqlalchemy.orm.Session` whose transaction it ends
 (commit or rollback) and returns the participant's :class:`~server.core.schemas.ParticipantState`
-or raises :class:`~server.participants.protocol.ProtocolError`.
+or raises :class:`~server.participants.errors.ProtocolError`.
 
 - **One joined read.** The participant (with their study and the hash of their configuration),
   the throw's run and the throw are read in one statement (:data:`_SELECT_CURRENT`; for a rating
@@ -49,7 +49,12 @@ from sqlalchemy.orm import Session
 
 from server.core.db import begin_read, begin_write
 from server.core.faults import RATING_AFTER_COMMIT, RATING_BEFORE_COMMIT, pause_point
-from server.core.models import Base, utcnow
+from server.core.models import PARTICIPANTS as _P
+from server.core.models import RUNS as _R
+from server.core.models import STUDIES as _S
+from server.core.models import STUDY_CONFIGS as _C
+from server.core.models import THROWS as _T
+from server.core.models import utcnow
 from server.core.schemas import (
     ParticipantState,
     Phase,
@@ -61,33 +66,14 @@ from server.core.schemas import (
 )
 from server.core.studyconfig import StudyParams
 from server.participants import robot
+from server.participants.context import Context, load_study_params, participant_by_token
+from server.participants.errors import ProtocolError, has_control_chars, not_found
 from server.participants.events import INSERT_EVENTS, event_row
-from server.participants.protocol import (
-    Context,
-    ProtocolError,
-    cleanup,
-    compose_state,
-    compose_throw,
-    elapsed_ms,
-    has_control_chars,
-    insert_throws,
-    load_study_params,
-    not_found,
-    participant_by_token,
-    phase_after_run,
-    refetch,
-    throw_rows,
-)
+from server.participants.protocol import phase_after_run
+from server.participants.recording_files import cleanup
 from server.participants.robot_queue import queue
-
-# The tables, for the Core statements of the throw requests (the hot path: a bot or a person
-# reports a throw shown and rates it every few seconds; the ORM's unit of work costs more there
-# than the statements themselves).
-_P = Base.metadata.tables["participants"]
-_R = Base.metadata.tables["runs"]
-_T = Base.metadata.tables["throws"]
-_S = Base.metadata.tables["studies"]
-_C = Base.metadata.tables["study_configs"]
+from server.participants.state import compose_state, compose_throw, refetch
+from server.participants.throw_rows import elapsed_ms, insert_throws, throw_rows
 
 
 @dataclass(frozen=True, slots=True)

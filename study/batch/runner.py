@@ -224,7 +224,7 @@ def iter_results(
     yield from executor.map_unordered(run_chunk, work)
 
 
-class RunProgress(Protocol):
+class GridProgress(Protocol):
     """Callbacks a front end (the CLI's progress bar) gets during :func:`run_grid`."""
 
     def start(self, total_trials: int, done_trials: int, iterations: int) -> None:
@@ -249,7 +249,7 @@ def run_grid(
     *,
     chunk_size: int | None = None,
     lockstep: bool = True,
-    progress: RunProgress | None = None,
+    progress: GridProgress | None = None,
 ) -> TrialStore:
     """Run every trial of the grid not yet on disk, saving each chunk's trials as they finish."""
     settings.validate()

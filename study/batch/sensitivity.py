@@ -57,7 +57,7 @@ if TYPE_CHECKING:
 
     from study.batch.analysis import RewardSummary
     from study.batch.executors import Executor
-    from study.batch.runner import RunProgress
+    from study.batch.runner import GridProgress
 
 DEFAULT_OFFSETS: tuple[float, ...] = (-0.8, -0.4, 0.0, 0.4, 0.8, 1.2, 1.6, 2.0)
 DEFAULT_BORDER_SCALES: tuple[float, ...] = (1.0, 2.0, 4.0)
@@ -255,7 +255,7 @@ def run_sweep(
     executor: Executor,
     *,
     chunk_cap: int = 80,
-    progress: RunProgress | None = None,
+    progress: GridProgress | None = None,
 ) -> dict[str, TrialStore]:
     """Run every cell's unfinished trials through one executor; each cell's store by name.
 

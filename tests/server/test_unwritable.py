@@ -159,12 +159,12 @@ def test_a_read_only_database_answers_503_and_loses_no_acknowledged_rating(
 
 
 def test_other_errors_stay_500(client: TestClient, monkeypatch: pytest.MonkeyPatch) -> None:
-    from server.participants import protocol
+    from server.participants import state
 
     def broken(*args: Any, **kwargs: Any) -> Any:
         raise OSError(5, "Input/output error")  # EIO: not a storage-full/read-only cause
 
-    monkeypatch.setattr(protocol, "participant_state", broken)
+    monkeypatch.setattr(state, "participant_state", broken)
     token = client.post("/api/studies/demo/participants").json()["token"]
     with TestClient(client.app, raise_server_exceptions=False) as c:
         assert c.get(f"/api/participants/{token}").status_code == 500

@@ -8,7 +8,7 @@ import pytest
 
 from sim import Demonstration, ThrowScene
 from sim import kinematics as kin
-from sim.scene import derivative
+from sim.trajectory_checks import derivative
 
 
 def _throw(scene: ThrowScene, d: Demonstration, mode: str, **kw: object):  # noqa: ANN202
@@ -232,7 +232,7 @@ def test_first_violation_is_the_earliest_sample_position_before_velocity_then_jo
     """Against a brute-force scan of every sample (positions first, then velocities, joint
     order), on random trajectories of which most leave some limit, in both memory layouts."""
     from sim.robot import POSITION_LIMITS, VELOCITY_LIMITS
-    from sim.scene import first_violation
+    from sim.trajectory_checks import first_violation
 
     rng = np.random.default_rng(2)
     n_t = 50

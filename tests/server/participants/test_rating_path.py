@@ -9,7 +9,7 @@ from server.app import create_app
 from server.core.schemas import RatingRequest
 from server.core.settings import Settings
 from server.participants import throws
-from server.participants.protocol import Context
+from server.participants.context import Context
 from tests.utils.server import ScriptedEngine, join, non_ending, show, to_rating
 
 

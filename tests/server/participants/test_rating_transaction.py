@@ -35,13 +35,10 @@ from server.core.models import Base
 from server.core.schemas import ParticipantState, RatingRequest, RobotStatus
 from server.core.settings import Settings
 from server.participants import throws
+from server.participants.context import Context, load_study_params
 from server.participants.engine import Attempt, Iteration
-from server.participants.protocol import (
-    Context,
-    ProtocolError,
-    load_study_params,
-    participant_state,
-)
+from server.participants.errors import ProtocolError
+from server.participants.state import participant_state
 from tests.utils.robot import SLUG as ROBOT_SLUG
 from tests.utils.robot import add_robot_study
 from tests.utils.server import ScriptedEngine, ending, join, prepare, rate, show, to_rating
