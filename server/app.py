@@ -11,18 +11,17 @@ import logging
 import threading
 from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
-from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
 import anyio.to_thread
 from fastapi import FastAPI, Request
-from fastapi.responses import HTMLResponse, JSONResponse
+from fastapi.responses import HTMLResponse, JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
 from uvicorn.middleware.proxy_headers import ProxyHeadersMiddleware
 
 from server.api import admin, docs, health, pages, participants, robot, studies
-from server.core import csp, unwritable
+from server.core import csp, unwritable, viser_seam
 from server.core.db import make_engine, make_sessionmaker
 from server.core.http import (
     BodySizeLimit,
@@ -41,36 +40,11 @@ log = logging.getLogger(__name__)
 WEB_DIR = Path(__file__).resolve().parent.parent / "web"
 
 
-@lru_cache(maxsize=1)
-def viser_client_dir() -> Path:
-    """The built viser web client shipped inside the viser wheel."""
-    import viser
-
-    return Path(viser.__file__).resolve().parent / "client" / "build"
-
-
-VIEWER_FEED = '<script src="/static/viewer_feed.js"></script>'
-"""Put first in the viser client's ``<head>``: started without a recording, the client plays the
-recordings the participant page gives it, throw after throw, in the scene it has built
-(``web/static/viewer_feed.js``)."""
-
-
-@lru_cache(maxsize=1)
-def viser_index_html() -> str:
-    """The viser client's ``index.html`` with :data:`VIEWER_FEED` before the client's own code
-    (the client's inline code, which the viewer policy allows by hash, is unchanged)."""
-    html = (viser_client_dir() / "index.html").read_text("utf-8")
-    if "<head>" not in html:  # a viser release laid out differently: say so, serve nothing
-        raise RuntimeError(f"{viser_client_dir() / 'index.html'} has no <head>: the 3D view "
-                           "needs the viser client of the pinned release (viser 1.1)")
-    return html.replace("<head>", "<head>" + VIEWER_FEED, 1)
-
-
 def policy_for(path: str) -> str:
     """The content security policy of an HTML response at ``path`` (:mod:`server.core.csp`):
     the viser client's under ``/viser/``, the pages' everywhere else."""
     if path.startswith("/viser"):
-        return csp.viewer_policy(viser_client_dir() / "index.html")
+        return csp.viewer_policy(viser_seam.index_path())
     return csp.page_policy()
 
 
@@ -174,11 +148,15 @@ def create_app(
     app.include_router(pages.router)
     docs.install(app)
     admin.install(app, settings)  # experimenter API and dashboard
+    # the feed script with the viser client's names it relies on (server/core/viser_seam.py)
+    app.add_api_route("/static/viewer_feed.js",
+                      lambda: Response(viser_seam.feed_js(), media_type="text/javascript"),
+                      methods=["GET"], include_in_schema=False)
     app.mount("/static", StaticFiles(directory=WEB_DIR / "static", check_dir=False), "static")
-    app.add_api_route("/viser/", lambda: HTMLResponse(viser_index_html()), methods=["GET"],
-                      include_in_schema=False)
-    app.mount("/viser", StaticFiles(directory=viser_client_dir(), html=True, check_dir=False),
-              "viser")
+    app.add_api_route("/viser/", lambda: HTMLResponse(viser_seam.viewer_index_html()),
+                      methods=["GET"], include_in_schema=False)
+    app.mount("/viser", StaticFiles(directory=viser_seam.client_dir(), html=True,
+                                    check_dir=False), "viser")
     app.add_middleware(
         BodySizeLimit,
         limit=settings.max_body_bytes,

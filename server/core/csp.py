@@ -10,20 +10,17 @@ headless Chromium under its policy and fails on any violation):
   (:func:`page_policy`); the viewer in a frame of our own; no one may frame a page
   (``frame-ancestors 'none'``: no click-jacking of the rating buttons).
 - the viser client (:func:`viewer_policy`): see there; only our own pages may frame it
-  (``frame-ancestors 'self'``).
+  (``frame-ancestors 'self'``). The code it hashes comes out of the client's loader
+  (:func:`server.core.viser_seam.inline_code`).
 """
 
 from __future__ import annotations
 
 import base64
 import hashlib
-import html
-import re
 from collections.abc import Iterable
 from functools import lru_cache
 from pathlib import Path
-
-import zstandard
 
 BASE = {
     "default-src": "'self'",
@@ -63,62 +60,6 @@ def page_policy(scripts: Iterable[str] = (), style_attributes: Iterable[str] = (
     return render(directives)
 
 
-_LOADER = re.compile(r"<script([^>]*)>(.*?)</script>", re.S)
-_DATA = re.compile(r'\s(data-[a-z]+)="([^"]*)"')
-_BASE88 = ("!#$%()*+,-./0123456789:;=?@ABCDEFGHIJKLMNOPQRSTUVWXYZ[\\]^_"
-           "abcdefghijklmnopqrstuvwxyz{|}~")
-_BASE88_VALUE = {c: i for i, c in enumerate(_BASE88)}
-
-
-def _base88(text: str) -> bytes:
-    """Decode the viser loader's base-88 text (5 characters per 4 bytes, as its ``de()``)."""
-    out = bytearray()
-    whole = len(text) // 5 * 5
-    for i in range(0, whole, 5):
-        value = 0
-        for c in text[i:i + 5]:
-            value = value * 88 + _BASE88_VALUE[c]
-        out += value.to_bytes(4, "big")
-    rest = len(text) - whole
-    if rest:
-        value = 0
-        for c in text[whole:]:
-            value = value * 88 + _BASE88_VALUE[c]
-        out += value.to_bytes(rest - 1, "big")
-    return bytes(out)
-
-
-@lru_cache(maxsize=4)
-def viewer_inline_code(index_html: Path) -> tuple[str, str, str]:
-    """(loader script, module script, style sheet) of the viser client's ``index.html``.
-
-    viser 1.1 ships its client as one HTML file: one inline loader script whose ``data-p``
-    attribute holds the style sheet and the application (an ES module) zstd-compressed and
-    base-88 encoded; the loader decompresses them with a WebAssembly zstd build and inserts
-    them as an inline ``<style>`` and an inline ``<script type="module">``. We decode them the
-    same way to hash them. Raises ``ValueError`` if the file is not of that form.
-    """
-    text = index_html.read_text(encoding="utf-8")
-    loaders = _LOADER.findall(text)
-    if len(loaders) != 1:
-        raise ValueError(f"{index_html}: expected one inline loader script, found "
-                         f"{len(loaders)}")
-    attrs, loader = loaders[0]
-    data = {name: html.unescape(value) for name, value in _DATA.findall(attrs)}
-    try:
-        sizes = int(data["data-ss"]), int(data["data-cs"])
-        packed = _base88(data["data-p"])
-    except (KeyError, ValueError) as exc:
-        raise ValueError(f"{index_html}: the loader's data attributes are not viser 1.1's") \
-            from exc
-    raw = zstandard.ZstdDecompressor().decompress(packed, max_output_size=sum(sizes))
-    if len(raw) != sum(sizes):
-        raise ValueError(f"{index_html}: the packed client is {len(raw)} bytes, not "
-                         f"{sum(sizes)}")
-    style, module = raw[:sizes[0]].decode("utf-8"), raw[sizes[0]:].decode("utf-8")
-    return loader, module, style
-
-
 @lru_cache(maxsize=4)
 def viewer_policy(index_html: Path) -> str:
     """The policy of the viser client (``/viser/``), from its ``index.html``.
@@ -147,7 +88,9 @@ def viewer_policy(index_html: Path) -> str:
       is small here: every script source is a hash or our origin, and the viewer shows only
       recordings our server made.
     """
-    loader, module, _style = viewer_inline_code(index_html)
+    from server.core.viser_seam import inline_code
+
+    loader, module, _style = inline_code(index_html)
     directives = dict(BASE)
     directives.update({
         "script-src": f"'self' {source_hash(loader)} {source_hash(module)} 'wasm-unsafe-eval' "

@@ -43,6 +43,8 @@ from server.loadtest.live import live_server
 
 ROOT = Path(__file__).resolve().parents[2]
 PROBE = Path(__file__).with_name("view_probe.js")
+PROBE_SCRIPTS = (ROOT / "web" / "static" / "view_pixels.js", PROBE)
+"""What is injected into every page measured, in order: the pixel rule, then the probe."""
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_ARGS = ["--no-sandbox", "--enable-unsafe-swiftshader", "--disable-background-networking",
                  "--disable-component-update", "--disable-sync", "--no-first-run"]
@@ -97,9 +99,15 @@ def baseline_checkout(revision: str) -> Iterator[Path]:
             tmp.rmdir()
 
 
+def add_probe(context: Any) -> None:
+    """Inject the probe (:data:`PROBE_SCRIPTS`) into every page of a Playwright ``context``."""
+    for script in PROBE_SCRIPTS:
+        context.add_init_script(script.read_text())
+
+
 def _open_rating_page(browser: Any, arm: Arm, viewport: dict[str, int]) -> None:
     context = browser.new_context(viewport=viewport)
-    context.add_init_script(PROBE.read_text())
+    add_probe(context)
     page = context.new_page()
     page.goto(f"{arm.url}/join/demo?PROLIFIC_PID=BENCH-{arm.name}")
     page.wait_for_url(re.compile(r".*/p/[A-Za-z0-9_-]{16,}$"))

@@ -1,5 +1,5 @@
 // Injected by `throwlab bench view` (server/loadtest/view.py) into the participant page before
-// its own script runs. It times each rating from outside the page's code, so that two versions
+// its own script runs, after the pixel rule (web/static/view_pixels.js). It times each rating from outside the page's code, so that two versions
 // of the page (today's and the baseline) are measured by the same rule:
 //
 //   click      the rating button's click event (event.timeStamp: when the browser got the input,
@@ -24,46 +24,14 @@
     complete: (doc) => complete(doc), census: (doc) => census(doc) };
   window.__viewProbe = probe;
 
-  // The pixel rule (the same as tests/utils/view_pixels.py): a picture is complete when it
-  // shows the robot (its blue joint housings: the overview, the start of the flight), or the
-  // floor (light neutral grey) with the yellow ball or the red target (the landing shot).
-  const SAMPLE_WIDTH = 240;
-  let sampler = null;
-  function census(doc) {
-    // The 3D canvas is the largest (viser also has an empty 2D canvas for labels).
-    let canvas = null;
-    for (const c of doc.querySelectorAll("canvas")) {
-      if (!canvas || c.width * c.height > canvas.width * canvas.height) canvas = c;
-    }
-    if (!canvas || !canvas.width || !canvas.height) return null;
-    const w = Math.min(SAMPLE_WIDTH, canvas.width);
-    const h = Math.max(1, Math.round((canvas.height * w) / canvas.width));
-    sampler = sampler || document.createElement("canvas");
-    sampler.width = w;
-    sampler.height = h;
-    const ctx = sampler.getContext("2d", { willReadFrequently: true });
-    ctx.clearRect(0, 0, w, h);
-    ctx.drawImage(canvas, 0, 0, w, h);
-    const px = ctx.getImageData(0, 0, w, h).data;
-    let blue = 0;
-    let floor = 0;
-    let red = 0;
-    let yellow = 0;
-    for (let i = 0; i < px.length; i += 4) {
-      const r = px[i], g = px[i + 1], b = px[i + 2];
-      if (b > r + 40 && b > g + 15) blue += 1;
-      else if (r >= 190 && r <= 245 && Math.max(r, g, b) - Math.min(r, g, b) <= 14) floor += 1;
-      else if (r > 150 && g < 110 && b < 110) red += 1;
-      else if (r > 170 && g > 150 && b < 110) yellow += 1;
-    }
-    return { n: w * h, blue, floor, red, yellow };
-  }
-
+  // The pixel rule is web/static/view_pixels.js (window.throwlabViewPixels), injected before this
+  // probe (server/loadtest/view.py: PROBE_SCRIPTS): a picture is complete when it shows the robot
+  // (the overview, the start of the flight), or the floor with the ball or the target (the
+  // landing shot).
+  const census = (doc) => window.throwlabViewPixels.census(doc);
   function complete(doc) {
     const c = census(doc);
-    if (!c) return false;
-    const robot = c.blue >= Math.max(3, c.n * 0.0002);
-    return robot || (c.floor >= c.n * 0.08 && (c.yellow >= 2 || c.red >= 8));
+    return c !== null && window.throwlabViewPixels.complete(c);
   }
 
   // The element the participant sees on top in the view box: among the box's children that are

@@ -34,16 +34,17 @@ flight, never meshes. Joint-frame
 orientations for all frames and joints are computed at once in numpy (closed form for revolute
 joints, the same transform ``ViserUrdf.update_cfg`` computes through yourdfpy, far slower per
 frame), and the pose messages go straight into the recording (not through the idle live server)
-as the dicts viser's encoder would make (:class:`_PoseWriter`).
+as the dicts viser's encoder would make (:class:`.recording_format.PoseWriter`).
 The scene snapshot reuses the message dicts of the static scene from one recording to the next
-(:meth:`ThrowRecorder._snapshot`), and the file is written by :class:`_Recording`: viser's
-``.viser`` format, compressed at zstd level :data:`ZSTD_LEVEL` in one thread instead of viser's
-level 12 on a thread per core: several times faster than viser's own
-``get_scene_serializer()`` and ``serialize()``, for a slightly larger file (the figures are in
-``docs/server-measurements.md``).
+(:meth:`ThrowRecorder._snapshot`), and the file is written by
+:class:`.recording_format.Recording`: viser's ``.viser`` format, compressed at zstd level
+:data:`ZSTD_LEVEL` in one thread instead of viser's level 12 on a thread per core: several
+times faster than viser's own ``get_scene_serializer()`` and ``serialize()``, for a slightly
+larger file (the figures are in ``docs/server-measurements.md``).
 This relies on viser 1.1 internals (``viser._messages``, the broadcast buffer's
 ``message_from_id`` and ``buffer_lock``, ``viser.infra._infra``'s aligned-buffer and placeholder
-helpers, the ``StateSerializer`` attributes ``_messages`` and ``_time``);
+helpers, the ``StateSerializer`` attributes ``_messages`` and ``_time``), all reached through
+:mod:`server.core.viser_seam`, which names any a release has changed;
 ``tests/server/test_recording.py`` checks the result against ``ViserUrdf.update_cfg`` and the
 decoded file against viser's own ``serialize()`` byte for byte
 (:attr:`ThrowRecorder.use_viser_serializer`), so an upgrade that changes them fails loudly.
@@ -52,32 +53,25 @@ decoded file against viser's own ``serialize()`` byte for byte
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import io
 import threading
-from collections import Counter
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
 from typing import Any, Final, Protocol
 
-import msgspec
 import numpy as np
 import numpy.typing as npt
 import trimesh
 import viser
 import yourdfpy
 import zstandard
-from viser import _messages as viser_messages
 from viser.extras import ViserUrdf
-from viser.infra._infra import (
-    StateSerializer,
-    _append_aligned_buffers,
-    _remap_binary_placeholder_indices,
-)
 
+from server.core import viser_seam
 from server.participants import camera
+from server.participants.recording_format import PoseWriter, Recording
 
 LEAD_IN_SECONDS: Final = 0.4
 """Still start pose before the robot moves, so the eye can find the scene."""
@@ -204,12 +198,14 @@ class ThrowRecorder:
         self.last_stats: RecordingStats | None = None
         """Frame count, message count, duration and size of the last recording."""
         self.fast_messages = True
-        """Write per-frame pose messages as ready dicts (see :class:`_PoseWriter`); False goes
-        through viser's generic message encoding (same bytes, about twice the time)."""
+        """Write per-frame pose messages as ready dicts (see
+        :class:`.recording_format.PoseWriter`); False goes through viser's generic message
+        encoding (same bytes, about twice the time)."""
         self.use_viser_serializer = False
         """True records through viser's own ``get_scene_serializer()`` and ``serialize()`` (the
         reference: the same decoded recording, zstd level 12, several times the CPU); False
-        through :class:`_Recording` (the snapshot's message dicts reused, :data:`ZSTD_LEVEL`)."""
+        through :class:`.recording_format.Recording` (the snapshot's message dicts reused,
+        :data:`ZSTD_LEVEL`)."""
         self._compressor = zstandard.ZstdCompressor(level=ZSTD_LEVEL)  # used under self._lock
         # Scene-snapshot message dicts of the last recording, by id() of the buffered message
         # (kept alive here, so an id is never reused while cached); see _snapshot().
@@ -456,13 +452,13 @@ class ThrowRecorder:
                 _set_position(handle, _tuple3(pos[0]))
 
         # 2. Snapshot (static meshes + start state), then only what moves, frame by frame.
-        serializer: _Recording | StateSerializer
+        serializer: Recording | Any
         if self.use_viser_serializer:
             serializer = self._server.get_scene_serializer()
         else:
-            serializer = _Recording(self._compressor)
+            serializer = Recording(self._compressor)
             self._snapshot(serializer)
-        out = _PoseWriter(serializer, fast=self.fast_messages)
+        out = PoseWriter(serializer, fast=self.fast_messages)
         # The camera of the first frame, not only as the initial camera (which a viewer applies
         # once): a seek back to the start, or a loop, brings the overview back too.
         cam_positions, cam_look_ats = (rows.tolist() for rows in cam_path)
@@ -521,7 +517,7 @@ class ThrowRecorder:
         )
         return data
 
-    def _snapshot(self, recording: _Recording) -> None:
+    def _snapshot(self, recording: Recording) -> None:
         """Insert the live scene's state into ``recording`` at its current time, as
         ``ViserServer.get_scene_serializer()`` does: every buffered message that belongs in a
         scene recording, in buffer order.
@@ -533,9 +529,7 @@ class ThrowRecorder:
         arrays (none in this scene) are converted each time, since their placeholders index
         this recording's buffers.
         """
-        buffer = self._server._websock_server._broadcast_buffer
-        with buffer.buffer_lock:
-            messages = list(buffer.message_from_id.values())
+        messages = viser_seam.buffered_messages(self._server)
         cached = self._snapshot_dicts
         kept: dict[int, tuple[Any, dict[str, Any]]] = {}
         time, out, binary = recording._time, recording._messages, recording._binary_buffers
@@ -575,140 +569,6 @@ class ThrowRecorder:
         self.close()
 
 
-class _PoseWriter:
-    """Appends per-frame pose messages to a recording.
-
-    ``StateSerializer._insert_message`` turns each message into a dict through viser's generic,
-    type-hint driven encoder (per message, more than all the rest of a recording costs). For
-    the two message types sent per frame the dict is fixed; this writes a copy of the dict viser
-    makes for a prototype message with ``name`` and the pose replaced, when the prototype has
-    exactly the expected fields (else it falls back to ``_insert_message``). A test checks that
-    both paths give identical recordings.
-    """
-
-    _ORIENTATION = viser_messages.SetOrientationMessage("", (1.0, 0.0, 0.0, 0.0))
-    _POSITION = viser_messages.SetPositionMessage("", (0.0, 0.0, 0.0))
-    _orientation_dict = _ORIENTATION.as_serializable_dict([])
-    _position_dict = _POSITION.as_serializable_dict([])
-    _camera_position_dict = viser_messages.SetCameraPositionMessage(
-        (0.0, 0.0, 0.0)).as_serializable_dict([])
-    _camera_look_at_dict = viser_messages.SetCameraLookAtMessage(
-        (0.0, 0.0, 0.0)).as_serializable_dict([])
-    _layout_ok = (
-        set(_orientation_dict) == {"type", "name", "wxyz", "owner"}
-        and set(_position_dict) == {"type", "name", "position", "owner"}
-        and isinstance(_orientation_dict["wxyz"], tuple)
-        and isinstance(_position_dict["position"], tuple)
-        and set(_camera_position_dict) == {"type", "position", "initial"}
-        and set(_camera_look_at_dict) == {"type", "look_at", "initial"}
-        and _camera_position_dict["initial"] is False
-    )
-
-    def __init__(self, serializer: Any, *, fast: bool = True) -> None:
-        self._serializer = serializer
-        messages = getattr(serializer, "_messages", None)
-        self._fast = (fast and self._layout_ok and isinstance(messages, list)
-                      and isinstance(getattr(serializer, "_time", None), float))
-        self._messages: list[Any] = messages if self._fast else []  # type: ignore[assignment]
-
-    def orientation(self, name: str, wxyz: tuple[float, ...]) -> None:
-        """Set a node's orientation (wxyz) at the recording's current time."""
-        if self._fast:
-            self._messages.append(
-                (self._serializer._time, {**self._orientation_dict, "name": name, "wxyz": wxyz}))
-        else:
-            self._serializer._insert_message(
-                viser_messages.SetOrientationMessage(name, wxyz))  # type: ignore[arg-type]
-
-    def position(self, name: str, xyz: tuple[float, ...]) -> None:
-        """Set a node's position at the recording's current time."""
-        if self._fast:
-            self._messages.append(
-                (self._serializer._time, {**self._position_dict, "name": name, "position": xyz}))
-        else:
-            self._serializer._insert_message(
-                viser_messages.SetPositionMessage(name, xyz))  # type: ignore[arg-type]
-
-    def camera(self, position: tuple[float, ...], look_at: tuple[float, ...]) -> None:
-        """Move the viewer's camera (not the initial camera: every viewer applies it)."""
-        if self._fast:
-            time = self._serializer._time
-            self._messages.append((time, {**self._camera_position_dict, "position": position}))
-            self._messages.append((time, {**self._camera_look_at_dict, "look_at": look_at}))
-        else:
-            self._serializer._insert_message(
-                viser_messages.SetCameraPositionMessage(position))  # type: ignore[arg-type]
-            self._serializer._insert_message(
-                viser_messages.SetCameraLookAtMessage(look_at))  # type: ignore[arg-type]
-
-
-class _Recording:
-    """The messages of one recording and their ``.viser`` encoding.
-
-    What viser 1.1's ``StateSerializer`` records and what its ``serialize()`` writes: the same
-    container (8-byte little-endian size of the inner payload, then one zstd frame of it) and
-    the same inner payload byte for byte (8-byte msgpack length, msgpack ``{durationSeconds,
-    messages, viserVersion, binaryBufferLengths}``, the deduplicated binary buffers 8-byte
-    aligned). Unlike viser's it is not registered with the live server (its messages come from
-    :meth:`ThrowRecorder._snapshot` and :class:`_PoseWriter` only), and it compresses in one
-    single-threaded pass at :data:`ZSTD_LEVEL` instead of level 12 with a thread per core (the
-    browser's libzstd decodes any level). ``tests/server/test_recording.py`` checks the payload
-    against viser's ``serialize()``.
-    """
-
-    __slots__ = ("_compressor", "_time", "_messages", "_binary_buffers")
-
-    def __init__(self, compressor: zstandard.ZstdCompressor) -> None:
-        self._compressor = compressor  # not thread-safe: one recording at a time uses it
-        self._time = 0.0
-        self._messages: list[tuple[float, dict[str, Any]]] = []
-        self._binary_buffers: list[memoryview] = []
-
-    def _insert_message(self, message: viser_messages.Message) -> None:
-        """Append a message at the current time (as ``StateSerializer._insert_message``)."""
-        if message.include_in_scene_serialization:
-            self._messages.append(
-                (self._time, message.as_serializable_dict(self._binary_buffers)))
-
-    def insert_sleep(self, duration: float) -> None:
-        """Advance the recording's clock."""
-        if duration < 0.0:
-            raise ValueError(f"insert_sleep duration must be >= 0, got {duration}.")
-        self._time += duration
-
-    def serialize(self) -> bytes:
-        """The ``.viser`` file (once per recording: it renumbers binary placeholders)."""
-        buffers = self._binary_buffers
-        # Identical binary buffers are stored once (viser 1.1 does this too).
-        size_counts = Counter(buf.nbytes for buf in buffers)
-        unique: list[memoryview] = []
-        remap: list[int] = []
-        index_from_digest: dict[bytes, int] = {}
-        for buf in buffers:
-            if size_counts[buf.nbytes] == 1:
-                remap.append(len(unique))
-                unique.append(buf)
-                continue
-            digest = hashlib.sha256(buf).digest()
-            if digest not in index_from_digest:
-                index_from_digest[digest] = len(unique)
-                unique.append(buf)
-            remap.append(index_from_digest[digest])
-        if len(unique) != len(buffers):
-            for _, message_dict in self._messages:
-                _remap_binary_placeholder_indices(message_dict, remap)
-        payload = msgspec.msgpack.encode({
-            "durationSeconds": self._time,
-            "messages": self._messages,
-            "viserVersion": viser.__version__,
-            "binaryBufferLengths": tuple(b.nbytes for b in unique),
-        })
-        parts: list[bytes | memoryview] = [len(payload).to_bytes(8, "little"), payload]
-        _append_aligned_buffers(parts, unique, 8 + len(payload))
-        inner = b"".join(parts)
-        return len(inner).to_bytes(8, "little") + self._compressor.compress(inner)
-
-
 def _set_position(handle: viser.SceneNodeHandle, xyz: tuple[float, float, float]) -> None:
     """``handle.position = xyz``, skipped when it is exactly that already (the setter takes its
     time even when it finds nothing to send)."""
@@ -744,21 +604,6 @@ def _matte_materials(meshes: Iterable[Any]) -> None:
                 baseColorFactor=rgba, metallicFactor=0.0, roughnessFactor=0.75
             )
         )
-
-
-def read_recording(data: bytes) -> dict[str, Any]:
-    """Decode a ``.viser`` recording (for tests and tools; the browser client does this itself).
-
-    Returns:
-        ``{"durationSeconds": float, "messages": [[time, message_dict], ...], "viserVersion": str,
-        "binaryBufferLengths": [...]}`` as viser's ``StateSerializer.serialize`` wrote it.
-    """
-    inner_size = int.from_bytes(data[:8], "little")
-    inner = zstandard.ZstdDecompressor().decompress(data[8:], max_output_size=inner_size)
-    msgpack_len = int.from_bytes(inner[:8], "little")
-    decoded = msgspec.msgpack.decode(inner[8 : 8 + msgpack_len])
-    assert isinstance(decoded, dict)
-    return decoded
 
 
 def _changed_rows(rows: npt.NDArray[np.float64], eps: float) -> npt.NDArray[np.bool_]:

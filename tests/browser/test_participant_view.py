@@ -8,7 +8,7 @@ page. The view is sampled two ways while the next throw loads and during a repla
   is complete (the benchmark's probe, ``server/loadtest/view_probe.js``, reads the front viewer's
   canvas), with the state of the rating buttons and the viewer's playback clock;
 - every frame Chromium paints (the DevTools screencast), each picture cut to the view and checked
-  with the pixel rule of :mod:`tests.utils.view_pixels`.
+  with the pixel rule of ``web/static/view_pixels.js`` (:mod:`tests.utils.view_pixels`).
 """
 
 from __future__ import annotations
@@ -20,17 +20,18 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import httpx
 import numpy as np
 import pytest
 
 from server.loadtest.live import live_server
+from server.loadtest.view import add_probe
 from tests.utils.browser import join_and_consent
-from tests.utils.view_pixels import census
+from tests.utils.view_pixels import censuses
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
 ROOT = Path(__file__).resolve().parents[2]
-PROBE = ROOT / "server" / "loadtest" / "view_probe.js"
 TIMEOUT_MS = 90_000  # software WebGL on a shared machine
 
 # Every 50 ms: the element in front of the view, its picture, the controls, the playback clock.
@@ -70,7 +71,7 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
 
 
 def _start_rating(context: Any, server: str, pid: str) -> Any:
-    context.add_init_script(PROBE.read_text())
+    add_probe(context)
     page = context.new_page()
     join_and_consent(page, server, "demo", PROLIFIC_PID=pid)
     page.locator("#instructions-button").click()
@@ -127,7 +128,7 @@ def _assert_all_complete(samples: list[dict[str, Any]], what: str) -> None:
 def _assert_frames_complete(frames: list[np.ndarray], box: dict[str, float],
                             viewport: dict[str, int], what: str) -> None:
     assert len(frames) >= 5, f"{what}: only {len(frames)} painted frames"
-    views = [census(_view_of(f, box, viewport)) for f in frames]
+    views = censuses([_view_of(f, box, viewport) for f in frames])
     bad = [(i, v) for i, v in enumerate(views) if not v.complete]
     assert not bad, f"{what}: {len(bad)} of {len(views)} painted frames incomplete: {bad[:3]}"
 
@@ -236,4 +237,50 @@ def test_touch_screen_targets_hints_and_no_stale_highlight(server: str, browser:
     page.wait_for_function("(id) => { const s = window.throwlab.state;"
                            " return s.throw && s.throw.id !== id; }", arg=second,
                            timeout=TIMEOUT_MS)
+    context.close()
+
+
+def test_a_client_the_feed_cannot_take_over_falls_back_to_visers_own_player(
+        server: str, browser: Any) -> None:
+    """A viser release whose client names its connection messages differently (simulated: the
+    feed script is served with a renamed ``set_server``): the feed never gets the client
+    (``throwlabPlayer.failed``), and the page plays each throw in viser's own player
+    (``?playbackPath=``) instead of leaving the view dead; ratings and replays go on."""
+    context = browser.new_context(viewport={"width": 1366, "height": 768})
+    feed = httpx.get(f"{server}/static/viewer_feed.js").text
+    assert feed.count('"set_server"') == 1
+    broken = feed.replace('"set_server"', '"renamed_by_a_viser_release"')
+    context.route("**/static/viewer_feed.js", lambda route: route.fulfill(
+        body=broken, content_type="text/javascript"))
+    add_probe(context)
+    page = context.new_page()
+    join_and_consent(page, server, "demo", PROLIFIC_PID="FALLBACK-1")
+    page.locator("#instructions-button").click()
+    # the first throw shown and rateable: after the feed has given up (10 s) and a viewer of
+    # viser's own has started, on a shared machine a while longer than a fed first throw
+    page.wait_for_selector("#label-buttons button:not([disabled])", timeout=2 * TIMEOUT_MS)
+    front = """() => {
+      const f = window.__viewProbe.front(document.querySelector('.viewer-wrap'));
+      const url = new URL(f.src);
+      return { playback: url.searchParams.get('playbackPath'),
+               complete: window.__viewProbe.complete(f.contentDocument),
+               recording: window.throwlab.state.throw.recording_url };
+    }"""
+    first = page.evaluate(front)
+    assert first["playback"] == first["recording"] and first["complete"], first
+    first_id = page.evaluate("() => window.throwlab.state.throw.id")
+    page.locator("#label-buttons button").nth(1).click()  # not a run-ending label
+    page.wait_for_function("(id) => { const s = window.throwlab.state;"
+                           " return s.throw && s.throw.id !== id; }", arg=first_id,
+                           timeout=TIMEOUT_MS)
+    _wait_rateable(page)
+    second = page.evaluate(front)
+    assert second["playback"] == second["recording"] != first["recording"], second
+    assert second["complete"], second
+    page.keyboard.press("r")  # a replay: a fresh player of the same recording
+    page.wait_for_function("() => window.throwlab.view.replaying", timeout=TIMEOUT_MS)
+    page.wait_for_function("() => !window.throwlab.view.replaying", timeout=TIMEOUT_MS)
+    _wait_rateable(page)
+    again = page.evaluate(front)
+    assert again["playback"] == second["recording"] and again["complete"], again
     context.close()

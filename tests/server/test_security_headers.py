@@ -21,9 +21,11 @@ import pytest
 from fastapi.testclient import TestClient
 from pydantic import SecretStr
 
-from server.app import create_app, viser_client_dir, viser_index_html
-from server.core import csp
+from server.app import create_app
+from server.core import csp, viser_seam
 from server.core.settings import Settings
+from server.core.viser_seam import client_dir as viser_client_dir
+from server.core.viser_seam import viewer_index_html as viser_index_html
 from tests.utils.live import ADMIN_TOKEN
 from tests.utils.server import ScriptedEngine, join, routes
 
@@ -127,7 +129,7 @@ def test_the_viewer_policy_hashes_exactly_the_viser_clients_inline_code() -> Non
     text = index.read_text(encoding="utf-8")
     inline = re.findall(r"<script[^>]*>(.*?)</script>", text, re.S)
     assert len(inline) == 1
-    loader, module, style = csp.viewer_inline_code(index)
+    loader, module, style = viser_seam.inline_code(index)
     assert loader == inline[0]
     # the loader inserts the decoded module and style sheet; data-ss/data-cs are their sizes
     assert len(style.encode()) + len(module.encode()) == sum(
@@ -193,6 +195,6 @@ def test_the_viser_client_is_served_with_the_recording_player_before_its_own_cod
 def test_a_viser_client_without_a_head_is_refused_with_a_clear_error(
         tmp_path: Any, monkeypatch: Any) -> None:
     (tmp_path / "index.html").write_text("<html><body>a client laid out differently</body></html>")
-    monkeypatch.setattr("server.app.viser_client_dir", lambda: tmp_path)
+    monkeypatch.setattr("server.core.viser_seam.client_dir", lambda: tmp_path)
     with pytest.raises(RuntimeError, match=r"has no <head>.*viser 1\.1"):
         viser_index_html.__wrapped__()  # the served page is cached; this reads the file again

@@ -11,52 +11,37 @@
 // in the standby frame for the first throw, or when the one in front failed or is stuck (load()
 // with `again`), and is brought to the front only once its picture is complete: the robot and the
 // floor drawn (viser draws with preserveDrawingBuffer, so the picture can be read from here; see
-// viewComplete). Until then the previous picture stays in view.
+// viewComplete and view_pixels.js). Until then the previous picture stays in view.
 //
 // Playback: the player's clock (seconds; the recording's length). A recording ends with a hold of
 // holdSeconds on the landing; the landing is at max - hold. A replay seeks the loaded recording
 // back to the start instead of loading it again.
+//
+// Fallback: when the feed cannot take over a viewer's client (throwlabPlayer.failed: a viser
+// release changed what viewer_feed.js relies on), the page plays every throw in viser's own
+// player instead (?playbackPath=<recording>, one fresh viewer per throw and per replay, its
+// clock read from its slider by viewer_feed.js), so the view still shows the throws.
 "use strict";
 
 (() => {
-  const SAMPLE_WIDTH = 240; // the picture is judged on a copy this wide (px)
   const COMPLETE_TIMEOUT_MS = 8000; // a picture never judged complete is shown anyway after this
 
   // True when the viewer's opening picture (the overview) is complete: its 3D canvas shows the
-  // robot (its blue joint housings) and the floor (light neutral grey). The strict half of the
-  // rule in tests/utils/view_pixels.py and the benchmark's probe (which also accept the ball in
-  // flight or the target of the landing shot, where the camera has left the robot).
-  let sampler = null;
+  // robot (its blue joint housings) and the floor (light neutral grey): the strict half of the
+  // pixel rule of view_pixels.js (which also accepts the ball in flight or the target of the
+  // landing shot, where the camera has left the robot).
   function viewComplete(doc) {
-    let canvas = null; // the largest canvas is the 3D one (viser also has an empty 2D canvas)
-    for (const c of doc.querySelectorAll("canvas")) {
-      if (!canvas || c.width * c.height > canvas.width * canvas.height) canvas = c;
-    }
-    if (!canvas || !canvas.width || !canvas.height) return false;
-    const w = Math.min(SAMPLE_WIDTH, canvas.width);
-    const h = Math.max(1, Math.round((canvas.height * w) / canvas.width));
-    sampler = sampler || document.createElement("canvas");
-    sampler.width = w;
-    sampler.height = h;
-    const ctx = sampler.getContext("2d", { willReadFrequently: true });
-    ctx.clearRect(0, 0, w, h);
-    ctx.drawImage(canvas, 0, 0, w, h);
-    const px = ctx.getImageData(0, 0, w, h).data;
-    let blue = 0;
-    let floor = 0;
-    for (let i = 0; i < px.length; i += 4) {
-      const r = px[i], g = px[i + 1], b = px[i + 2];
-      if (b > r + 40 && b > g + 15) blue += 1;
-      else if (r >= 190 && r <= 245 && Math.max(r, g, b) - Math.min(r, g, b) <= 14) floor += 1;
-    }
-    const n = w * h;
-    return blue >= Math.max(3, n * 0.0002) && floor >= n * 0.08;
+    const pixels = window.throwlabViewPixels;
+    const counts = pixels.census(doc);
+    return counts !== null && pixels.overviewComplete(counts);
   }
 
   // view_camera.js widens the field of view for a view narrower than the recordings' design.
-  // Without ?playbackPath= the client is viser's live viewer, which viewer_feed.js feeds.
-  function viewerUrl(frame) {
-    return "/viser/?hideViserLogo" + window.throwlabViewCamera.query(frame);
+  // Without ?playbackPath= the client is viser's live viewer, which viewer_feed.js feeds; with it
+  // (the fallback, `url` the recording), viser's own player.
+  function viewerUrl(frame, url) {
+    const playback = url ? "&playbackPath=" + encodeURIComponent(url) : "";
+    return "/viser/?hideViserLogo" + playback + window.throwlabViewCamera.query(frame);
   }
 
   // The viewer's document in a frame, or null while it is not (yet) the viser client.
@@ -85,6 +70,7 @@
     let front = null; // the slot in view: {url, frame, doc, landed, shown, replaying, ...}
     let loading = null; // the slot being loaded (in the front viewer, or a fresh one behind it)
     let timer = null;
+    let playback = false; // the feed failed: every throw in viser's own player (see above)
 
     const standbyFrame = () => (front && front.frame === frames[0] ? frames[1] : frames[0]);
 
@@ -110,7 +96,7 @@
         fresh: false, failed: false, landed: false, shown: false, replaying: false,
         lastTime: -1 };
       loading = slot;
-      const reuse = !again && front && !front.failed && viewerDocument(front.frame) === front.doc
+      const reuse = !again && !playback && front && !front.failed && viewerDocument(front.frame) === front.doc
         && playerOf(front.doc);
       if (reuse) {
         slot.frame = front.frame;
@@ -130,7 +116,7 @@
       slot.doc = null;
       slot.requested = false;
       slot.oldDoc = slot.frame.contentDocument;
-      slot.frame.src = viewerUrl(slot.frame);
+      slot.frame.src = viewerUrl(slot.frame, playback ? slot.url : null);
     }
 
     function schedule() {
@@ -153,6 +139,11 @@
         adopt(doc);
       }
       const player = playerOf(slot.doc);
+      if (player.failed && !player.playback) {
+        playback = true; // this viewer cannot be fed: viser's own player, from now on
+        startViewer(slot);
+        return;
+      }
       if (!slot.requested) {
         if (!player.connected) return; // the client is not running yet
         slot.requested = true;
@@ -192,6 +183,8 @@
       }
       // The old picture is covered now; free its viewer.
       if (previous && previous.frame !== slot.frame) previous.frame.src = "about:blank";
+      if (slot.replaced && slot.replaced !== slot.frame) slot.replaced.src = "about:blank";
+      slot.replaced = null;
       options.onFront(slot);
     }
 
@@ -219,7 +212,15 @@
       const slot = front;
       const player = slot && playerOf(viewerDocument(slot.frame));
       if (!player || loading || !player.clock()) return false;
-      player.seek(0);
+      if (player.playback) {
+        // viser's own player plays one recording from its start: a fresh one behind this one
+        slot.replaced = slot.frame;
+        slot.since = performance.now();
+        startViewer(slot);
+        loading = slot;
+      } else {
+        player.seek(0);
+      }
       player.play();
       slot.replaying = true;
       slot.shown = false;

@@ -9,8 +9,8 @@
 // live viewer: it applies the messages its server sends to the scene it has, the way a Python
 // viser server drives it. Its connection lives in a worker that the client creates; this script
 // stands in for that worker (window.Worker is wrapped: the first message the client posts to the
-// connection worker is "zstd_wasm" or "set_server") and hands the client the messages of our
-// recordings instead of a server's, at their recorded times. So the scene is built once, at the
+// connection worker hands it the zstd module or asks it to connect, VISER below) and hands the
+// client the messages of our recordings instead of a server's, at their recorded times. So the scene is built once, at the
 // first throw, and the next throw only moves what moves.
 //
 // window.throwlabPlayer (for participant.viewer.js): load(url) fetches and decodes a .viser
@@ -21,15 +21,59 @@
 // byte for byte to the one the node was made from is not sent again: the client would rebuild
 // the node (its meshes, its materials) for an equal message. When the clock reaches the end the
 // recording loops, as in viser's playback.
+//
+// The client's names this relies on (its connection messages, the loader's zstd global) are
+// server/core/viser_seam.py's CLIENT_NAMES, written in below as the server serves this file. When
+// the feed cannot take over the client (no names, the client never connects to the stand-in
+// within TAKEOVER_TIMEOUT_MS, no zstd module) throwlabPlayer.failed says why, and
+// participant.viewer.js plays the throws in viser's own player (?playbackPath=) instead. In a
+// client started with ?playbackPath= this script takes nothing over: throwlabPlayer reads that
+// player's clock from its slider.
 "use strict";
 
 (() => {
+  const VISER = /* CLIENT_NAMES: server/core/viser_seam.py writes them here */ null;
   const TICK_MS = 1000 / 120; // viser's own playback steps at 120 Hz
+  const TAKEOVER_TIMEOUT_MS = 10000; // the client connects within this, or the feed has failed
+  const PLAYBACK = new URLSearchParams(window.location.search).get("playbackPath");
+
+  // -- viser's own player (the fallback) ----------------------------------------------------
+  if (PLAYBACK !== null) {
+    const clock = () => {
+      const slider = document.querySelector('[role="slider"]');
+      if (!slider) return null;
+      const now = parseFloat(slider.getAttribute("aria-valuenow"));
+      const max = parseFloat(slider.getAttribute("aria-valuemax"));
+      return Number.isFinite(now) && max > 0 ? { url: PLAYBACK, now, max } : null;
+    };
+    window.throwlabPlayer = {
+      playback: true,
+      failed: null,
+      connected: true,
+      lastStart: null,
+      /** Resolves once the player shows the recording it was started with (the only one). */
+      load(url) {
+        if (url !== PLAYBACK) return Promise.reject(new Error("viewer_feed: playback-one-recording"));
+        return new Promise((resolve) => {
+          const poll = () => (clock() ? resolve() : requestAnimationFrame(poll));
+          poll();
+        });
+      },
+      play() {}, // viser's player plays from its start
+      seek() {},
+      clock,
+    };
+    return;
+  }
 
   // -- the client's connection worker, stood in for --------------------------------------
   let client = null; // the stand-in the client talks to: {deliver(messages)}
+  let failure = VISER ? null : "no-client-names"; // why the feed cannot take over, or null
   const RealWorker = window.Worker;
-  const CONNECTION_MESSAGES = new Set(["zstd_wasm", "set_server"]);
+  const CONNECTION_MESSAGES = new Set(VISER ? [VISER.zstd, VISER.connect] : []);
+  setTimeout(() => {
+    if (client === null && failure === null) failure = "no-connection";
+  }, TAKEOVER_TIMEOUT_MS);
 
   // A worker that decides at the first message the client posts whether it is the connection
   // (then it is ours) or any other module worker (then the real one is made and used).
@@ -57,12 +101,12 @@
         this._real.postMessage(data, transfer);
         return;
       }
-      // The connection: "set_server" asks it to connect; we are "connected" at once. The
+      // The connection: VISER.connect asks it to connect; we are connected at once. The
       // client clears its scene and message queue when it hears that, so messages go to it
       // only from then on. What the client sends (its camera, ...) has no server to go to.
-      if (data && data.type === "set_server") {
+      if (data && data.type === VISER.connect) {
         setTimeout(() => {
-          this._emit({ type: "connected" });
+          this._emit({ type: VISER.connected });
           client = this;
         });
       }
@@ -74,7 +118,7 @@
     }
 
     deliver(messages) {
-      if (messages.length) this._emit({ type: "message_batch", messages });
+      if (messages.length) this._emit({ type: VISER.batch, messages });
     }
 
     _emit(data) {
@@ -94,8 +138,11 @@
   async function zstdDecoder() {
     if (zstd) return zstd;
     // viser's single-file loader publishes its compiled zstd module here before the client runs.
-    const module = globalThis.__viserZstdWasm;
-    if (!module) throw new Error("viewer_feed: zstd-module-missing");
+    const module = globalThis[VISER.zstdGlobal];
+    if (!module) {
+      failure = "zstd-module-missing";
+      throw new Error("viewer_feed: zstd-module-missing");
+    }
     let heap;
     const { exports } = await WebAssembly.instantiate(module, {
       env: { emscripten_notify_memory_growth: () => { heap = new Uint8Array(exports.memory.buffer); } },
@@ -335,6 +382,9 @@
     get lastStart() { return { ...lastStart }; },
     /** True once the client runs and has connected to us (load() may be called). */
     get connected() { return client !== null; },
+    /** Why the feed cannot take over the client (then the page uses viser's own player), or
+     * null. */
+    get failed() { return client === null || failure === "zstd-module-missing" ? failure : null; },
     /** {url, now, max} (seconds) of the recording whose start the client has drawn; null
      * before that. */
     clock() {

@@ -14,7 +14,8 @@ from server.app import create_app
 from server.core.db import make_engine, make_sessionmaker
 from server.core.models import Run, Throw
 from server.participants.engine import LearningEngine
-from server.participants.recording import HOLD_SECONDS, LEAD_IN_SECONDS, read_recording
+from server.participants.recording import HOLD_SECONDS, LEAD_IN_SECONDS
+from server.participants.recording_format import read_recording
 from study.config import default_config
 from study.thrower import Thrower, ThrowerSettings
 from tests.utils.server import join, non_ending, prepare, rate, to_rating

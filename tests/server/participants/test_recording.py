@@ -19,8 +19,8 @@ from server.participants.recording import (
     HOLD_SECONDS,
     LEAD_IN_SECONDS,
     ThrowRecorder,
-    read_recording,
 )
+from server.participants.recording_format import read_recording
 
 ROOT = Path(__file__).resolve().parents[3]
 URDF = sim.PA10_URDF_PATH
