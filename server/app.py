@@ -18,6 +18,7 @@ import anyio.to_thread
 from fastapi import FastAPI, Request
 from fastapi.responses import HTMLResponse, JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
+from starlette.types import Scope
 from uvicorn.middleware.proxy_headers import ProxyHeadersMiddleware
 
 from server.api import admin, docs, health, pages, participants, robot, studies
@@ -38,6 +39,16 @@ from server.participants.errors import ProtocolError
 log = logging.getLogger(__name__)
 
 WEB_DIR = Path(__file__).resolve().parent.parent / "web"
+
+
+class _StaticFiles(StaticFiles):
+    """``web/static``, with the feed script as :func:`server.core.viser_seam.feed_js` writes it
+    (the viser client's names it relies on filled in)."""
+
+    async def get_response(self, path: str, scope: Scope) -> Response:
+        if path == "viewer_feed.js":
+            return Response(viser_seam.feed_js(), media_type="text/javascript")
+        return await super().get_response(path, scope)
 
 
 def policy_for(path: str) -> str:
@@ -148,11 +159,7 @@ def create_app(
     app.include_router(pages.router)
     docs.install(app)
     admin.install(app, settings)  # experimenter API and dashboard
-    # the feed script with the viser client's names it relies on (server/core/viser_seam.py)
-    app.add_api_route("/static/viewer_feed.js",
-                      lambda: Response(viser_seam.feed_js(), media_type="text/javascript"),
-                      methods=["GET"], include_in_schema=False)
-    app.mount("/static", StaticFiles(directory=WEB_DIR / "static", check_dir=False), "static")
+    app.mount("/static", _StaticFiles(directory=WEB_DIR / "static", check_dir=False), "static")
     app.add_api_route("/viser/", lambda: HTMLResponse(viser_seam.viewer_index_html()),
                       methods=["GET"], include_in_schema=False)
     app.mount("/viser", StaticFiles(directory=viser_seam.client_dir(), html=True,
