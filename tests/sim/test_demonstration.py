@@ -41,10 +41,16 @@ def either(request: pytest.FixtureRequest, demo: Demonstration,
 def test_shipped_files_are_the_generator_output(demo: Demonstration,
                                                 centre: Demonstration) -> None:
     assert DEMO_PATH == SHORT_PATH  # load_demonstration() still gives the short throw
+    # numpy's SIMD sin/exp differ by an ulp between CPUs (AVX-512 and AVX2 kernels: 21-26 of
+    # the 2,527 values 1 ulp apart on an AMD EPYC without AVX-512), so the files are the
+    # generator's output to a few ulp, not bit for bit; a stale file differs by far more
     for shipped, made in ((demo, make_demonstration(speed_fraction=SHORT_SPEED_FRACTION)),
                           (centre, make_demonstration()), (centre, make_demonstration(3.2))):
-        assert np.array_equal(shipped.t, made.t) and np.array_equal(shipped.q, made.q), (
-            "a demonstration in sim/assets is stale: run python -m sim.demonstration")
+        assert np.array_equal(shipped.t, made.t)
+        stale = np.abs(shipped.q - made.q).max()
+        assert stale <= 4 * np.finfo(float).eps, (
+            f"a demonstration in sim/assets is stale ({stale:.3g} rad from the generator's): "
+            "run python -m sim.demonstration")
         assert shipped.release_time == made.release_time == 0.975
 
 
