@@ -43,6 +43,7 @@ from study import conditions
 from study.dmp import ALPHA_X, ALPHA_Z, N_KERNELS, ParameterLayout
 from study.learners import DEFAULT_KIND, LEARNERS, Learner, LearnerSetup, build_learner
 from study.learners.power import PoWER, TieBreak
+from study.learners.speed import SpeedSettings
 from study.raters import (
     BORDER_NOISE,
     RELATIVE_JND,
@@ -225,6 +226,60 @@ class LearnerSettings(_Section):
         return kind
 
 
+_SPEED = SpeedSettings()
+
+
+class SpeedSection(_Section):
+    """``[speed]``: the ``speed`` learner (:mod:`study.learners.speed`), a Bayesian search along
+    the demonstration's speed axis. The defaults were chosen on the kinematic model with another
+    base seed than the reproduced one (``docs/learners-speed.md``); see
+    :class:`study.learners.speed.SpeedSettings` for what each one means."""
+
+    first_scale: float = Field(default=_SPEED.first_scale, gt=0, allow_inf_nan=False)
+    hit_threshold: float = Field(default=_SPEED.hit_threshold, gt=0, lt=1)
+    lapse: float = Field(default=_SPEED.lapse, ge=0, lt=1)
+    border_spread: NonNegative = _SPEED.border_spread
+    model_noise: Metres = _SPEED.model_noise
+    model_noise_slope: NonNegative = _SPEED.model_noise_slope
+    root_step: float = Field(default=_SPEED.root_step, gt=0, le=0.1)
+    beyond: NonNegative = _SPEED.beyond
+    slope_min: float = Field(default=_SPEED.slope_min, gt=0, allow_inf_nan=False)
+    slope_max: float = Field(default=_SPEED.slope_max, gt=0, allow_inf_nan=False)
+    n_slopes: int = Field(default=_SPEED.n_slopes, ge=2, le=64)
+    relative_slope: tuple[float, float] = _SPEED.relative_slope
+    relative_slope_edge: float = Field(default=_SPEED.relative_slope_edge, gt=0)
+    beyond_confidence: float = Field(default=_SPEED.beyond_confidence, gt=0, lt=1)
+    refine_after: int = Field(default=_SPEED.refine_after, ge=1)
+    refine_budget: int = Field(default=_SPEED.refine_budget, ge=1)
+    lateral_span: Metres = _SPEED.lateral_span
+    lateral_step: Metres = _SPEED.lateral_step
+    yaw_joint: int = Field(default=_SPEED.yaw_joint, ge=0, le=6)
+    star_borders: tuple[Metres, Metres, Metres] | None = None
+    """The learner's prior of the 4★/3★/2★ borders (m); omitted: ``[raters.unsigned] borders``."""
+    signed_borders: tuple[Metres, Metres] | None = None
+    """The learner's prior of the short / long borders (m); omitted: ``[raters.signed]``."""
+
+    @model_validator(mode="after")
+    def _valid(self) -> SpeedSection:
+        self.for_raters((0.25, 0.5, 1.0), (0.4, 0.4), 0.0)  # SpeedSettings' own checks
+        return self
+
+    def for_raters(self, star_borders: tuple[float, ...], signed_borders: tuple[float, ...],
+                   sensor_noise: float) -> SpeedSettings:
+        """These settings with the study's rater borders where ``[speed]`` sets none."""
+        data = self.model_dump()
+        data["star_borders"] = tuple(self.star_borders or star_borders)
+        data["signed_borders"] = tuple(self.signed_borders or signed_borders)
+        return SpeedSettings(**data, sensor_noise=float(sensor_noise))
+
+    def for_study(self, config: StudyConfig) -> SpeedSettings:
+        """:meth:`for_raters` of a study's ``[raters]``."""
+        raters = config.raters
+        return self.for_raters(tuple(raters.unsigned.borders),
+                               (raters.signed.short_border, raters.signed.long_border),
+                               raters.exact.noise)
+
+
 class ThrowSettings(_Section):
     """``[throw]``: how a rollout is executed."""
 
@@ -395,6 +450,7 @@ class StudyConfig(_Section):
     dmp: DMPSettings = DMPSettings()
     learner: LearnerSettings = LearnerSettings()
     power: PowerSettings = PowerSettings()
+    speed: SpeedSection = SpeedSection()
     throw: ThrowSettings = ThrowSettings()
     robot: RobotSettings = RobotSettings()
     rewards: RewardSettings = RewardSettings()
@@ -431,9 +487,13 @@ class StudyConfig(_Section):
                                     centre=(min(distances) + max(distances)) / 2,
                                     preset="real" if self.targets.preset == "real" else "sim")
 
-    def learner_settings(self) -> Any:
-        """The settings section of the study's learner (``[power]`` for PoWER)."""
-        return getattr(self, LEARNERS[self.learner.kind].section)
+    def learner_settings(self, kind: str | None = None) -> Any:
+        """The settings of the study's learner, or of learner ``kind`` (its section: ``[power]``
+        for PoWER; a section that needs the rest of the study, as ``[speed]`` needs the rater
+        borders, resolved by its ``for_study``)."""
+        section = getattr(self, LEARNERS[kind or self.learner.kind].section)
+        resolve = getattr(section, "for_study", None)
+        return section if resolve is None else resolve(self)
 
     def make_learner(self, setup: LearnerSetup) -> Learner:
         """A fresh learner of the study's ``[learner] kind`` with its settings

@@ -47,6 +47,12 @@ def reproduce(
         typer.Option(hidden=True, help="The old name of --conditions (deprecated: it goes in "
                      "the next release)."),
     ] = None,
+    learners: Annotated[
+        str | None,
+        typer.Option(help="Comma-separated learners to compare on the same trials: power (the "
+                     "paper's), speed, … (default: the configuration's [learner] kind). With "
+                     "more than PoWER, summary.md tables the learners × conditions."),
+    ] = None,
     targets: Annotated[
         int | None,
         typer.Option(
@@ -113,7 +119,7 @@ def reproduce(
         conditions = rewards
     try:
         settings = _settings(conditions, targets, trials, iterations, config, physics, seed,
-                             relative_labels, borders)
+                             relative_labels, borders, learners)
         settings.validate()
     except (SettingsError, ValueError, OSError) as exc:
         raise fail(str(exc)) from exc
@@ -127,7 +133,8 @@ def reproduce(
     grid = settings.grid
     console = Console(stderr=True)
     console.print(
-        f"reproduce: {', '.join(grid.conditions)} × {len(grid.targets)} targets × {grid.trials} "
+        f"reproduce: {', '.join(grid.learners)} learner(s) × "
+        f"{', '.join(grid.conditions)} × {len(grid.targets)} targets × {grid.trials} "
         f"trials × {grid.iterations} iterations = {grid.n_throws:,} throws, {physics} physics, "
         f"rater borders {settings.border_model}, {executor} executor with {pool.workers} worker(s)"
         f" → {out_dir}"
@@ -164,11 +171,19 @@ def _settings(
     seed: int | None,
     relative_labels: RelativeLabels,
     borders: BorderModel = "metres",
+    learners: str | None = None,
 ) -> RunSettings:
-    from study.batch.settings import check_conditions, load_study_config, settings_from_config
+    from study.batch.settings import (
+        check_conditions,
+        check_learners,
+        load_study_config,
+        settings_from_config,
+    )
 
     cfg = load_study_config(config_path)
     names = check_conditions([c.strip() for c in conditions.split(",") if c.strip()])
+    kinds = None if learners is None else check_learners(
+        [k.strip() for k in learners.split(",") if k.strip()])
     return settings_from_config(
         cfg,
         conditions=names,
@@ -179,6 +194,7 @@ def _settings(
         seed=seed,
         relative_labels=relative_labels,
         border_model=borders,
+        learners=kinds,
     )
 
 

@@ -19,6 +19,7 @@ from study.batch.settings import (
 )
 from study.batch.store import SETTINGS_FILE, TrialStore, load_results
 from study.batch.table import CSV_COLUMNS, ThrowTable
+from study.learners import DEFAULT_KIND
 from study.thrower import MAX_PROPOSALS
 
 
@@ -52,7 +53,8 @@ def write_outputs(settings: RunSettings, out_dir: Path, store: TrialStore | None
     csv_path = out_dir / "throws.csv"
     table.write_csv(csv_path)
     seconds["csv"] = time.perf_counter() - t0 - sum(seconds.values())
-    summaries = analysis.summarise(table, settings.grid.conditions)
+    # the paper's statistics and claims are PoWER's (the first learner's when PoWER is not run)
+    summaries = analysis.summarise(table.of_learner(table.learners[0]), settings.grid.conditions)
     seconds["summary"] = time.perf_counter() - t0 - sum(seconds.values())
     radius = params_from_config(settings.config).target_radius
     paths = figures.write_figures(
@@ -72,6 +74,10 @@ def write_outputs(settings: RunSettings, out_dir: Path, store: TrialStore | None
         files_md=files_markdown([p for p in paths if p.suffix in (".png", ".svg")],
                                 tuning is not None),
     )
+    if settings.grid.learners != (DEFAULT_KIND,):
+        from study.batch import comparison
+
+        text = text.rstrip("\n") + "\n\n" + comparison.render(table, settings.grid.conditions)
     atomic_write_text(summary_path, text)
     seconds["summary"] += time.perf_counter() - t0 - sum(seconds.values())
     out = {"throws.csv": csv_path, "summary.md": summary_path}

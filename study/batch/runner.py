@@ -90,7 +90,9 @@ class RunContext:
     def learner(self, seed: int, key: TrialKey | None = None) -> Learner:
         """A fresh learner at the demonstration's DMP (:meth:`setup`)."""
         p = self.params
-        return build_learner(p.learner_kind, p, self.setup(seed, key))
+        kind = p.learner_kind if key is None else \
+            self.settings.grid.learner_of(key, p.learner_kind)
+        return build_learner(kind, p.learner_settings(kind), self.setup(seed, key))
 
     def reward_function(self, condition: Condition) -> Callable[[str | float], float]:
         """``label → r`` of a condition (its rewards in :mod:`study.conditions`; a condition
@@ -110,7 +112,21 @@ class RunContext:
         """Run trials side by side: one batched rollout and one batched throw per iteration, one
         vectorised update of all the trials' learners (the learner's batch form,
         :func:`study.learners.build_batch`: :class:`study.learners.power_batch.BatchPoWER` for
-        PoWER, bit for bit the per-trial learners)."""
+        PoWER, bit for bit the per-trial learners). Trials of different learners run as one
+        lockstep batch per learner."""
+        groups: dict[str, list[int]] = {}
+        for i, key in enumerate(keys):
+            groups.setdefault(self.settings.grid.learner_of(key, self.params.learner_kind),
+                              []).append(i)
+        out: list[TrialResult | None] = [None] * len(keys)
+        for kind, rows in groups.items():
+            for i, result in zip(rows, self._run_learner(kind, [keys[i] for i in rows]),
+                                 strict=True):
+                out[i] = result
+        return [r for r in out if r is not None]
+
+    def _run_learner(self, kind: str, keys: Sequence[TrialKey]) -> list[TrialResult]:
+        """:meth:`run_lockstep` of trials that share one learner kind."""
         settings, params, thrower = self.settings, self.params, self.thrower
         grid = settings.grid
         n_iter = grid.iterations
@@ -125,7 +141,7 @@ class RunContext:
             scale = params.border_scale(settings.border_model, grid.targets[key.target_index])
             raters.append(model.rater(key.condition, rater_rng,
                                       relative_labels=settings.relative_labels, scale=scale))
-        learners = build_batch(params.learner_kind, params,
+        learners = build_batch(kind, params.learner_settings(kind),
                                [self.setup(s, k) for s, k in zip(learner_seeds, keys, strict=True)])
         distances = np.array([grid.targets[k.target_index] for k in keys])
         targets = np.stack([distances, np.zeros(b)], axis=1)

@@ -36,7 +36,7 @@ import numpy as np
 from sim.modes import PHYSICS_MODES, PhysicsMode
 from study import conditions
 from study.config import StudyConfig, default_config, load_config
-from study.learners import DEFAULT_KIND
+from study.learners import DEFAULT_KIND, LEARNERS
 from study.raters import (
     BORDER_MODELS,
     RELATIVE_LABELS,
@@ -76,16 +76,19 @@ class SettingsError(ValueError):
 
 @dataclass(frozen=True, order=True)
 class TrialKey:
-    """Which trial: condition, index of the target in the grid, index of the trial."""
+    """Which trial: condition, index of the target in the grid, index of the trial, and the
+    learner (``"power"`` unless a grid compares learners, :attr:`Grid.learners`)."""
 
     condition: Condition
     target_index: int
     trial: int
+    learner: str = DEFAULT_KIND
 
     @property
     def name(self) -> str:
-        """File stem of this trial in the store."""
-        return f"{self.condition}-t{self.target_index:03d}-k{self.trial:04d}"
+        """File stem of this trial in the store (PoWER's without the learner: as before)."""
+        stem = f"{self.condition}-t{self.target_index:03d}-k{self.trial:04d}"
+        return stem if self.learner == DEFAULT_KIND else f"{self.learner}-{stem}"
 
 
 @dataclass(frozen=True)
@@ -103,8 +106,17 @@ class Grid:
     targets: tuple[float, ...]
     trials: int
     iterations: int
+    learners: tuple[str, ...] = (DEFAULT_KIND,)
+    """The learners compared (:mod:`study.learners`), each on every trial of the grid with the
+    same trial seeds (the same raters' noise), PoWER's trials exactly as without the others."""
+
+    def learner_of(self, key: TrialKey, configured: str) -> str:
+        """The learner that runs trial ``key``: its own in a grid that compares learners, the
+        configuration's ``[learner] kind`` (``configured``) in the default one-slot grid."""
+        return configured if self.learners == (DEFAULT_KIND,) else key.learner
 
     def validate(self) -> None:
+        check_learners(self.learners)
         check_conditions(self.conditions)
         if len(set(self.conditions)) != len(self.conditions):
             raise SettingsError(f"reward types repeated: {', '.join(self.conditions)}")
@@ -118,9 +130,10 @@ class Grid:
             raise SettingsError(f"iterations must be at least 1, got {self.iterations}")
 
     def keys(self) -> list[TrialKey]:
-        """Every trial of the grid, in a fixed order (condition, target, trial)."""
+        """Every trial of the grid, in a fixed order (learner, condition, target, trial)."""
         return [
-            TrialKey(condition, target_index, trial)
+            TrialKey(condition, target_index, trial, learner)
+            for learner in self.learners
             for condition in self.conditions
             for target_index in range(len(self.targets))
             for trial in range(self.trials)
@@ -128,7 +141,7 @@ class Grid:
 
     @property
     def n_trials(self) -> int:
-        return len(self.conditions) * len(self.targets) * self.trials
+        return len(self.learners) * len(self.conditions) * len(self.targets) * self.trials
 
     @property
     def n_throws(self) -> int:
@@ -151,6 +164,25 @@ def check_conditions(names: Sequence[str]) -> tuple[Condition, ...]:
             f"choose from {', '.join(known)}"
         )
     return tuple(names)  # type: ignore[arg-type]
+
+
+def check_learners(names: Sequence[str]) -> tuple[str, ...]:
+    """``names`` as the learners of a grid (the registered kinds, :mod:`study.learners`).
+
+    Raises:
+        SettingsError: none given, one repeated, or one unknown (the message lists the known).
+    """
+    from study.learners import LEARNERS
+
+    if not names:
+        raise SettingsError("no learners given")
+    unknown = [n for n in names if n not in LEARNERS]
+    if unknown:
+        raise SettingsError(f"unknown learner(s) {', '.join(map(repr, unknown))}; "
+                            f"choose from {', '.join(LEARNERS)}")
+    if len(set(names)) != len(names):
+        raise SettingsError(f"learners repeated: {', '.join(names)}")
+    return tuple(names)
 
 
 def target_distances(lo: float, hi: float, n: int) -> tuple[float, ...]:
@@ -210,6 +242,10 @@ class RunSettings:
         data["grid"]["rewards"] = list(self.grid.conditions)
         data["grid"]["targets"] = list(self.grid.targets)
         data["store_format"] = STORE_FORMAT
+        if self.grid.learners == (DEFAULT_KIND,):  # the default: runs from before match
+            del data["grid"]["learners"]
+        else:
+            data["grid"]["learners"] = list(self.grid.learners)
         if self.border_model == "metres":  # the default: runs from before the option match
             del data["border_model"]
         return data
@@ -223,6 +259,7 @@ class RunSettings:
                 targets=tuple(float(d) for d in grid["targets"]),
                 trials=int(grid["trials"]),
                 iterations=int(grid["iterations"]),
+                learners=tuple(grid.get("learners", [DEFAULT_KIND])),
             ),
             physics=data["physics"],
             seed=int(data["seed"]),
@@ -298,6 +335,20 @@ class Params:
     """The learner (``[learner] kind``, :mod:`study.learners`); its settings are this object's
     (PoWER's: ``sigma_*``, ``n_best``, ``tie_break``). Left out of ``settings.json`` when
     ``"power"``, so runs from before the field keep their settings."""
+    learner_sections: dict[str, Any] = field(default_factory=dict)
+    """The settings of the other learners a grid compares, by kind (JSON data of their resolved
+    configuration sections, e.g. ``[speed]`` with the raters' borders). Left out of
+    ``settings.json`` when empty (a PoWER-only run)."""
+
+    def learner_settings(self, kind: str) -> Any:
+        """What learner ``kind`` is built with: these parameters for a kind set in ``[power]``
+        (PoWER's ``sigma_*``, ``n_best``, ``tie_break``), else its section's data."""
+        if kind == DEFAULT_KIND or LEARNERS[kind].section == "power":
+            return self
+        try:
+            return self.learner_sections[kind]
+        except KeyError:
+            raise SettingsError(f"no settings for learner {kind!r} in this run") from None
 
     def rater_model(self) -> RaterModel:
         """The simulated people and sensor of these settings."""
@@ -370,7 +421,20 @@ def params_of(cfg: StudyConfig) -> Params:
         demonstration=cfg.throw.demonstration,
         demonstration_landing=(min(t.distances) + max(t.distances)) / 2,
         learner_kind=cfg.learner.kind,
+        learner_sections={kind: _jsonable(cfg.learner_settings(kind))
+                          for kind, entry in LEARNERS.items() if entry.section != "power"},
     )
+
+
+def _jsonable(settings: Any) -> Any:
+    """A learner's settings as JSON data (its ``to_dict``, a pydantic dump or a dataclass)."""
+    if hasattr(settings, "to_dict"):
+        data = settings.to_dict()
+    elif hasattr(settings, "model_dump"):
+        data = settings.model_dump(mode="json")
+    else:
+        data = asdict(settings)
+    return json.loads(json.dumps(data))
 
 
 def load_study_config(path: Path | None) -> StudyConfig:
@@ -401,6 +465,7 @@ def settings_from_config(
     seed: int | None = None,
     relative_labels: RelativeLabels = DEFAULT_RELATIVE_LABELS,
     border_model: BorderModel = "metres",
+    learners: Sequence[str] | None = None,
 ) -> RunSettings:
     """Run settings from a study configuration and the grid flags.
 
@@ -416,13 +481,15 @@ def settings_from_config(
         relative_labels: labels of the ``relative`` condition.
         border_model: how the raters' borders depend on the target distance
             (:data:`study.raters.BorderModel`).
+        learners: the learners compared; None: the configuration's ``[learner] kind`` alone
+            (the grid's one learner slot, :meth:`Grid.learner_of`).
     """
     if seed is None:
         seed = cfg.power.seed if cfg.power.seed is not None else 0
     return settings_from_params(
         params_of(cfg), conditions=conditions, n_targets=n_targets, trials=trials,
         iterations=iterations, physics=physics, seed=seed, relative_labels=relative_labels,
-        border_model=border_model,
+        border_model=border_model, learners=learners,
     )
 
 
@@ -437,6 +504,7 @@ def settings_from_params(
     seed: int = 0,
     relative_labels: RelativeLabels = DEFAULT_RELATIVE_LABELS,
     border_model: BorderModel = "metres",
+    learners: Sequence[str] | None = None,
 ) -> RunSettings:
     """Like :func:`settings_from_config`, from explicit :class:`Params`."""
     targets = params.targets
@@ -447,12 +515,19 @@ def settings_from_params(
         targets=tuple(targets),
         trials=int(trials),
         iterations=int(iterations if iterations is not None else params.max_iterations),
+        learners=tuple(learners) if learners is not None else (DEFAULT_KIND,),
     )
     data = json.loads(json.dumps(asdict(params)))  # tuples → lists: what settings.json holds
     if data.get("border_factor") == 1.0:  # the default: runs from before the field match
         del data["border_factor"]
     if data.get("learner_kind") == DEFAULT_KIND:  # the default: runs from before it match
         del data["learner_kind"]
+    # only the compared learners' settings; none for a PoWER-only run (as before the field)
+    sections = {k: v for k, v in data.get("learner_sections", {}).items() if k in grid.learners}
+    if sections:
+        data["learner_sections"] = sections
+    else:
+        data.pop("learner_sections", None)
     settings = RunSettings(grid, physics, int(seed), data, relative_labels, border_model)
     settings.validate()
     return settings

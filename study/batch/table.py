@@ -14,12 +14,17 @@ import numpy as np
 from study.atomicfile import atomic_write_bytes
 from study.batch.settings import CONDITION_CODES
 from study.batch.store import TrialResult
+from study.learners import DEFAULT_KIND
 
 KEY_COLUMNS = ("condition", "target_index", "target_distance", "trial", "seed", "iteration")
 """The columns that say which trial and iteration a row of ``throws.csv`` is."""
 
 CSV_COLUMNS = KEY_COLUMNS + TrialResult.ARRAYS
 """Columns of ``throws.csv``: one row per iteration of every trial (units: metres)."""
+
+LEARNER_COLUMN = "learner"
+"""The learner of a row (:mod:`study.learners`), a last column that ``throws.csv`` has only when
+a run compares learners: PoWER's rows are then its rows without the others, plus this cell."""
 
 
 @dataclass
@@ -36,7 +41,9 @@ class ThrowTable:
 
     @classmethod
     def from_trials(cls, results: Sequence[TrialResult]) -> ThrowTable:
-        results = sorted(results, key=lambda r: (CONDITION_CODES[r.key.condition], r.key))
+        # PoWER first, then the other learners by name; each by condition code, target, trial
+        results = sorted(results, key=lambda r: (r.key.learner != DEFAULT_KIND, r.key.learner,
+                                                 CONDITION_CODES[r.key.condition], r.key))
         n = [len(r.reward) for r in results]
 
         def rep(values: Sequence[Any], dtype: Any) -> np.ndarray:
@@ -58,7 +65,26 @@ class ThrowTable:
         for name in TrialResult.ARRAYS:
             cols[name] = cat(name)
         cols["label"] = cols["label"].astype(object)
-        return cls({name: cols[name] for name in CSV_COLUMNS})
+        names: tuple[str, ...] = CSV_COLUMNS
+        if any(r.key.learner != DEFAULT_KIND for r in results):
+            cols[LEARNER_COLUMN] = rep([r.key.learner for r in results], object)
+            names = (*CSV_COLUMNS, LEARNER_COLUMN)
+        return cls({name: cols[name] for name in names})
+
+    @property
+    def learners(self) -> tuple[str, ...]:
+        """The learners of the rows, in order (PoWER alone without a learner column)."""
+        if LEARNER_COLUMN not in self.columns:
+            return (DEFAULT_KIND,)
+        return tuple(dict.fromkeys(self.columns[LEARNER_COLUMN].tolist()))
+
+    def of_learner(self, learner: str) -> ThrowTable:
+        """The rows of one learner (all rows without a learner column, if PoWER's)."""
+        if LEARNER_COLUMN not in self.columns:
+            return self if learner == DEFAULT_KIND else ThrowTable(
+                {k: v[:0] for k, v in self.columns.items()})
+        rows = self.columns[LEARNER_COLUMN] == learner
+        return ThrowTable({k: v[rows] for k, v in self.columns.items() if k != LEARNER_COLUMN})
 
     def write_csv(self, path: Path) -> None:
         """Write ``throws.csv`` atomically (lengths with 6 decimals, the reward with 6 significant
@@ -68,14 +94,15 @@ class ThrowTable:
         as ``f"{x:.6f}"``), then non-finite floats blanked in one pass over the text; about a
         second for the default grid's 108,000 rows.
         """
-        formats = {name: _csv_format(self.columns[name]) for name in CSV_COLUMNS}
+        names = list(self.columns)
+        formats = {name: _csv_format(self.columns[name]) for name in names}
         formats["reward"] = "%.6g"
-        template = ",".join(formats[name] for name in CSV_COLUMNS) + "\n"
-        values = [self.columns[name].tolist() for name in CSV_COLUMNS]
+        template = ",".join(formats[name] for name in names) + "\n"
+        values = [self.columns[name].tolist() for name in names]
         body = "".join([template % row for row in zip(*values, strict=True)])
-        if any(formats[name] in ("%.6f", "%.6g") for name in CSV_COLUMNS):
+        if any(formats[name] in ("%.6f", "%.6g") for name in names):
             body = _NON_FINITE_CELL.sub("", body)
-        text = ",".join(CSV_COLUMNS) + "\n" + body
+        text = ",".join(names) + "\n" + body
         atomic_write_bytes(path, lambda f: f.write(text.encode("utf-8")))
 
     @classmethod
@@ -83,7 +110,7 @@ class ThrowTable:
         with open(path, newline="", encoding="utf-8") as f:
             rows = list(csv.reader(f))
         header, body = rows[0], rows[1:]
-        if tuple(header) != CSV_COLUMNS:
+        if tuple(header) not in (CSV_COLUMNS, (*CSV_COLUMNS, LEARNER_COLUMN)):
             raise ValueError(f"{path}: unexpected columns {header}")
         raw = {name: [row[i] for row in body] for i, name in enumerate(header)}
         floats = {"target_distance", "reward", "landing_x", "landing_y", "signed_error",

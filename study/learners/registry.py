@@ -141,3 +141,14 @@ def _power() -> LearnerKind:
 
 
 register(_power())
+
+
+def _speed() -> LearnerKind:
+    """The speed-axis search (:mod:`study.learners.speed`), its settings in ``[speed]``."""
+    from study.learners import speed
+
+    return LearnerKind(kind=speed.KIND, section="speed", build=speed.build, owns=speed.owns,
+                       from_json=speed.SpeedLearner.from_json, build_batch=speed.build_batch)
+
+
+register(_speed())

@@ -15,7 +15,8 @@ study's condition, gives each feasible scale's probability to hit. The learner t
    learner says so (:attr:`BatchSpeed.stage` ``"beyond_reach"``, the record's reason) and throws
    the nearest reachable scale from then on instead of searching;
 4. **refinement** (what one axis cannot reach): after :attr:`SpeedSettings.refine_after`
-   confident misses (throws it expected to hit with probability ≥ 1/2), the miss is taken to be
+   confident misses (throws it expected to hit with probability ≥ 1/2), or
+   :attr:`SpeedSettings.refine_budget` searching throws without a hit, the miss is taken to be
    sideways, which the speed axis cannot change. The scale is held and a second grid posterior,
    over the lateral offset of the landing, chooses a rotation of the base joint (a rotation
    about the vertical axis through the base moves the landing across the throw direction by
@@ -34,14 +35,18 @@ bit :class:`SpeedLearner` of the same ratings (the grids are reduced row by row)
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
 from study.learners import speed_model as sm
+from study.learners.base import LearnerSetup, Rating, Ratings
+
+if TYPE_CHECKING:
+    from study.dmp import DMP, RolloutOperator
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -94,6 +99,9 @@ class SpeedSettings:
     """Posterior probability of a root beyond the feasible scales that declares beyond reach."""
     refine_after: int = 3
     """Confident misses (expected hit probability ≥ 1/2) before the sideways refinement."""
+    refine_budget: int = 15
+    """Searching throws without a hit before the sideways refinement (the search alone hits
+    within 11 on the default grid)."""
     lateral_span: float = 0.5
     """The refinement's grid of lateral offsets reaches ± this (m)."""
     lateral_step: float = 0.01
@@ -104,6 +112,8 @@ class SpeedSettings:
     """The model's 4★/3★/2★ borders (m); ``None``: the study's ``[raters.unsigned] borders``."""
     signed_borders: tuple[float, float] | None = None
     """The model's short / long borders (m); ``None``: the study's ``[raters.signed]``."""
+    sensor_noise: float = 0.0
+    """The exact sensor's standard deviation per landing coordinate (m; ``[raters.exact]``)."""
 
     def __post_init__(self) -> None:
         problems = []
@@ -126,27 +136,46 @@ class SpeedSettings:
                             "relative_slope_edge positive")
         if not self.slope_max > self.slope_min:
             problems.append("slope_max must exceed slope_min")
-        if self.n_slopes < 2 or self.refine_after < 1:
+        if self.n_slopes < 2 or self.refine_after < 1 or self.refine_budget < 1:
             problems.append("n_slopes must be at least 2 and refine_after at least 1")
         if problems:
             raise ValueError("speed settings: " + "; ".join(problems))
 
-    def rating_model(self, kind: str, target_radius: float, *,
-                     star_borders: Sequence[float], signed_borders: Sequence[float],
-                     sensor_noise: float = 0.0) -> sm.RatingModel:
-        """The learner's model of a condition's ratings (``relative`` raters give stars or
-        signed labels: pass that kind). The study's borders unless these settings set them."""
+    def rating_model(self, condition: str, target_radius: float) -> sm.RatingModel:
+        """The learner's model of a condition's ratings: the exact distance, stars or signed
+        buttons (a condition judged against the previous throw, ``relative``, is taken for
+        stars, its default labels), with these settings' borders.
+
+        Raises:
+            ValueError: an unknown condition, or the borders it needs are not set.
+        """
+        kind = "unsigned" if condition == "relative" else condition
         borders: tuple[float, ...] = ()
-        if kind == "unsigned":
-            borders = tuple(float(b) for b in (self.star_borders or star_borders))
-        elif kind == "signed":
-            borders = tuple(float(b) for b in (self.signed_borders or signed_borders))
+        if kind in ("unsigned", "signed"):
+            given = self.star_borders if kind == "unsigned" else self.signed_borders
+            if given is None:
+                raise ValueError(f"the speed learner needs the {kind} rating borders")
+            borders = tuple(float(b) for b in given)
         elif kind != "exact":
-            raise ValueError(f"no rating model for {kind!r}")
+            raise ValueError(f"the speed learner has no rating model for condition {condition!r}")
         return sm.RatingModel(kind=kind, target_radius=float(target_radius), borders=borders,
                               border_spread=self.border_spread, model_noise=self.model_noise,
                               model_noise_slope=self.model_noise_slope, lapse=self.lapse,
-                              sensor_noise=float(sensor_noise))
+                              sensor_noise=float(self.sensor_noise))
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able (tuples as lists)."""
+        data: dict[str, Any] = json.loads(json.dumps(asdict(self)))
+        return data
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> SpeedSettings:
+        """From :meth:`to_dict` (or any mapping of the fields)."""
+        values = dict(data)
+        for name in ("star_borders", "signed_borders", "relative_slope"):
+            if values.get(name) is not None:
+                values[name] = tuple(float(v) for v in values[name])
+        return cls(**values)
 
 
 @dataclass(frozen=True)
@@ -198,7 +227,10 @@ class SpeedAxis:
         basis = np.zeros((self.theta0.size, 2))
         basis[:, 0] = self.theta0 - self.rest
         basis[list(self.yaw_index), 1] = 1.0
-        coef = (thetas - self.rest) @ np.linalg.pinv(basis).T
+        pinv = np.linalg.pinv(basis)  # (2, n_params)
+        offset = thetas - self.rest
+        # row by row (a reduction per row: the same bits whatever the batch)
+        coef = np.stack([(offset * pinv[0]).sum(axis=1), (offset * pinv[1]).sum(axis=1)], axis=1)
         back = self.thetas(coef[:, 0], coef[:, 1])
         if not np.all(np.abs(back - thetas) <= 1e-9 * (1.0 + np.abs(thetas))):
             raise ValueError("θ is not a scaled demonstration of this speed learner")
@@ -226,6 +258,8 @@ class _Trial:
     yaws: list[float] = field(default_factory=list)
     obs: list[float] = field(default_factory=list)
     stages: list[int] = field(default_factory=list)
+    expected: list[float] = field(default_factory=list)
+    """The posterior probability of a hit the learner gave each throw when it proposed it."""
 
 
 class BatchSpeed:
@@ -303,7 +337,15 @@ class BatchSpeed:
         return [STAGES[i] for i in self.stage.tolist()]
 
     # ------------------------------------------------------------------ learning
-    def update(self, thetas: FloatArray, observations: Sequence[str | float | None]) -> None:
+    def update(self, ratings: Ratings) -> None:
+        """Learn from each rated trial's throw (its label, or for exact the measured distance)
+        and decide its next throw."""
+        observations: list[str | float | None] = [None] * len(self.models)
+        for i in np.flatnonzero(ratings.rated).tolist():
+            observations[i] = _observation(self.models[i], ratings.row(i))
+        self.observe(ratings.theta, observations)
+
+    def observe(self, thetas: FloatArray, observations: Sequence[str | float | None]) -> None:
         """Add each trial's rated throw (``None``: nothing was thrown) and decide the next.
 
         Args:
@@ -314,7 +356,11 @@ class BatchSpeed:
         if not rows:
             return
         values = np.empty(len(rows))
-        coords = self.axis.coordinates(np.asarray(thetas)[rows])
+        thetas = np.asarray(thetas, dtype=float)
+        coords = self.axis.coordinates(thetas[rows])
+        # a throw the learner proposed (the usual case) keeps its exact scale and yaw
+        proposed = np.all(thetas[rows] == self.means[rows], axis=1)
+        coords[proposed] = np.stack([self.scale, self.yaw], axis=1)[rows][proposed]
         for j, i in enumerate(rows):
             model, o = self.models[i], observations[i]
             if model.kind == "exact":
@@ -337,6 +383,7 @@ class BatchSpeed:
             trial.yaws.append(float(yaws[j]))
             trial.obs.append(float(values[j]))
             trial.stages.append(int(stages[j]))
+            trial.expected.append(float(self.expected_hit[i]))
             model = self.models[i]
             if stages[j] == 0 and not _is_hit(model, float(values[j])) \
                     and self.expected_hit[i] >= 0.5:
@@ -392,7 +439,8 @@ class BatchSpeed:
                 if stage == 0 and max(above[j], below[j]) >= s.beyond_confidence \
                         and not first[mine[j]]:
                     stage = 1
-                if stage == 0 and self.confident_misses[i] >= s.refine_after:
+                if stage == 0 and (self.confident_misses[i] >= s.refine_after
+                                   or len(self.trials[i].obs) >= s.refine_budget):
                     stage = 2
                 self.stage[i] = stage
                 if first[mine[j]]:
@@ -402,8 +450,10 @@ class BatchSpeed:
                     self.scale[i] = self.axis.s_max if above[j] >= below[j] else self._s_min
                     self.expected_hit[i] = 0.0
                 elif stage == 2:
-                    if self.trials[i].stages[-1] == 0:  # hold the scale the search trusted
-                        self.scale[i] = grid.roots[cands[best[j]]]
+                    # hold the scale the search trusted when it started refining, then the thrown
+                    trial = self.trials[i]
+                    self.scale[i] = _held_scale(model, trial, float(grid.roots[median[j]])) \
+                        if trial.stages[-1] == 0 else trial.scales[-1]
                     self.yaw[i], self.expected_hit[i] = self._lateral_pick(i, model)
                 else:
                     self.scale[i] = grid.roots[pick[j]]
@@ -422,11 +472,37 @@ class BatchSpeed:
         return float(yaws[k]), float(chance[k])
 
     # ------------------------------------------------------------------ single trials
+    def to_json(self, trial: int) -> str:
+        """Trial ``trial``'s state, exactly the JSON its :class:`SpeedLearner` writes."""
+        return _state_json(self, trial)
+
     def learner(self, i: int) -> SpeedLearner:
         """Trial i as a :class:`SpeedLearner` (the same state: same next throws)."""
         t = self.trials[i]
         return SpeedLearner._replayed(self.axis, self.settings, self.models[i],
-                                      self.targets[i], t)
+                                      self.targets[i].tolist(), t)
+
+
+def _observation(model: sm.RatingModel, rating: Rating) -> str | float:
+    """What a rating tells the model: the label, or for exact the measured distance."""
+    if model.kind == "exact":
+        if rating.distance is None:
+            raise ValueError("the speed learner needs the measured distance of an exact rating")
+        return float(rating.distance)
+    if rating.label is None:
+        raise ValueError(f"the speed learner needs the label of a {model.kind} rating")
+    return rating.label
+
+
+def _held_scale(model: sm.RatingModel, trial: _Trial, median: float) -> float:
+    """The scale the sideways refinement holds: the best-rated searching throw's (the highest
+    grade, or the shortest exact distance; of equals the nearest to the posterior median of the
+    root), or with signed buttons, which rate every sideways miss short or long, that median."""
+    if model.kind == "signed":
+        return median
+    grade = [-v if model.kind == "exact" else v for v in trial.obs]
+    best = max(range(len(grade)), key=lambda k: (grade[k], -abs(trial.scales[k] - median)))
+    return trial.scales[best]
 
 
 def _is_hit(model: sm.RatingModel, value: float) -> bool:
@@ -445,6 +521,20 @@ def _lateral_probability(model: sm.RatingModel, distance: FloatArray, value: flo
     return sm.label_probability(model, distance, value)
 
 
+KIND = "speed"
+"""This learner's name in the registry (``[learner] kind = "speed"``)."""
+
+
+def _state_json(batch: BatchSpeed, i: int) -> str:
+    t = batch.trials[i]
+    state = {"format": _FORMAT, "settings": batch.settings.to_dict(),
+             "model": json.loads(json.dumps(asdict(batch.models[i]))),
+             "axis": batch.axis.to_dict(), "target": batch.targets[i].tolist(),
+             "ratings": {"scale": t.scales, "yaw": t.yaws, "obs": t.obs, "stage": t.stages,
+                         "expected": t.expected}}
+    return json.dumps(state, allow_nan=False)
+
+
 class SpeedLearner:
     """One trial's ``speed`` learner (the web engine's), with JSON state.
 
@@ -460,12 +550,16 @@ class SpeedLearner:
                   target: Sequence[float], trial: _Trial) -> SpeedLearner:
         learner = cls(axis, settings, model, target)
         b = learner._batch
-        for scale, yaw, value, stage in zip(trial.scales, trial.yaws, trial.obs, trial.stages,
-                                            strict=True):
-            if stage != int(b.stage[0]):
-                raise ValueError("not a speed state: the stages do not replay")
-            row = np.zeros(1, dtype=np.int64)
+        row = np.zeros(1, dtype=np.int64)
+        # each rating as it was recorded (its stage and the hit chance it was thrown with), the
+        # posteriors summed in the same order, then the one decision that followed the last
+        for scale, yaw, value, stage, expected in zip(trial.scales, trial.yaws, trial.obs,
+                                                      trial.stages, trial.expected, strict=True):
+            if not 0 <= stage < len(STAGES):
+                raise ValueError(f"not a speed state: stage {stage}")
+            b.stage[0], b.expected_hit[0] = stage, expected
             b._record(row, np.array([scale]), np.array([yaw]), np.array([value]))
+        if trial.obs:
             b._decide(row)
         return learner
 
@@ -509,33 +603,126 @@ class SpeedLearner:
     def skip(self, n: int) -> None:
         """Nothing to advance (no random numbers)."""
 
-    def update(self, theta: FloatArray, observation: str | float) -> None:
+    @property
+    def kind(self) -> str:
+        """``"speed"``."""
+        return KIND
+
+    def update(self, rating: Rating) -> None:
+        """Learn from a rated throw: its label, or for exact the measured distance (m)."""
+        self.observe(rating.theta, _observation(self._batch.models[0], rating))
+
+    def observe(self, theta: FloatArray, observation: str | float) -> None:
         """Add the rated throw: its label, or for exact the measured distance (m)."""
-        self._batch.update(np.asarray(theta, dtype=float)[None, :], [observation])
+        self._batch.observe(np.asarray(theta, dtype=float)[None, :], [observation])
 
     def to_json(self) -> str:
-        b = self._batch
-        t = b.trials[0]
-        model = asdict(b.models[0])
-        state = {"format": _FORMAT, "settings": asdict(b.settings), "model": model,
-                 "axis": b.axis.to_dict(), "target": b.targets[0].tolist(),
-                 "ratings": {"scale": t.scales, "yaw": t.yaws, "obs": t.obs,
-                             "stage": t.stages}}
-        return json.dumps(state, allow_nan=False)
+        """Settings, axis, target and every rating (the posteriors are replayed from them)."""
+        return _state_json(self._batch, 0)
 
     @classmethod
     def from_json(cls, text: str) -> SpeedLearner:
         state = json.loads(text)
         if not isinstance(state, dict) or state.get("format") != _FORMAT:
             raise ValueError(f"not a speed learner state (expected format {_FORMAT!r})")
-        settings = dict(state["settings"])
-        for name in ("star_borders", "signed_borders"):
-            if settings.get(name) is not None:
-                settings[name] = tuple(settings[name])
         model = dict(state["model"])
         model["borders"] = tuple(model["borders"])
         r = state["ratings"]
         trial = _Trial([float(v) for v in r["scale"]], [float(v) for v in r["yaw"]],
-                       [float(v) for v in r["obs"]], [int(v) for v in r["stage"]])
-        return cls._replayed(SpeedAxis.from_dict(state["axis"]), SpeedSettings(**settings),
+                       [float(v) for v in r["obs"]], [int(v) for v in r["stage"]],
+                       [float(v) for v in r["expected"]])
+        return cls._replayed(SpeedAxis.from_dict(state["axis"]),
+                             SpeedSettings.from_dict(state["settings"]),
                              sm.RatingModel(**model), state["target"], trial)
+
+
+class SpeedThrower(Protocol):
+    """What the speed learner reads of its thrower (:class:`study.thrower.Thrower` has it): the
+    demonstration's DMP and its rollout on the throw's grid, the release time, the target
+    radius, the robot's limits when there are any, and the thrower's own limit check."""
+
+    @property
+    def dmp(self) -> DMP: ...
+
+    @property
+    def operator(self) -> RolloutOperator: ...
+
+    @property
+    def release_time(self) -> float: ...
+
+    @property
+    def settings(self) -> Any: ...
+
+    def within_limits(self, thetas: FloatArray) -> NDArray[np.bool_]: ...
+
+
+def axis_of(thrower: SpeedThrower, yaw_joint: int = 0) -> SpeedAxis:
+    """The speed axis of a thrower: the feasible scales from its limits (the scene's position and
+    speed limits, or the robot's with accelerations), checked with the thrower's own check."""
+    from sim.robot import POSITION_LIMITS, VELOCITY_LIMITS
+
+    dmp = thrower.dmp
+    robot = thrower.settings.robot_limits
+    limits = sm.Limits(np.array(POSITION_LIMITS), np.array(VELOCITY_LIMITS)) if robot is None \
+        else sm.Limits(np.array(robot.position), np.array(robot.velocity),
+                       np.array(robot.acceleration))
+    traj = thrower.operator(dmp.theta, accelerations=True)
+    layout = dmp.slices
+    axis = SpeedAxis.build(dmp.theta, layout.w, layout.g, layout.y0, traj.t, traj.q, traj.qd,
+                           traj.qdd, thrower.release_time, limits, yaw_joint)
+    # the bound is analytic; the rollout rounds: shrink until the thrower's check agrees
+    s_max = axis.s_max
+    for _ in range(60):
+        if bool(thrower.within_limits(axis.thetas(np.array([s_max]), np.zeros(1)))[0]):
+            break
+        s_max *= 1.0 - 1e-7
+    else:
+        raise ValueError("the speed learner found no feasible scale of the demonstration")
+    return SpeedAxis(axis.theta0, axis.rest, s_max, axis.yaw_index, axis.yaw_bounds)
+
+
+def _settings_of(settings: Any) -> SpeedSettings:
+    """The learner's settings from what the registry hands over: :class:`SpeedSettings`, a
+    mapping of them, or the batch study's parameters (their ``learner_sections["speed"]``)."""
+    if isinstance(settings, SpeedSettings):
+        return settings
+    if isinstance(settings, Mapping):
+        return SpeedSettings.from_dict(settings)
+    return SpeedSettings.from_dict(settings.learner_sections[KIND])
+
+
+def _parts(settings: Any, setup: LearnerSetup) -> tuple[SpeedAxis, SpeedSettings,
+                                                        sm.RatingModel, tuple[float, float]]:
+    if setup.thrower is None or setup.condition is None or setup.target is None:
+        raise ValueError("the speed learner needs its thrower, condition and target")
+    s = _settings_of(settings)
+    thrower: SpeedThrower = setup.thrower  # type: ignore[assignment]
+    key = (id(thrower), s.yaw_joint)
+    axis = _AXES.get(key)
+    if axis is None or _AXES_OF.get(key) is not thrower:
+        axis = _AXES[key] = axis_of(thrower, s.yaw_joint)
+        _AXES_OF[key] = thrower
+    return axis, s, s.rating_model(setup.condition, thrower.settings.target_radius), setup.target
+
+
+_AXES: dict[tuple[int, int], SpeedAxis] = {}
+_AXES_OF: dict[tuple[int, int], Any] = {}
+"""The speed axis of each thrower (built once per thrower: its check takes a few rollouts)."""
+
+
+def build(settings: Any, setup: LearnerSetup) -> SpeedLearner:
+    """A fresh speed learner for one run (the registry's builder)."""
+    axis, s, model, target = _parts(settings, setup)
+    return SpeedLearner(axis, s, model, target)
+
+
+def build_batch(settings: Any, setups: Sequence[LearnerSetup]) -> BatchSpeed:
+    """B speed learners in lockstep, each row bit for bit :func:`build`'s learner."""
+    parts = [_parts(settings, setup) for setup in setups]
+    return BatchSpeed(parts[0][0], parts[0][1], [p[2] for p in parts],
+                      np.array([p[3] for p in parts], dtype=float))
+
+
+def owns(state: Mapping[str, Any]) -> bool:
+    """Whether a parsed JSON state is a speed learner's."""
+    return state.get("format") == _FORMAT

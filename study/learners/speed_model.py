@@ -30,11 +30,14 @@ posterior probability that a throw there hits.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
+GridArray = NDArray[Any]
+"""An array of the posterior grid (:data:`GRID_DTYPE`)."""
 IntArray = NDArray[np.int64]
 
 GRID_DTYPE = np.float32
@@ -146,7 +149,7 @@ EXACT_SPAN = 5.0
 """Metres over which a lapsed exact measurement is taken to be spread uniformly."""
 
 
-def label_codes(model: RatingModel, labels: list[str]) -> FloatArray:
+def label_codes(model: RatingModel, labels: list[str]) -> GridArray:
     """Labels as their index in :attr:`RatingModel.labels` (as floats, for one array of
     observations with exact distances)."""
     order = model.labels
@@ -161,7 +164,7 @@ _LOGISTIC = float(np.pi / np.sqrt(3.0))
 """A logistic distribution of standard deviation σ has scale σ √3 / π."""
 
 
-def _below(border: float | FloatArray, x: FloatArray, sd: float | FloatArray) -> FloatArray:
+def _below(border: float | GridArray, x: GridArray, sd: float | GridArray) -> GridArray:
     """P(x < border) when the border is noisy with standard deviation ``sd`` about its value.
 
     The noise is logistic rather than Gaussian (the same standard deviation): a quarter of the
@@ -170,8 +173,8 @@ def _below(border: float | FloatArray, x: FloatArray, sd: float | FloatArray) ->
     return np.asarray(1.0 / (1.0 + np.exp(_LOGISTIC * (x - border) / sd)))
 
 
-def label_probability(model: RatingModel, error: FloatArray, obs: float | FloatArray
-                      ) -> FloatArray:
+def label_probability(model: RatingModel, error: GridArray, obs: float | GridArray
+                      ) -> GridArray:
     """P(observation | signed error) for an array of predicted signed errors (m).
 
     ``obs`` is a label code (:func:`label_codes`) or, exact, the measured distance (m, an
@@ -225,8 +228,8 @@ def label_probability(model: RatingModel, error: FloatArray, obs: float | FloatA
 class Grid:
     """The posterior's grid: slopes (K,) m per unit scale, log-spaced; roots (R,) scales."""
 
-    slopes: FloatArray
-    roots: FloatArray
+    slopes: GridArray
+    roots: GridArray
 
     @classmethod
     def build(cls, s_max: float, *, root_step: float, beyond: float, slope_min: float,
@@ -239,7 +242,7 @@ class Grid:
             array.flags.writeable = False
         return cls(slopes, roots)
 
-    def errors(self, scales: FloatArray) -> FloatArray:
+    def errors(self, scales: GridArray) -> GridArray:
         """(B, K, R) the signed error throws at ``scales`` (B,) have under each hypothesis
         (:data:`GRID_DTYPE`)."""
         slopes, roots = self.slopes.astype(GRID_DTYPE), self.roots.astype(GRID_DTYPE)
@@ -247,21 +250,21 @@ class Grid:
         return np.asarray(slopes[None, :, None] * (s[:, None, None] - roots[None, None, :]))
 
 
-def log_likelihood(model: RatingModel, grid: Grid, scale: float, obs: float) -> FloatArray:
+def log_likelihood(model: RatingModel, grid: Grid, scale: float, obs: float) -> GridArray:
     """(K, R) log P(observation of a throw at ``scale`` | slope, root)."""
     measured = np.asarray(obs, dtype=GRID_DTYPE)
     return np.log(label_probability(model, grid.errors(np.array([scale]))[0], measured))
 
 
-def posterior(log_post: FloatArray) -> FloatArray:
+def posterior(log_post: GridArray) -> GridArray:
     """The normalised posterior (…, K, R) of unnormalised log posteriors (…, K, R)."""
     top = log_post.max(axis=(-2, -1), keepdims=True)
     p = np.exp(log_post - top)
     return p / p.sum(axis=(-2, -1), keepdims=True)
 
 
-def hit_probability(post: FloatArray, grid: Grid, radius: float, candidates: IntArray
-                    ) -> FloatArray:
+def hit_probability(post: GridArray, grid: Grid, radius: float, candidates: IntArray
+                    ) -> GridArray:
     """(…, C) posterior probability that a throw at the roots ``candidates`` (consecutive
     indices into :attr:`Grid.roots`) hits: the mass of roots within ``radius / k`` of it, for
     every slope k (the window's ends interpolated between grid points).
@@ -294,17 +297,17 @@ def hit_probability(post: FloatArray, grid: Grid, radius: float, candidates: Int
     return total
 
 
-def root_marginal(post: FloatArray) -> FloatArray:
+def root_marginal(post: GridArray) -> GridArray:
     """(…, R) the roots' marginal posterior."""
     return np.asarray(post.sum(axis=-2))
 
 
-def root_quantile(marginal: FloatArray, q: float) -> IntArray:
+def root_quantile(marginal: GridArray, q: float) -> IntArray:
     """(…,) index of the root grid point at the ``q`` quantile of the roots' marginal."""
     cdf = np.cumsum(marginal, axis=-1)
     return np.asarray((cdf < q).sum(axis=-1), dtype=np.int64)
 
 
-def mass_above(marginal: FloatArray, grid: Grid, scale: float) -> FloatArray:
+def mass_above(marginal: GridArray, grid: Grid, scale: float) -> GridArray:
     """(…,) posterior probability that the root lies beyond ``scale``."""
     return np.asarray(marginal[..., grid.roots > scale].sum(axis=-1))
