@@ -218,12 +218,32 @@ class LearnerSettings(_Section):
     """``"power"`` (default): PoWER, the paper's learner, with its settings in ``[power]``.
     Each learner's settings are in a section of its own."""
 
+    kinds: tuple[str, ...] | None = None
+    """A between-participant factor: each participant learns with one of these (every run of
+    theirs), counterbalanced with the condition order (each cell of learner × order as often);
+    omitted: every participant with ``kind``."""
+
     @field_validator("kind")
     @classmethod
     def _registered(cls, kind: str) -> str:
         if kind not in LEARNERS:
             raise ValueError(f"unknown learner {kind!r}; choose from {', '.join(LEARNERS)}")
         return kind
+
+    @field_validator("kinds")
+    @classmethod
+    def _all_registered(cls, kinds: tuple[str, ...] | None) -> tuple[str, ...] | None:
+        if kinds is None:
+            return None
+        unknown = [k for k in kinds if k not in LEARNERS]
+        if unknown or not kinds or len(set(kinds)) != len(kinds):
+            raise ValueError(f"kinds must name different registered learners "
+                             f"({', '.join(LEARNERS)}), got {list(kinds)}")
+        return kinds
+
+    def factor(self) -> tuple[str, ...]:
+        """The learners participants are assigned to: ``kinds``, or ``kind`` alone."""
+        return self.kinds if self.kinds is not None else (self.kind,)
 
 
 _SPEED = SpeedSettings()
@@ -495,10 +515,11 @@ class StudyConfig(_Section):
         resolve = getattr(section, "for_study", None)
         return section if resolve is None else resolve(self)
 
-    def make_learner(self, setup: LearnerSetup) -> Learner:
-        """A fresh learner of the study's ``[learner] kind`` with its settings
-        (:func:`study.learners.build_learner`)."""
-        return build_learner(self.learner.kind, self.learner_settings(), setup)
+    def make_learner(self, setup: LearnerSetup, kind: str | None = None) -> Learner:
+        """A fresh learner of the study's ``[learner] kind`` (or of ``kind``, a participant's
+        cell of ``[learner] kinds``) with its settings (:func:`study.learners.build_learner`)."""
+        name = kind or self.learner.kind
+        return build_learner(name, self.learner_settings(name), setup)
 
     def reward(self, reward_type: str, rating: str | float) -> float:
         """The reward of a rating (:func:`study.reward_for` with this exact scale)."""

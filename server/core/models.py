@@ -170,6 +170,9 @@ class Run(Base):
     target_x: Mapped[float] = mapped_column(Float)
     target_y: Mapped[float] = mapped_column(Float)
     seed: Mapped[int] = mapped_column(BigInteger)  # PoWER seed, < 2**63
+    # the learner of the run (study.learners): [learner] kind, or the participant's cell of
+    # [learner] kinds; "power" for runs from before the column (revision 0006)
+    learner: Mapped[str] = mapped_column(String(20), default="power", server_default="power")
     max_iterations: Mapped[int] = mapped_column(Integer)
     # PoWER.to_json() after the last rating, exactly as produced (text, for bit-exact resume).
     # Deferred: it grows with the run (every θ so far), so it is loaded only when asked for.

@@ -230,6 +230,7 @@ RUN_COLUMNS: tuple[Column, ...] = (
     Column("target_x", "float", R.target_x),
     Column("target_y", "float", R.target_y),
     Column("seed", "int", R.seed),
+    Column("learner", "text", R.learner),
     Column("max_iterations", "int", R.max_iterations),
     Column("status", "text", R.status),
     Column("end_reason", "text", R.end_reason),

@@ -99,7 +99,7 @@ class LearningEngineProtocol(Protocol):
     a learning engine."""
 
     def start(self, config: StudyConfig, target: tuple[float, float], seed: int, *,
-              condition: str | None = None) -> Iteration:
+              condition: str | None = None, learner: str | None = None) -> Iteration:
         """A fresh learner for a run (of ``condition``), and its first throw."""
         ...
 
@@ -216,21 +216,21 @@ class LearningEngine:
         return attempts
 
     def start(self, config: StudyConfig, target: tuple[float, float], seed: int, *,
-              condition: str | None = None) -> Iteration:
-        """A fresh learner of the study's kind at the demonstration's DMP, and its first
-        throw."""
+              condition: str | None = None, learner: str | None = None) -> Iteration:
+        """A fresh learner of the study's kind (or of ``learner``, the participant's cell of
+        ``[learner] kinds``) at the demonstration's DMP, and its first throw."""
         with self.lock:
             setup = self._setup(config)
             timings: dict[str, float] = {}
             t0 = time.perf_counter()
             thrower = setup.thrower
-            learner = config.make_learner(LearnerSetup(
+            made = config.make_learner(LearnerSetup(
                 theta=thrower.dmp.theta, layout=thrower.dmp.slices, seed=seed,
-                condition=condition, target=target, thrower=thrower))
+                condition=condition, target=target, thrower=thrower), learner)
             timings["learner"] = _ms(t0)
-            attempts = self._next_throw(setup, config, learner, target, timings)
+            attempts = self._next_throw(setup, config, made, target, timings)
             t1 = time.perf_counter()
-            state = learner.to_json()
+            state = made.to_json()
             timings["learner"] += _ms(t1)
         return Iteration(learner_state=state, attempts=attempts, timings=timings)
 

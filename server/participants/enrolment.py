@@ -20,6 +20,8 @@ Every function here runs inside the caller's write transaction and leaves it ope
 from __future__ import annotations
 
 import datetime as dt
+from collections.abc import Sequence
+from itertools import permutations
 
 from sqlalchemy import ColumnElement, func, select, update
 from sqlalchemy.orm import Session
@@ -95,7 +97,32 @@ def mark_dropouts(session: Session, study_id: int, params: StudyParams, now: dt.
     return len(ids)
 
 
+LEARNER_SEPARATOR = ":"
+"""Between a participant's learner and condition order in ``order_key`` when the study crosses
+learners with conditions (``[learner] kinds``): ``speed:signed,unsigned``."""
+
+
+def cells(learners: Sequence[str], conditions: Sequence[str]) -> list[tuple[str, list[str]]]:
+    """The counterbalancing cells of a study, each with its ``order_key``: every condition
+    order, and with several learners every learner × order (the key then names the learner
+    first, :data:`LEARNER_SEPARATOR`)."""
+    orders = [list(p) for p in permutations(conditions)]
+    if len(learners) == 1:
+        return [(",".join(o), o) for o in orders]
+    return [(f"{kind}{LEARNER_SEPARATOR}{','.join(o)}", o) for kind in learners for o in orders]
+
+
+def learner_of(order_key: str, default: str) -> str:
+    """The learner of a participant's cell (``default``, the study's ``[learner] kind``, when
+    the study has one learner)."""
+    kind, sep, _ = order_key.partition(LEARNER_SEPARATOR)
+    return kind if sep else default
+
+
 __all__ = [
+    "LEARNER_SEPARATOR",
+    "cells",
+    "learner_of",
     "close_when_full",
     "counted_in_balance",
     "counted_in_quota",

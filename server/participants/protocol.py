@@ -13,7 +13,8 @@ events.
 
 Design decisions (also in the README's "Participant protocol" section):
 
-- **Counterbalancing.** The orders are the permutations of the study's rating conditions. A new
+- **Counterbalancing.** The orders are the permutations of the study's rating conditions (with
+  ``[learner] kinds``, every learner × order: :func:`server.participants.enrolment.cells`). A new
   participant gets the order used least so far among the study's participants (finished,
   in progress or abandoned; never test participants, and neither dropouts nor withdrawn ones
   with ``enrolment.reuse_dropout_slots``: :mod:`server.participants.enrolment`), ties going to
@@ -45,7 +46,6 @@ import secrets
 import time
 import uuid
 from dataclasses import dataclass
-from itertools import permutations
 from pathlib import Path
 from typing import Any
 
@@ -489,7 +489,7 @@ def join(session: Session, slug: str, external_id: str | None, base_url: str,
                                      "it was configured for")
         if not study.is_open and not is_test:
             raise ProtocolError(409, f"study '{slug}' is closed")
-        orders = [list(p) for p in permutations(params.conditions)]
+        orders = enrolment.cells(params.config.learner.factor(), params.conditions)
         balanced = enrolment.counted_in_balance(params.config.enrolment.reuse_dropout_slots)
         counts = dict(
             session.execute(
@@ -499,9 +499,9 @@ def join(session: Session, slug: str, external_id: str | None, base_url: str,
                 .group_by(Participant.order_key)
             ).all()
         )
-        keyed = [(counts.get(",".join(o), 0), i) for i, o in enumerate(orders)]
+        keyed = [(counts.get(key, 0), i) for i, (key, _) in enumerate(orders)]
         used, best = min(keyed)
-        order = orders[best]
+        key, order = orders[best]
         token = secrets.token_urlsafe(32)
         participant = Participant(
             study_id=study.id,
@@ -511,7 +511,7 @@ def join(session: Session, slug: str, external_id: str | None, base_url: str,
             external_ids=external_ids or None,
             seq=study.participant_seq - 1,
             condition_order=order,
-            order_key=",".join(order),
+            order_key=key,
             target_index=used % len(params.targets),
             phase=Phase.consent.value,
             is_test=is_test,
@@ -612,9 +612,10 @@ def _start_run(
     target = params.targets[participant.target_index]
     seed = params.run_seed(participant.seq * len(params.conditions) + index)
     condition = participant.condition_order[index]
+    learner = enrolment.learner_of(participant.order_key, params.config.learner.kind)
     participant_id = participant.id
     session.rollback()
-    it = ctx.engine.start(params.config, target, seed, condition=condition)
+    it = ctx.engine.start(params.config, target, seed, condition=condition, learner=learner)
     written: list[Path] = []
     try:
         rows = throw_rows(ctx, participant_id, index, it, 1, written)
@@ -632,6 +633,7 @@ def _start_run(
             target_x=target[0],
             target_y=target[1],
             seed=seed,
+            learner=learner,
             max_iterations=params.max_iterations,
             learner_state=it.learner_state,
             started_at=now,

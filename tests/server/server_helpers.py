@@ -64,7 +64,7 @@ class ScriptedEngine:
         return Iteration(learner_state=json.dumps(state, sort_keys=True), attempts=attempts)
 
     def start(self, config: Any, target: tuple[float, float], seed: int, *,
-              condition: str | None = None) -> Iteration:
+              condition: str | None = None, learner: str | None = None) -> Iteration:
         self.calls += 1
         return self._iteration(target, {"n": 0, "seed": seed, "rewards": []})
 
