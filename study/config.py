@@ -508,18 +508,19 @@ class StudyConfig(_Section):
                                     preset="real" if self.targets.preset == "real" else "sim")
 
     def learner_settings(self, kind: str | None = None) -> Any:
-        """The settings of the study's learner, or of learner ``kind`` (its section: ``[power]``
-        for PoWER; a section that needs the rest of the study, as ``[speed]`` needs the rater
-        borders, resolved by its ``for_study``)."""
-        section = getattr(self, LEARNERS[kind or self.learner.kind].section)
-        resolve = getattr(section, "for_study", None)
-        return section if resolve is None else resolve(self)
+        """The settings section of the study's learner, or of learner ``kind`` (``[power]``
+        for PoWER)."""
+        return getattr(self, LEARNERS[kind or self.learner.kind].section)
 
     def make_learner(self, setup: LearnerSetup, kind: str | None = None) -> Learner:
         """A fresh learner of the study's ``[learner] kind`` (or of ``kind``, a participant's
-        cell of ``[learner] kinds``) with its settings (:func:`study.learners.build_learner`)."""
+        cell of ``[learner] kinds``) with its settings (:func:`study.learners.build_learner`;
+        a section that needs the rest of the study, as ``[speed]`` needs the raters' borders,
+        is resolved by its ``for_study``)."""
         name = kind or self.learner.kind
-        return build_learner(name, self.learner_settings(name), setup)
+        section = self.learner_settings(name)
+        resolve = getattr(section, "for_study", None)
+        return build_learner(name, section if resolve is None else resolve(self), setup)
 
     def reward(self, reward_type: str, rating: str | float) -> float:
         """The reward of a rating (:func:`study.reward_for` with this exact scale)."""

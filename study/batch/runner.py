@@ -134,7 +134,7 @@ class RunContext:
         seeds = [trial_seed(settings.seed, k) for k in keys]
         learner_seeds = []
         raters = []
-        model = params.rater_model()
+        model = params.raters
         for key, seed in zip(keys, seeds, strict=True):
             learner_seed, rater_rng = trial_streams(seed)
             learner_seeds.append(learner_seed)

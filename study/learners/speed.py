@@ -682,13 +682,14 @@ def axis_of(thrower: SpeedThrower, yaw_joint: int = 0) -> SpeedAxis:
 
 
 def _settings_of(settings: Any) -> SpeedSettings:
-    """The learner's settings from what the registry hands over: :class:`SpeedSettings`, a
-    mapping of them, or the batch study's parameters (their ``learner_sections["speed"]``)."""
+    """The learner's settings from what the registry hands over: :class:`SpeedSettings` (a
+    ``[speed]`` section resolved with the study's raters) or a mapping of them."""
     if isinstance(settings, SpeedSettings):
         return settings
     if isinstance(settings, Mapping):
         return SpeedSettings.from_dict(settings)
-    return SpeedSettings.from_dict(settings.learner_sections[KIND])
+    raise ValueError("the speed learner takes its resolved settings (SpeedSection.for_raters), "
+                     f"not {type(settings).__name__}")
 
 
 def _parts(settings: Any, setup: LearnerSetup) -> tuple[SpeedAxis, SpeedSettings,

@@ -21,7 +21,7 @@ def _thrower() -> Thrower:
 
 
 def _settings() -> SpeedSettings:
-    return default_config().learner_settings("speed")
+    return default_config().speed.for_study(default_config())
 
 
 def _setup(condition: str, target: tuple[float, float]) -> LearnerSetup:
