@@ -7,7 +7,6 @@ import json
 from pathlib import Path
 
 from fastapi.testclient import TestClient
-from server_helpers import ending, prepare, rate, to_rating
 from sqlalchemy import select
 
 from server.app import create_app
@@ -15,6 +14,7 @@ from server.core.db import make_engine, make_sessionmaker
 from server.core.models import Participant, Run
 from server.experimenter.studies import create_study
 from server.participants.enrolment import cells, learner_of
+from tests.utils.server import ending, prepare, rate, to_rating
 
 CROSSED = """
 slug = "crossed"
