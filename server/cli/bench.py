@@ -21,6 +21,25 @@ bench_app = typer.Typer(
 )
 
 
+@bench_app.command("learners")
+def bench_learners(
+    learners: Annotated[str, typer.Option(help="Comma-separated learners (PoWER first: the "
+                                          "baseline).")] = "power,speed",
+    repeats: Annotated[int, typer.Option(min=1, help="Repeats of each step (median).")] = 15,
+) -> None:
+    """CPU of a learner's step in the web path (restore, update, propose, save), PoWER as the
+    baseline in the same run."""
+    from study.batch.settings import SettingsError, check_learners
+    from study.learners.speed_bench import bench, report
+
+    try:
+        kinds = check_learners([k.strip() for k in learners.split(",") if k.strip()])
+    except SettingsError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+    typer.echo(report(bench(kinds, repeats)))
+
+
 @bench_app.command("latency")
 def bench_latency(
     bots: Annotated[str, typer.Option(help="Comma-separated numbers of concurrent bots.")] = "1,20",

@@ -400,16 +400,56 @@ class BatchSpeed:
                         self.lateral_log_post[i] += np.log(
                             _lateral_probability(model, distance, float(values[j])))
                     continue
-                errors = self.grid.errors(scales[sel])
-                if model.kind == "exact":
-                    measured = values[sel].astype(sm.GRID_DTYPE)[:, None, None]
-                    self.log_post[rows[sel]] += np.log(sm.label_probability(
-                        model, errors, measured))
-                    continue
-                for code in np.unique(values[sel]).tolist():
-                    part = values[sel] == code
-                    self.log_post[rows[sel[part]]] += np.log(
-                        sm.label_probability(model, errors[part], code))
+                self.log_post[rows[sel]] += self._log_likelihoods(model, scales[sel],
+                                                                   values[sel])
+
+    def _log_likelihoods(self, model: sm.RatingModel, scales: FloatArray,
+                         values: FloatArray) -> NDArray[Any]:
+        """(N, K, R) the log likelihood of N ratings of one model on the grid (one product per
+        label: each rating's numbers are those it has alone)."""
+        errors = self.grid.errors(scales)
+        if model.kind == "exact":
+            measured = values.astype(sm.GRID_DTYPE)[:, None, None]
+            return np.asarray(np.log(sm.label_probability(model, errors, measured)))
+        out = np.empty(errors.shape, dtype=sm.GRID_DTYPE)
+        for code in np.unique(values).tolist():
+            part = values == code
+            out[part] = np.log(sm.label_probability(model, errors[part], code))
+        return out
+
+    def _replay(self, i: int, trial: _Trial) -> None:
+        """Trial i's recorded ratings into its history and posteriors, as :meth:`_record` took
+        them one by one (each rating's likelihood computed at once, added in the same order)."""
+        scales, values = np.array(trial.scales), np.array(trial.obs)
+        stages = np.array(trial.stages, dtype=np.int64)
+        model = self.models[i]
+        search = np.flatnonzero(stages != 2)
+        lls = self._log_likelihoods(model, scales[search], values[search]) if search.size \
+            else None
+        k = 0
+        mine = self.trials[i]
+        for j in range(len(trial.obs)):
+            stage, expected = int(stages[j]), float(trial.expected[j])
+            if not 0 <= stage < len(STAGES):
+                raise ValueError(f"not a speed state: stage {stage}")
+            mine.scales.append(float(scales[j]))
+            mine.yaws.append(float(trial.yaws[j]))
+            mine.obs.append(float(values[j]))
+            mine.stages.append(stage)
+            mine.expected.append(expected)
+            if stage == 0 and not _is_hit(model, float(values[j])) and expected >= 0.5:
+                self.confident_misses[i] += 1
+            if stage == 2:
+                distance = np.abs(self.offsets + self._reach(i) * trial.yaws[j])
+                self.lateral_log_post[i] += np.log(
+                    _lateral_probability(model, distance, float(values[j])))
+            else:
+                assert lls is not None
+                self.log_post[i] += lls[k]
+                k += 1
+        if trial.obs:
+            self.stage[i] = int(stages[-1])
+            self._decide(np.array([i], dtype=np.int64))
 
     def _reach(self, i: int) -> float:
         return float(np.hypot(*self.targets[i]))
@@ -549,18 +589,12 @@ class SpeedLearner:
     def _replayed(cls, axis: SpeedAxis, settings: SpeedSettings, model: sm.RatingModel,
                   target: Sequence[float], trial: _Trial) -> SpeedLearner:
         learner = cls(axis, settings, model, target)
-        b = learner._batch
-        row = np.zeros(1, dtype=np.int64)
         # each rating as it was recorded (its stage and the hit chance it was thrown with), the
         # posteriors summed in the same order, then the one decision that followed the last
-        for scale, yaw, value, stage, expected in zip(trial.scales, trial.yaws, trial.obs,
-                                                      trial.stages, trial.expected, strict=True):
-            if not 0 <= stage < len(STAGES):
-                raise ValueError(f"not a speed state: stage {stage}")
-            b.stage[0], b.expected_hit[0] = stage, expected
-            b._record(row, np.array([scale]), np.array([yaw]), np.array([value]))
-        if trial.obs:
-            b._decide(row)
+        if len({len(trial.scales), len(trial.yaws), len(trial.obs), len(trial.stages),
+                len(trial.expected)}) != 1:
+            raise ValueError("not a speed state: the ratings' lists differ in length")
+        learner._batch._replay(0, trial)
         return learner
 
     @property

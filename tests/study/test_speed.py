@@ -174,3 +174,13 @@ def test_hit_probability_is_the_posterior_mass_within_the_hit_window() -> None:
     assert ph[47] == pytest.approx(1.0) and ph[51] == pytest.approx(1.0)  # candidates 48, 52
     assert ph[46] == pytest.approx(0.0, abs=1e-6) and ph[52] == pytest.approx(0.0, abs=1e-6)
     assert ph.sum() == pytest.approx(0.05 / 2 * 2 / 0.01, rel=1e-5)  # window width in steps
+
+
+def test_the_learner_bench_reports_each_step_against_powers() -> None:
+    from study.learners.speed_bench import CHECKPOINTS, report
+
+    results = {(kind, n): ms for kind, ms in (("power", 2.0), ("speed", 5.0))
+               for n in CHECKPOINTS}
+    text = report(results)
+    assert "| speed | 5.00 (2.5× PoWER) |" in text
+    assert text.count("\n") == 3
