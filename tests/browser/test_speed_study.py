@@ -83,7 +83,7 @@ def test_a_speed_study_runs_to_a_hit_in_each_condition(server: LiveServer,
             if label in ("5", "hit"):
                 break
             assert n < 10, "no hit within 10 throws"
-            wait_next_throw(page, int(state["throw"]["id"]))  # type: ignore[index]
+            wait_next_throw(page, int(state["throw"]["id"]))
         ratings.append(n)
         if part == 0:
             wait_phase(page, "break")
