@@ -140,6 +140,8 @@ class RunProgress(BaseModel):
     end_reason: str | None
     iterations: int
     first_success_iteration: int | None
+    learner: str = "power"
+    """The run's learner (``runs.learner``): ``power``, ``speed``, …"""
 
 
 class ParticipantProgress(BaseModel):
@@ -467,7 +469,8 @@ def _progress(p: Participant, runs: list[Run], current_iteration: int | None,
         max_iterations=max_iterations, target_index=p.target_index,
         runs=[RunProgress(condition_index=r.condition_index, condition=r.condition,
                           status=r.status, end_reason=r.end_reason, iterations=r.iterations,
-                          first_success_iteration=r.first_success_iteration) for r in runs],
+                          first_success_iteration=r.first_success_iteration,
+                          learner=r.learner) for r in runs],
         created_at=p.created_at, last_activity_at=p.last_activity_at,
         completed_at=p.completed_at,
     )
@@ -569,7 +572,8 @@ def participant_detail(session: Session, participant_id: int) -> ParticipantDeta
         details.append(RunDetail(
             id=r.id, condition_index=r.condition_index, condition=r.condition, status=r.status,
             end_reason=r.end_reason, iterations=r.iterations,
-            first_success_iteration=r.first_success_iteration, target=(r.target_x, r.target_y),
+            first_success_iteration=r.first_success_iteration, learner=r.learner,
+            target=(r.target_x, r.target_y),
             seed=r.seed, max_iterations=r.max_iterations, started_at=r.started_at,
             finished_at=r.finished_at, throws=rows,
         ))

@@ -113,11 +113,13 @@
     .filter(Boolean).map(([t, c]) => h("span", { class: `badge ${c} flag`, title: t === "Excluded" ? p.exclusion_reason || "" : "" }, t));
   const phaseBadge = (p) => h("span", { class: `badge ${(PHASES[p] || ["", ""])[1]}` }, (PHASES[p] || [p])[0]);
 
+  // A run's end, named with its learner when that is not PoWER (a study may cross learners).
   function endText(run) {
-    if (run.status !== "finished") return `${run.iterations} rated so far`;
-    if (run.end_reason === "success") return `success at ${run.first_success_iteration}`;
-    if (run.end_reason === "max_iterations") return `no success in ${run.iterations}`;
-    return `${run.end_reason || "ended"} after ${run.iterations}`;
+    const who = run.learner && run.learner !== "power" ? `${run.learner}: ` : "";
+    if (run.status !== "finished") return `${who}${run.iterations} rated so far`;
+    if (run.end_reason === "success") return `${who}success at ${run.first_success_iteration}`;
+    if (run.end_reason === "max_iterations") return `${who}no success in ${run.iterations}`;
+    return `${who}${run.end_reason || "ended"} after ${run.iterations}`;
   }
 
   async function copyText(text, button) {
