@@ -14,6 +14,7 @@ from server.core.db import make_engine, make_sessionmaker
 from server.core.models import Participant, Run
 from server.experimenter.studies import create_study
 from server.participants.enrolment import cells, learner_of
+from tests.utils.admin import BEARER, with_token
 from tests.utils.server import ending, prepare, rate, to_rating
 
 CROSSED = """
@@ -39,7 +40,7 @@ def test_cells_cross_learners_with_orders_and_name_the_learner() -> None:
 def test_a_crossed_study_balances_the_cells_and_speed_runs_to_a_hit(
     database_url: str, data_dir: Path
 ) -> None:
-    settings = prepare(database_url, data_dir)
+    settings = with_token(prepare(database_url, data_dir))
     db = make_engine(settings.database_url)
     with make_sessionmaker(db)() as s:
         create_study(s, "crossed", "Crossed", CROSSED)
@@ -73,6 +74,10 @@ def test_a_crossed_study_balances_the_cells_and_speed_runs_to_a_hit(
                 break
         assert label == "5", f"no hit in {n} ratings"
         assert n <= 10
+        # the dashboard names each run's learner
+        listing = client.get("/api/admin/studies/crossed/participants", headers=BEARER).json()
+        learners = [r["learner"] for p in listing["participants"] for r in p["runs"]]
+        assert learners and set(learners) == {"speed"}  # only the speed participant has begun
     with make_sessionmaker(db)() as s:
         run = s.scalars(select(Run).join(Participant).where(
             Participant.token == speed_token).order_by(Run.condition_index)).first()
