@@ -6,6 +6,7 @@ import csv
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
+import pytest
 from typer.testing import CliRunner
 
 from server.cli import app
@@ -101,3 +102,29 @@ def test_bench_reproduce_runs_on_a_tiny_grid() -> None:
     text = report(bench(("kinematic",), workers=1, repeats=1, trials=1, iterations=5))
     assert "kinematic: full grid" in text and "baseline one-by-one" in text
     assert "baseline raw sim" in text
+
+
+@pytest.mark.slow
+def test_learners_compared_on_the_same_trials(tmp_path: Path) -> None:
+    """--learners runs each learner on the same trials: PoWER's rows are those of a PoWER-only
+    run plus the learner cell, and summary.md tables the learners × conditions."""
+    small = ["--targets", "1", "--trials", "2", "--iterations", "12", "--workers", "1",
+             "--conditions", "signed,unsigned"]
+    alone, both = tmp_path / "alone", tmp_path / "both"
+    assert runner.invoke(app, ["reproduce", *small, "--out", str(alone)]).exit_code == 0
+    result = runner.invoke(app, ["reproduce", *small, "--learners", "power,speed",
+                                 "--out", str(both)])
+    assert result.exit_code == 0, result.output
+    lines = (both / "throws.csv").read_text().splitlines()
+    assert lines[0] == ",".join((*CSV_COLUMNS, "learner"))
+    power = [line.rsplit(",", 1)[0] for line in lines[1:] if line.endswith(",power")]
+    assert power == (alone / "throws.csv").read_text().splitlines()[1:]
+    assert sum(line.endswith(",speed") for line in lines[1:]) == 2 * 2 * 12
+    summary = (both / "summary.md").read_text()
+    assert "## Learners compared" in summary
+    assert "| speed | signed | 100.0 % |" in summary
+    bad = runner.invoke(app, ["reproduce", *small, "--learners", "power,nope",
+                              "--out", str(tmp_path / "bad")])
+    assert bad.exit_code != 0 and "unknown learner(s) 'nope'; choose from power, speed" \
+        in bad.output.replace("\n", " ")
+    assert not (tmp_path / "bad").exists()
