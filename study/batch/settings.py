@@ -77,16 +77,19 @@ class SettingsError(ValueError):
 
 @dataclass(frozen=True, order=True)
 class TrialKey:
-    """Which trial: condition, index of the target in the grid, index of the trial."""
+    """Which trial: condition, index of the target in the grid, index of the trial, and the
+    learner (``"power"`` unless a grid compares learners, :attr:`Grid.learners`)."""
 
     condition: Condition
     target_index: int
     trial: int
+    learner: str = DEFAULT_KIND
 
     @property
     def name(self) -> str:
-        """File stem of this trial in the store."""
-        return f"{self.condition}-t{self.target_index:03d}-k{self.trial:04d}"
+        """File stem of this trial in the store (PoWER's without the learner: as before)."""
+        stem = f"{self.condition}-t{self.target_index:03d}-k{self.trial:04d}"
+        return stem if self.learner == DEFAULT_KIND else f"{self.learner}-{stem}"
 
 
 @dataclass(frozen=True)
@@ -104,8 +107,17 @@ class Grid:
     targets: tuple[float, ...]
     trials: int
     iterations: int
+    learners: tuple[str, ...] = (DEFAULT_KIND,)
+    """The learners compared (:mod:`study.learners`), each on every trial of the grid with the
+    same trial seeds (the same raters' noise), PoWER's trials exactly as without the others."""
+
+    def learner_of(self, key: TrialKey, configured: str) -> str:
+        """The learner that runs trial ``key``: its own in a grid that compares learners, the
+        configuration's ``[learner] kind`` (``configured``) in the default one-slot grid."""
+        return configured if self.learners == (DEFAULT_KIND,) else key.learner
 
     def validate(self) -> None:
+        check_learners(self.learners)
         check_conditions(self.conditions)
         if len(set(self.conditions)) != len(self.conditions):
             raise SettingsError(f"reward types repeated: {', '.join(self.conditions)}")
@@ -119,9 +131,10 @@ class Grid:
             raise SettingsError(f"iterations must be at least 1, got {self.iterations}")
 
     def keys(self) -> list[TrialKey]:
-        """Every trial of the grid, in a fixed order (condition, target, trial)."""
+        """Every trial of the grid, in a fixed order (learner, condition, target, trial)."""
         return [
-            TrialKey(condition, target_index, trial)
+            TrialKey(condition, target_index, trial, learner)
+            for learner in self.learners
             for condition in self.conditions
             for target_index in range(len(self.targets))
             for trial in range(self.trials)
@@ -129,7 +142,7 @@ class Grid:
 
     @property
     def n_trials(self) -> int:
-        return len(self.conditions) * len(self.targets) * self.trials
+        return len(self.learners) * len(self.conditions) * len(self.targets) * self.trials
 
     @property
     def n_throws(self) -> int:
@@ -152,6 +165,25 @@ def check_conditions(names: Sequence[str]) -> tuple[Condition, ...]:
             f"choose from {', '.join(known)}"
         )
     return tuple(names)  # type: ignore[arg-type]
+
+
+def check_learners(names: Sequence[str]) -> tuple[str, ...]:
+    """``names`` as the learners of a grid (the registered kinds, :mod:`study.learners`).
+
+    Raises:
+        SettingsError: none given, one repeated, or one unknown (the message lists the known).
+    """
+    from study.learners import LEARNERS
+
+    if not names:
+        raise SettingsError("no learners given")
+    unknown = [n for n in names if n not in LEARNERS]
+    if unknown:
+        raise SettingsError(f"unknown learner(s) {', '.join(map(repr, unknown))}; "
+                            f"choose from {', '.join(LEARNERS)}")
+    if len(set(names)) != len(names):
+        raise SettingsError(f"learners repeated: {', '.join(names)}")
+    return tuple(names)
 
 
 def target_distances(lo: float, hi: float, n: int) -> tuple[float, ...]:
@@ -211,6 +243,10 @@ class RunSettings:
         data["grid"]["rewards"] = list(self.grid.conditions)
         data["grid"]["targets"] = list(self.grid.targets)
         data["store_format"] = STORE_FORMAT
+        if self.grid.learners == (DEFAULT_KIND,):  # the default: runs from before match
+            del data["grid"]["learners"]
+        else:
+            data["grid"]["learners"] = list(self.grid.learners)
         if self.border_model == "metres":  # the default: runs from before the option match
             del data["border_model"]
         return data
@@ -224,6 +260,7 @@ class RunSettings:
                 targets=tuple(float(d) for d in grid["targets"]),
                 trials=int(grid["trials"]),
                 iterations=int(grid["iterations"]),
+                learners=tuple(grid.get("learners", [DEFAULT_KIND])),
             ),
             physics=data["physics"],
             seed=int(data["seed"]),
@@ -298,6 +335,30 @@ class Params:
     """Factor on every simulated-rater border and noise, on top of :meth:`border_scale`'s (not
     on the hit border nor the sensor): ``throwlab sensitivity`` sweeps it. Left out of
     ``settings.json`` when 1, so runs from before the field keep their settings."""
+    learner_sections: Mapping[str, Any] = field(default_factory=dict)
+    """The settings sections of the other learners a grid compares (``--learners``), by kind.
+    Left out of ``settings.json`` when empty (a one-learner run), so runs from before match."""
+
+    def learner_settings(self, kind: str) -> Any:
+        """What learner ``kind`` is built with: its section (:attr:`learner` for this run's
+        ``learner_kind``, PoWER's ``[power]`` for ``"power"``); a section that needs the raters'
+        borders (``for_raters``, as ``[speed]``) gets these raters'.
+
+        Raises:
+            SettingsError: the run has no settings for ``kind``.
+        """
+        if kind == self.learner_kind:
+            section = self.learner
+        elif kind in self.learner_sections:
+            section = self.learner_sections[kind]
+        else:
+            raise SettingsError(f"no settings for learner {kind!r} in this run")
+        resolve = getattr(section, "for_raters", None)
+        if resolve is None:
+            return section
+        r = self.raters
+        return resolve(r.star_borders, (r.signed_short_border, r.signed_long_border),
+                       r.exact_noise)
 
     @property
     def target_radius(self) -> float:
@@ -335,6 +396,9 @@ class Params:
         if self.learner_kind != DEFAULT_KIND:  # likewise
             data["learner_kind"] = self.learner_kind
             data["learner"] = settings
+        if self.learner_sections:  # likewise
+            data["learner_sections"] = {kind: section.model_dump(mode="json", exclude={"seed"})
+                                        for kind, section in self.learner_sections.items()}
         return json.loads(json.dumps(data))  # tuples → lists: what settings.json holds
 
     @classmethod
@@ -343,12 +407,17 @@ class Params:
         def floats(value: Any) -> Any:
             return tuple(float(v) for v in value) if isinstance(value, list | tuple) else value
 
+        def section_of(kind: str) -> type[BaseModel]:
+            section = StudyConfig.model_fields[LEARNERS[kind].section].annotation
+            assert isinstance(section, type) and issubclass(section, BaseModel)
+            return section
+
         kind = data.get("learner_kind", DEFAULT_KIND)
-        section = StudyConfig.model_fields[LEARNERS[kind].section].annotation
-        assert isinstance(section, type) and issubclass(section, BaseModel)
-        learner = section.model_validate(
+        learner = section_of(kind).model_validate(
             {key: data[key] for key in _POWER_KEYS} if kind == DEFAULT_KIND
             else data["learner"])
+        sections = {other: section_of(other).model_validate(values)
+                    for other, values in data.get("learner_sections", {}).items()}
         raters = RaterModel(**{key: floats(data[key]) for key in _RATER_KEYS})
         thrower = ThrowerSettings(
             n_kernels=int(data["n_kernels"]), alpha_z=float(data["alpha_z"]),
@@ -360,7 +429,8 @@ class Params:
         return cls(targets=floats(data["targets"]), max_iterations=int(data["max_iterations"]),
                    exact_scale=float(data["exact_scale"]), raters=raters, thrower=thrower,
                    learner=learner, learner_kind=kind,
-                   border_factor=float(data.get("border_factor", 1.0)))
+                   border_factor=float(data.get("border_factor", 1.0)),
+                   learner_sections=sections)
 
 
 def params_from_config(config: dict[str, Any]) -> Params:
@@ -382,6 +452,8 @@ def params_of(cfg: StudyConfig) -> Params:
         thrower=replace(ThrowerSettings.from_config(cfg, mode="kinematic"), robot_limits=None),
         learner=learner,
         learner_kind=cfg.learner.kind,
+        learner_sections={kind: cfg.learner_settings(kind) for kind in LEARNERS
+                          if kind != cfg.learner.kind},
     )
 
 
@@ -413,6 +485,7 @@ def settings_from_config(
     seed: int | None = None,
     relative_labels: RelativeLabels = DEFAULT_RELATIVE_LABELS,
     border_model: BorderModel = "metres",
+    learners: Sequence[str] | None = None,
 ) -> RunSettings:
     """Run settings from a study configuration and the grid flags.
 
@@ -428,13 +501,15 @@ def settings_from_config(
         relative_labels: labels of the ``relative`` condition.
         border_model: how the raters' borders depend on the target distance
             (:data:`study.raters.BorderModel`).
+        learners: the learners compared; None: the configuration's ``[learner] kind`` alone
+            (the grid's one learner slot, :meth:`Grid.learner_of`).
     """
     if seed is None:
         seed = cfg.power.seed if cfg.power.seed is not None else 0
     return settings_from_params(
         params_of(cfg), conditions=conditions, n_targets=n_targets, trials=trials,
         iterations=iterations, physics=physics, seed=seed, relative_labels=relative_labels,
-        border_model=border_model,
+        border_model=border_model, learners=learners,
     )
 
 
@@ -449,6 +524,7 @@ def settings_from_params(
     seed: int = 0,
     relative_labels: RelativeLabels = DEFAULT_RELATIVE_LABELS,
     border_model: BorderModel = "metres",
+    learners: Sequence[str] | None = None,
 ) -> RunSettings:
     """Like :func:`settings_from_config`, from explicit :class:`Params`."""
     targets = params.targets
@@ -459,8 +535,13 @@ def settings_from_params(
         targets=tuple(targets),
         trials=int(trials),
         iterations=int(iterations if iterations is not None else params.max_iterations),
+        learners=tuple(learners) if learners is not None else (DEFAULT_KIND,),
     )
-    settings = RunSettings(grid, physics, int(seed), params.to_json(), relative_labels,
+    # only the compared learners' settings (none for a one-learner run: as before the field)
+    compared = replace(params, learner_sections={
+        kind: section for kind, section in params.learner_sections.items()
+        if kind in grid.learners and kind != params.learner_kind})
+    settings = RunSettings(grid, physics, int(seed), compared.to_json(), relative_labels,
                            border_model)
     settings.validate()
     return settings
