@@ -24,12 +24,14 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike
 from pydantic import (
+    AfterValidator,
     BaseModel,
     BeforeValidator,
     ConfigDict,
     Field,
     StrictBool,
     ValidationError,
+    field_validator,
     model_validator,
 )
 from pydantic_core import ErrorDetails
@@ -37,8 +39,10 @@ from pydantic_core import ErrorDetails
 from sim.demonstration import Demonstration, choose_demonstration
 from sim.limits import JointLimits
 from sim.modes import PhysicsMode
+from study import conditions
 from study.dmp import ALPHA_X, ALPHA_Z, N_KERNELS, ParameterLayout
-from study.power import PoWER, TieBreak
+from study.learners import DEFAULT_KIND, LEARNERS, Learner, LearnerSetup, build_learner
+from study.learners.power import PoWER, TieBreak
 from study.raters import (
     BORDER_NOISE,
     RELATIVE_JND,
@@ -49,7 +53,7 @@ from study.raters import (
     RaterModel,
     Seed,
 )
-from study.rewards import REWARD_TYPES, RewardType, reward_for
+from study.rewards import reward_for
 from study.texts import (
     DEFAULT_QUESTIONNAIRE,
     ITEM_KINDS,
@@ -100,7 +104,18 @@ def _sigma(value: object) -> float | tuple[float, ...]:
     raise ValueError("must be a number ≥ 0, or a list of them (one per joint)")
 
 
+def _condition_name(name: str) -> str:
+    """A condition a study may name: one rewarded on its own (:func:`study.conditions.
+    reward_types`, read at validation, so a registered condition is one)."""
+    if name not in (kinds := conditions.reward_types()):
+        quoted = [repr(k) for k in kinds]
+        choices = quoted[0] if len(quoted) == 1 else f"{', '.join(quoted[:-1])} or {quoted[-1]}"
+        raise ValueError(f"must be {choices}")
+    return name
+
+
 Sigma = Annotated[float | tuple[float, ...], BeforeValidator(_sigma)]
+ConditionName = Annotated[str, AfterValidator(_condition_name)]
 Metres = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 
@@ -151,7 +166,7 @@ class DMPSettings(_Section):
 
 
 class PowerSettings(_Section):
-    """``[power]``: exploration and update of the learner (:mod:`study.power`).
+    """``[power]``: exploration and update of the PoWER learner (:mod:`study.learners.power`).
 
     The default σ come from the sweep of ``python -m study.batch.tune`` (report:
     ``study/batch/tuning.md``), run on the kinematic model over all three paper rewards with the
@@ -188,10 +203,26 @@ class PowerSettings(_Section):
         return int(state >> np.uint64(1))
 
     def learner(self, theta: ArrayLike, layout: ParameterLayout, seed: int | None) -> PoWER:
-        """A fresh :class:`~study.power.PoWER` learner with these settings, starting at θ."""
+        """A fresh :class:`~study.learners.power.PoWER` learner with these settings, starting at
+        θ."""
         return PoWER(theta, layout, sigma_w=self.sigma_w, sigma_g=self.sigma_g,
                      sigma_y0=self.sigma_y0, n_best=self.n_best, seed=seed,
                      tie_break=self.tie_break)
+
+
+class LearnerSettings(_Section):
+    """``[learner]``: which learner the study's runs learn with (:mod:`study.learners`)."""
+
+    kind: str = DEFAULT_KIND
+    """``"power"`` (default): PoWER, the paper's learner, with its settings in ``[power]``.
+    Each learner's settings are in a section of its own."""
+
+    @field_validator("kind")
+    @classmethod
+    def _registered(cls, kind: str) -> str:
+        if kind not in LEARNERS:
+            raise ValueError(f"unknown learner {kind!r}; choose from {', '.join(LEARNERS)}")
+        return kind
 
 
 class ThrowSettings(_Section):
@@ -335,8 +366,10 @@ class StudyConfig(_Section):
     """Study title shown to the experimenter."""
     slug: str = Field(default="throwing", pattern=r"^[a-z0-9]+(-[a-z0-9]+)*$")
     """URL name of the study: lower-case letters, digits and single hyphens."""
-    conditions: tuple[RewardType, ...] = Field(default=("unsigned", "signed"), min_length=1)
-    """Rating conditions each participant goes through (order counterbalanced)."""
+    conditions: tuple[ConditionName, ...] = Field(default=("unsigned", "signed"), min_length=1)
+    """Rating conditions each participant goes through (order counterbalanced): conditions of
+    :mod:`study.conditions` rewarded on their own (``unsigned``, ``signed``, ``exact``, …; a
+    participant study takes those a person rates in)."""
     max_iterations: int = Field(default=120, ge=1)
     """Throws per run at most; a participant's run ends earlier at the first 5★ / hit."""
     external_id_params: tuple[Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_]*$")], ...] \
@@ -360,6 +393,7 @@ class StudyConfig(_Section):
     """``[[questionnaire]]``: the closing questionnaire's items in order (none: ``[]``)."""
     targets: TargetSettings = TargetSettings()
     dmp: DMPSettings = DMPSettings()
+    learner: LearnerSettings = LearnerSettings()
     power: PowerSettings = PowerSettings()
     throw: ThrowSettings = ThrowSettings()
     robot: RobotSettings = RobotSettings()
@@ -397,6 +431,15 @@ class StudyConfig(_Section):
                                     centre=(min(distances) + max(distances)) / 2,
                                     preset="real" if self.targets.preset == "real" else "sim")
 
+    def learner_settings(self) -> Any:
+        """The settings section of the study's learner (``[power]`` for PoWER)."""
+        return getattr(self, LEARNERS[self.learner.kind].section)
+
+    def make_learner(self, setup: LearnerSetup) -> Learner:
+        """A fresh learner of the study's ``[learner] kind`` with its settings
+        (:func:`study.learners.build_learner`)."""
+        return build_learner(self.learner.kind, self.learner_settings(), setup)
+
     def reward(self, reward_type: str, rating: str | float) -> float:
         """The reward of a rating (:func:`study.reward_for` with this exact scale)."""
         return reward_for(reward_type, rating, scale=self.rewards.exact_scale)
@@ -421,14 +464,16 @@ class StudyConfig(_Section):
         """The simulated rater of ``reward_type`` with these settings.
 
         Args:
-            reward_type: ``"exact"``, ``"unsigned"`` or ``"signed"``.
+            reward_type: ``"exact"``, ``"unsigned"``, ``"signed"`` (or another condition of
+                :mod:`study.conditions` rewarded on its own).
             seed: integer seed, a generator to draw from, or None.
             relative: judge against the previous throw (:class:`study.RelativeRater`,
                 unsigned or signed labels).
         """
-        if reward_type not in REWARD_TYPES or (relative and reward_type == "exact"):
+        kinds = conditions.reward_types()
+        if reward_type not in kinds or (relative and reward_type == "exact"):
             raise ValueError(f"no {'relative ' if relative else ''}rater for {reward_type!r}; "
-                             f"expected {'unsigned or signed' if relative else REWARD_TYPES}")
+                             f"expected {'unsigned or signed' if relative else kinds}")
         model = self.rater_model()
         if relative:
             return model.rater("relative", seed, relative_labels=reward_type)  # type: ignore[arg-type]
