@@ -42,6 +42,7 @@ from sim.modes import PhysicsMode
 from study import conditions
 from study.dmp import ALPHA_X, ALPHA_Z, N_KERNELS, ParameterLayout
 from study.learners import DEFAULT_KIND, LEARNERS, Learner, LearnerSetup, build_learner
+from study.learners.ordinal import OrdinalSettings, RatingModel
 from study.learners.power import PoWER, TieBreak
 from study.raters import (
     BORDER_NOISE,
@@ -208,6 +209,66 @@ class PowerSettings(_Section):
         return PoWER(theta, layout, sigma_w=self.sigma_w, sigma_g=self.sigma_g,
                      sigma_y0=self.sigma_y0, n_best=self.n_best, seed=seed,
                      tie_break=self.tie_break)
+
+
+_ORDINAL = OrdinalSettings()  # the defaults of [ordinal]
+
+
+class OrdinalConfig(_Section):
+    """``[ordinal]``: the ``ordinal`` learner (:mod:`study.learners.ordinal`; every field is
+    :class:`~study.learners.ordinal.OrdinalSettings`'s, validated there too). The rating borders
+    it assumes default to the shipped raters' (``[raters]``); a study that changes those sets
+    them here too (the batch study takes them from its raters)."""
+
+    scale_w: Sigma = _ORDINAL.scale_w
+    """Scale of the kernel weights (the unit of the explored space): a number or one per joint;
+    0 = not explored. Default: the shipped PoWER σ_w."""
+    scale_g: Sigma = _ORDINAL.scale_g
+    """Scale of the goals (rad): a number or one per joint."""
+    scale_y0: Sigma = _ORDINAL.scale_y0
+    """Scale of the starts (rad): a number or one per joint."""
+    prior_offset: float = _ORDINAL.prior_offset
+    prior_slope: float = _ORDINAL.prior_slope
+    noise: float = _ORDINAL.noise
+    lapse: float = _ORDINAL.lapse
+    exact_width: float = _ORDINAL.exact_width
+    far: float = _ORDINAL.far
+    trust_radius: float = _ORDINAL.trust_radius
+    expand: float = _ORDINAL.expand
+    shrink: float = _ORDINAL.shrink
+    radius_min: float = _ORDINAL.radius_min
+    radius_max: float = _ORDINAL.radius_max
+    explore: float = _ORDINAL.explore
+    explore_min: float = _ORDINAL.explore_min
+    explore_max: float = _ORDINAL.explore_max
+    explore_reference: float = _ORDINAL.explore_reference
+    grow: float = _ORDINAL.grow
+    backoff_after: int = _ORDINAL.backoff_after
+    backoff: float = _ORDINAL.backoff
+    window: int = _ORDINAL.window
+    em_iterations: int = _ORDINAL.em_iterations
+    hit_radius: float | None = Field(default=None, gt=0, allow_inf_nan=False)
+    """The hit border the learner assumes (m); omitted: the target radius."""
+    short_border: float = Field(default=0.4, gt=0, allow_inf_nan=False)
+    long_border: float = Field(default=0.4, gt=0, allow_inf_nan=False)
+    star_borders: tuple[float, float, float] = (0.25, 0.5, 1.0)
+
+    @model_validator(mode="after")
+    def _valid(self) -> OrdinalConfig:
+        self.settings()  # OrdinalSettings checks every value (its message names the field)
+        return self
+
+    def settings(self) -> OrdinalSettings:
+        """The learner's settings."""
+        data = self.model_dump(exclude={"hit_radius", "short_border", "long_border",
+                                        "star_borders"})
+        return OrdinalSettings(**data)
+
+    def rating_model(self, target_radius: float) -> RatingModel:
+        """The borders the learner assumes, the hit border the target radius unless given."""
+        return RatingModel(hit_radius=self.hit_radius or target_radius,
+                           short_border=self.short_border, long_border=self.long_border,
+                           star_borders=self.star_borders)
 
 
 class LearnerSettings(_Section):
@@ -395,6 +456,7 @@ class StudyConfig(_Section):
     dmp: DMPSettings = DMPSettings()
     learner: LearnerSettings = LearnerSettings()
     power: PowerSettings = PowerSettings()
+    ordinal: OrdinalConfig = OrdinalConfig()
     throw: ThrowSettings = ThrowSettings()
     robot: RobotSettings = RobotSettings()
     rewards: RewardSettings = RewardSettings()

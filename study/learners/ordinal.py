@@ -57,19 +57,29 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.special import log_ndtr, ndtr
 
 from study.dmp import ParameterLayout
+from study.learners.base import Rating
 
 FloatArray = NDArray[np.float64]
 
-_FORMAT = "throwlab.ordinal/1"
+KIND = "ordinal"
+"""The learner's name in the registry (``[learner] kind = "ordinal"``)."""
+SHIPPED_SCALE_W = (0.0, 39.794, 0.0, 79.587, 0.0, 251.327, 0.0)
+"""Default scale of the kernel weights: the shipped PoWER σ_w (the joints the demonstration
+moves, S2, E1 and W1, 40 s times each one's speed limit)."""
+
+FORMAT = "throwlab.ordinal/1"
+"""The ``format`` of the learner's JSON state."""
 _LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
 
+RESTARTS = 3
+"""Restarts of the EM fit for ratings that do not tell the side (stars, exact distances)."""
 LAPSE_SCALE = 0.3
 """Spread (m) of the model with which a label's chance of being a slip is judged."""
 SIGNED_LABELS = ("too_short", "short", "hit", "long", "too_long")
@@ -161,7 +171,7 @@ class RatingModel:
 class OrdinalSettings:
     """The learner's settings (validated on construction). Lengths in metres."""
 
-    scale_w: float | tuple[float, ...]
+    scale_w: float | tuple[float, ...] = SHIPPED_SCALE_W
     """Scale of the kernel weights (the unit of x): a number or one per joint; 0 = not explored."""
     scale_g: float | tuple[float, ...] = 0.0
     """Scale of the goals (rad): a number or one per joint."""
@@ -256,7 +266,7 @@ class _Fit:
     offset: float = 0.0
     slope: FloatArray = field(default_factory=lambda: np.zeros(0))
     alpha: FloatArray = field(default_factory=lambda: np.zeros(0))
-    inverse: FloatArray = field(default_factory=lambda: np.zeros((0, 0)))
+    inverse: NDArray[np.floating[Any]] = field(default_factory=lambda: np.zeros((0, 0)))
 
 
 class OrdinalLearner:
@@ -267,21 +277,24 @@ class OrdinalLearner:
         layout: where w, g and y0 sit in θ.
         settings: :class:`OrdinalSettings`.
         rating_model: the borders the raters are assumed to use.
-        kind: the rating kind it is fed: ``"exact"``, ``"unsigned"`` or ``"signed"``.
         seed: seed of the exploration generator (PCG64).
+
+    The ratings tell their kind: a label of the signed buttons, a number of stars, or an exact
+    distance (:class:`study.learners.Rating`); a run is rated in one kind.
     """
 
+    kind: ClassVar[str] = KIND
+
     def __init__(self, theta: ArrayLike, layout: ParameterLayout, settings: OrdinalSettings,
-                 rating_model: RatingModel, kind: str, seed: int | None = None) -> None:
+                 rating_model: RatingModel, seed: int | None = None) -> None:
         origin = np.array(theta, dtype=float)
         if origin.shape != (layout.size,) or not np.all(np.isfinite(origin)):
             raise ValueError(f"θ must be {layout.size} finite values, got {origin.shape}")
-        if kind not in ("exact", "unsigned", "signed"):
-            raise ValueError(f"unknown rating kind {kind!r}; expected exact, unsigned or signed")
         self.layout = layout
         self.settings = settings
         self.rating_model = rating_model
-        self.kind = kind
+        self.rating_kind = "signed"
+        """The kind of the ratings seen (``exact``, ``unsigned`` or ``signed``)."""
         self.origin = origin
         scale = layout.broadcast(settings.scale_w, settings.scale_g, settings.scale_y0)
         self._dims = np.flatnonzero(scale > 0)
@@ -355,18 +368,30 @@ class OrdinalLearner:
 
     # -- learning ----------------------------------------------------------------------------
 
-    def update(self, theta: ArrayLike, rating: str | float) -> None:
-        """Record a thrown θ and its rating (a label, or the exact distance in m), refit and
-        move the mean."""
+    def update(self, rating: Rating) -> None:
+        """Learn from a rated throw: its label (signed or stars) or, for the exact condition,
+        its measured distance; refit and move the mean."""
+        if rating.label is not None:
+            kind = "signed" if rating.label in SIGNED_LABELS else "unsigned"
+            self.observe(rating.theta, kind, rating.label)
+        elif rating.distance is not None:
+            self.observe(rating.theta, "exact", rating.distance)
+        else:
+            raise ValueError("an ordinal learner needs the rating's label or exact distance")
+
+    def observe(self, theta: ArrayLike, kind: str, rating: str | float) -> None:
+        """Record a thrown θ and its rating of ``kind`` (``exact``: the distance in m;
+        ``unsigned``: ``"1"``…``"5"``; ``signed``: a button), refit and move the mean."""
         theta_ = np.array(theta, dtype=float)
         if theta_.shape != (self.layout.size,) or not np.all(np.isfinite(theta_)):
             raise ValueError(f"θ must be {self.layout.size} finite values, got {theta_.shape}")
         s = self.settings
-        intervals = self.rating_model.intervals(self.kind, rating, s.exact_width, s.far)
+        intervals = self.rating_model.intervals(kind, rating, s.exact_width, s.far)
+        self.rating_kind = kind
         x = self._x_of(theta_)
         warm = self._predict(x)[0]
         if warm == 0.0:  # a fresh model is symmetric: the first unsided rating is taken as short
-            warm = -self.rating_model.side_and_miss(self.kind, rating, s.far)[1]
+            warm = -self.rating_model.side_and_miss(kind, rating, s.far)[1]
         self._x.append(x)
         self._intervals.append(intervals)
         self._warm.append(warm)
@@ -376,10 +401,10 @@ class OrdinalLearner:
         self._n += 1
         self._drawn = 0
         self._anchor = x
-        far = self.rating_model.one_sided(self.kind, rating)
+        far = self.rating_model.one_sided(kind, rating)
         self._streak = self._streak + 1 if far else 0
         self._refit()
-        side, miss = self.rating_model.side_and_miss(self.kind, rating, s.far)
+        side, miss = self.rating_model.side_and_miss(kind, rating, s.far)
         self._step(side, miss)
 
     def _predict(self, x: FloatArray) -> tuple[float, float]:
@@ -398,18 +423,38 @@ class OrdinalLearner:
         X = np.stack(self._x)
         n = X.shape[0]
         gram = s.prior_offset**2 + s.prior_slope**2 * (X @ X.T)
-        inverse: FloatArray = np.linalg.inv(gram + s.noise**2 * np.eye(n))
+        inverse = np.linalg.inv(gram + s.noise**2 * np.eye(n))
         smoother = gram @ inverse
         lo, hi, member = _interval_table(self._intervals)
-        mu = np.array(self._warm)
-        for _ in range(s.em_iterations):
-            target = _e_step(mu, s.noise, lo, hi, member, s.lapse, self.kind)
-            new = smoother @ target
-            done = float(np.max(np.abs(new - mu))) < 1e-6
-            mu = new
-            if done:
-                break
-        target = _e_step(mu, s.noise, lo, hi, member, s.lapse, self.kind)
+        starts = [np.array(self._warm)]
+        if self.rating_kind != "signed" and n >= 3:
+            # unsided ratings: EM may settle on a wrong side for some throws; restart from the
+            # sides a root along the fitted slope would give them, keep the most probable fit
+            along = X @ self._fit.slope if self._fit.slope.size else X[:, 0]
+            miss = np.abs(np.array(self._warm))
+            order = np.sort(along)
+            for cut in order[np.linspace(0, n - 1, min(n, RESTARTS), dtype=int)]:
+                starts.append(np.where(along <= cut, -miss, miss))
+        best: tuple[float, FloatArray] | None = None
+        for mu in starts:
+            for _ in range(s.em_iterations):
+                target = _e_step(mu, s.noise, lo, hi, member, s.lapse, self.rating_kind)
+                new = smoother @ target
+                done = float(np.max(np.abs(new - mu))) < 1e-6
+                mu = new
+                if done:
+                    break
+            if len(starts) > 1:
+                score = _log_posterior(mu, inverse @ _e_step(mu, s.noise, lo, hi, member,
+                                                             s.lapse, self.rating_kind),
+                                       gram, s.noise, lo, hi, member)
+            else:
+                score = 0.0
+            if best is None or score > best[0]:
+                best = (score, mu)
+        assert best is not None
+        mu = best[1]
+        target = _e_step(mu, s.noise, lo, hi, member, s.lapse, self.rating_kind)
         alpha = inverse @ target
         self._warm = list(mu)
         self._fit = _Fit(offset=s.prior_offset**2 * float(alpha.sum()),
@@ -447,11 +492,11 @@ class OrdinalLearner:
 
     def to_json(self) -> str:
         state = {
-            "format": _FORMAT,
+            "format": FORMAT,
             "layout": {"n_joints": self.layout.n_joints, "n_kernels": self.layout.n_kernels},
             "settings": self.settings.to_dict(),
             "rating_model": asdict(self.rating_model),
-            "kind": self.kind,
+            "rating_kind": self.rating_kind,
             "origin": self.origin.tolist(),
             "center": self._center.tolist(),
             "anchor": self._anchor.tolist(),
@@ -471,13 +516,13 @@ class OrdinalLearner:
     @classmethod
     def from_json(cls, text: str) -> OrdinalLearner:
         state = _unfinite(json.loads(text))
-        if not isinstance(state, dict) or state.get("format") != _FORMAT:
-            raise ValueError(f"not an ordinal learner state (expected format {_FORMAT!r})")
+        if not isinstance(state, dict) or state.get("format") != FORMAT:
+            raise ValueError(f"not an ordinal learner state (expected format {FORMAT!r})")
         model = state["rating_model"]
         model["star_borders"] = tuple(model["star_borders"])
         learner = cls(state["origin"], ParameterLayout(**state["layout"]),
-                      OrdinalSettings.from_dict(state["settings"]), RatingModel(**model),
-                      state["kind"])
+                      OrdinalSettings.from_dict(state["settings"]), RatingModel(**model))
+        learner.rating_kind = str(state["rating_kind"])
         learner._center = np.array(state["center"], dtype=float)
         learner._anchor = np.array(state["anchor"], dtype=float)
         learner._rho = float(state["rho"])
@@ -500,9 +545,9 @@ class OrdinalLearner:
         s = self.settings
         X = np.stack(self._x)
         gram = s.prior_offset**2 + s.prior_slope**2 * (X @ X.T)
-        inverse: FloatArray = np.linalg.inv(gram + s.noise**2 * np.eye(X.shape[0]))
+        inverse = np.linalg.inv(gram + s.noise**2 * np.eye(X.shape[0]))
         lo, hi, member = _interval_table(self._intervals)
-        target = _e_step(np.array(self._warm), s.noise, lo, hi, member, s.lapse, self.kind)
+        target = _e_step(np.array(self._warm), s.noise, lo, hi, member, s.lapse, self.rating_kind)
         alpha = inverse @ target
         self._fit = _Fit(offset=s.prior_offset**2 * float(alpha.sum()),
                          slope=s.prior_slope**2 * (X.T @ alpha), alpha=alpha, inverse=inverse)
@@ -519,6 +564,17 @@ def _interval_table(intervals: list[tuple[tuple[float, float], ...]]
         for j, (a, b) in enumerate(ints):
             lo[i, j], hi[i, j], member[i, j] = a, b, True
     return lo, hi, member
+
+
+def _log_posterior(mu: FloatArray, alpha: FloatArray, gram: FloatArray, tau: float,
+                   lo: FloatArray, hi: FloatArray, member: NDArray[np.bool_]) -> float:
+    """The log posterior (up to a constant) of a fit: each rating's log probability under the
+    model's prediction ``mu`` with noise τ, plus the prior's −½ αᵀKα."""
+    m = mu[:, None]
+    with np.errstate(divide="ignore"):
+        p = np.where(member, ndtr((hi - m) / tau) - ndtr((lo - m) / tau), 0.0).sum(axis=1)
+        log_likelihood = float(np.log(np.maximum(p, 1e-300)).sum())
+    return log_likelihood - 0.5 * float(alpha @ gram @ alpha)
 
 
 def _log_phi(z: FloatArray) -> FloatArray:

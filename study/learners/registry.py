@@ -25,6 +25,9 @@ from typing import Any
 import numpy as np
 
 from study.learners.base import BatchLearners, Learner, LearnerList, LearnerSetup
+from study.learners.ordinal import FORMAT as ORDINAL_FORMAT
+from study.learners.ordinal import KIND as ORDINAL
+from study.learners.ordinal import OrdinalLearner, OrdinalSettings, RatingModel
 from study.learners.power import FORMATS, KIND, PoWER
 from study.learners.power_batch import BatchPoWER
 
@@ -140,4 +143,43 @@ def _power() -> LearnerKind:
                        from_json=PoWER.from_json, build_batch=batch)
 
 
+def _ordinal() -> LearnerKind:
+    """The ``ordinal`` learner (:mod:`study.learners.ordinal`), its settings in ``[ordinal]``;
+    a batch runs it as a :class:`~study.learners.LearnerList`."""
+    def build(settings: Any, setup: LearnerSetup) -> Learner:
+        learner_settings, model = _ordinal_settings(settings, setup)
+        return OrdinalLearner(setup.theta, setup.layout, learner_settings, model,
+                              seed=setup.seed)
+
+    return LearnerKind(kind=ORDINAL, section="ordinal", build=build,
+                       owns=lambda state: state.get("format") == ORDINAL_FORMAT,
+                       from_json=OrdinalLearner.from_json)
+
+
+def _ordinal_settings(settings: Any, setup: LearnerSetup) -> tuple[OrdinalSettings, RatingModel]:
+    """The ordinal learner's settings and assumed rating borders from what a builder is given:
+    the ``[ordinal]`` section (the web engine: its ``settings()`` and ``rating_model(radius)``),
+    or the batch study's parameters (their ``ordinal`` values if they carry them, else the
+    defaults, and the study's own rater borders and target radius)."""
+    radius = getattr(settings, "target_radius", None)
+    if radius is None:
+        radius = getattr(getattr(setup.thrower, "settings", None), "target_radius", None)
+    if radius is None:
+        raise ValueError("the ordinal learner needs the target radius (a thrower or the batch "
+                         "study's parameters)")
+    if hasattr(settings, "rating_model"):  # the [ordinal] section
+        return settings.settings(), settings.rating_model(float(radius))
+    values = getattr(settings, "ordinal", None) or {}
+    values = values if isinstance(values, Mapping) else values.model_dump()
+    fields = OrdinalSettings.__dataclass_fields__
+    learner_settings = OrdinalSettings.from_dict({k: v for k, v in values.items() if k in fields})
+    low, middle, high = (float(b) for b in settings.star_borders)
+    model = RatingModel(hit_radius=float(values.get("hit_radius") or radius),
+                        short_border=float(settings.signed_short_border),
+                        long_border=float(settings.signed_long_border),
+                        star_borders=(low, middle, high))
+    return learner_settings, model
+
+
 register(_power())
+register(_ordinal())
