@@ -41,6 +41,10 @@ CONVERGED = 0.25
 fraction of the mean distance of the first throw (and below the mean of the first 10 %)."""
 
 
+CLOSE_CALL = 0.05
+"""A convergence ratio this close to :data:`CONVERGED` is reported as not settled by one seed."""
+
+
 @dataclass
 class NakagamiFit:
     nu: float
@@ -70,6 +74,14 @@ class RewardSummary:
     nakagami: NakagamiFit | None = None
     per_target_mean_first_hit: dict[float, float] = field(default_factory=dict)
     per_target_hit_share: dict[float, float] = field(default_factory=dict)
+    rejected_share: float = 0.0
+    """Share of all proposals the thrower rejected (beyond the joint position or speed limits,
+    or not coming down) and re-proposed: what the re-proposal policy hides from
+    :attr:`infeasible_share` (iterations in which nothing at all could be thrown)."""
+    flat_shorter: int = 0
+    """Of the :attr:`flat_trials`, how many ended with a mean policy that throws shorter than it
+    did at the first iteration (with tied rewards PoWER's mean should wander either way; see
+    :func:`limits_markdown`)."""
     flat_trials: int = 0
     """Trials rated with the lowest grade only, from the first throw to the last (1★ every time,
     or too short every time, or too long every time): the rater never told the learner anything
@@ -124,6 +136,14 @@ class RewardSummary:
         if iteration > self.iterations or iteration > len(self.policy_distance):
             return math.nan
         return float(self.policy_distance[iteration - 1])
+
+    def convergence_ratio(self, policy: bool = False) -> float:
+        """The late mean distance over the first throw's (:meth:`converged` holds at most
+        :data:`CONVERGED`)."""
+        curve = self.policy_distance if policy else self.mean_distance
+        if curve.size == 0 or not curve[0] > 0:
+            return math.nan
+        return float(np.nanmean(curve[-max(1, self.iterations // 10):])) / float(curve[0])
 
     def converged(self, policy: bool = False) -> bool:
         """Whether the mean distance over the last 10 % of iterations is at most
@@ -211,11 +231,15 @@ def summarise_reward(table: ThrowTable, reward: str) -> RewardSummary:
 
     labels = np.full(shape, "", dtype=object)
     labels[inverse.ravel(), iteration - 1] = table["label"][mask]
-    flat = 0
-    for row in labels:
+    proposals = grid("proposals", 0.0)
+    mean_x = grid("mean_landing_x")
+    flat = flat_shorter = 0
+    for k, row in enumerate(labels):
         given = {lab for lab in row if lab != ""}
         if given and (given <= {"1"} or given <= {"too_short"} or given <= {"too_long"}):
             flat += 1
+            ends = mean_x[k][np.isfinite(mean_x[k])]
+            flat_shorter += int(ends.size >= 2 and ends[-1] < ends[0])
 
     return RewardSummary(
         reward=reward,
@@ -232,6 +256,8 @@ def summarise_reward(table: ThrowTable, reward: str) -> RewardSummary:
         nakagami=fit_nakagami(first),
         per_target_mean_first_hit=per_target,
         per_target_hit_share=per_target_hit,
+        rejected_share=float(1.0 - feasible.sum() / proposals.sum()) if proposals.sum() else 0.0,
+        flat_shorter=flat_shorter if reward != "exact" else 0,
         flat_trials=flat if reward != "exact" else 0,
     )
 
@@ -296,10 +322,13 @@ def claims(summaries: Sequence[RewardSummary]) -> list[str]:
             curve = "distance_at" if not policy else "policy_distance_at"
             detail = "; ".join(
                 f"{s.reward}: {_f(100 * getattr(s, curve)(1))} cm at iteration 1 → "
-                f"{_f(100 * getattr(s, curve)(s.iterations))} cm at {s.iterations}"
+                f"{_f(100 * getattr(s, curve)(s.iterations))} cm at {s.iterations} (late / first "
+                f"{s.convergence_ratio(policy):.3f})"
                 + ("" if policy else f", {100 * s.hit_share:.1f} % of trials hit")
                 for s in paper
             )
+            close = [s.reward for s in paper
+                     if abs(s.convergence_ratio(policy) - CONVERGED) < CLOSE_CALL]
             verdict = "**holds**" if not bad else f"**does not hold** for {', '.join(bad)}"
             what = ("the mean policy (where the noise-free rollout of the learner's mean θ_m "
                     "lands)" if policy else "the executed throws (mean θ_m plus exploration)")
@@ -308,6 +337,8 @@ def claims(summaries: Sequence[RewardSummary]) -> list[str]:
                 f"{verdict} (rule: mean distance over the last 10 % of iterations ≤ "
                 f"{CONVERGED:g} × the first iteration's; converged: {', '.join(ok) or 'none'}). "
                 f"{detail}."
+                + (f" The verdict for {', '.join(close)} is within {CLOSE_CALL:g} of the rule: "
+                   "one seed does not settle it (another base seed can turn it)." if close else "")
             )
 
     if "exact" in by:
@@ -436,6 +467,8 @@ def render_summary(
         _per_target_table(summaries, share=True),
         "",
         *([misses(summaries), ""] if misses(summaries) else []),
+        limits_markdown(summaries),
+        "",
         "## The paper's claims against these numbers",
         "",
         *claims(summaries),
@@ -458,8 +491,10 @@ def render_summary(
         "- first hit: 1-based iteration of the first hit; censored at maximum + 1 if none.",
         "- Nakagami: `scipy.stats.nakagami.fit(first_hits, floc=0)`; Fig. 5 shows the sample mean "
         "with the fitted distribution's standard deviation.",
-        "- infeasible: the trajectory leaves a joint position or speed limit; such a throw is not "
-        "executed, gets no rating, and does not enter the learner's importance sampler.",
+        "- infeasible: iterations in which nothing could be thrown (every proposal and the mean "
+        "left a joint position or speed limit); a rejected proposal is not executed, gets no "
+        "rating and does not enter the learner's importance sampler, and the learner proposes "
+        "again (the rejected share is given below the tables).",
         "",
     ]
     return "\n".join(parts)
@@ -482,6 +517,31 @@ def _per_target_table(summaries: Sequence[RewardSummary], share: bool = False) -
     return "\n".join(rows)
 
 
+def limits_markdown(summaries: Sequence[RewardSummary]) -> str:
+    """What the joint limits do to the learner: the proposals rejected and re-proposed, and the
+    drift of the mean when the ratings tie (PoWER's limit bias)."""
+    if not summaries:
+        return ""
+    rejected = "; ".join(f"{s.reward} {100 * s.rejected_share:.1f} %" for s in summaries)
+    flat = [s for s in summaries if s.flat_trials]
+    drift = ""
+    if flat:
+        drift = (
+            " Of the trials rated with the lowest grade only (every reward tied), the mean policy "
+            "ended shorter than it started in " + "; ".join(
+                f"{s.reward} {s.flat_shorter} of {s.flat_trials}" for s in flat) + ".")
+    return (
+        "Share of all proposals rejected by the limit check and re-proposed (the *infeasible* "
+        "column counts only iterations in which nothing at all could be thrown): " + rejected
+        + "." + drift + " Re-proposing is not neutral: the throws the learner sees are drawn "
+        "from its Gaussian exploration cut to the limits, which leans away from the speed "
+        "limits, so when the rewards tie PoWER's mean drifts towards slower, shorter throws "
+        "instead of wandering evenly. Measured with a constant reward (`python -m "
+        "study.batch.limit_bias`, docs/reproduce/limits.md): about 86 % of runs end shorter "
+        "with the re-proposals against about 56 % when every proposal is thrown."
+    )
+
+
 def misses(summaries: Sequence[RewardSummary]) -> str:
     """Why labelled-reward trials miss: how many never heard anything but the lowest grade."""
     parts = []
@@ -497,6 +557,7 @@ def misses(summaries: Sequence[RewardSummary]) -> str:
     return (
         "Where the labelled rewards miss (see the hit share per target above: the farther the "
         "target, the more misses): " + "; ".join(parts) + ". Such a trial's throws all tie, "
-        "so PoWER's mean only wanders (ties break newest first) and nothing pulls it towards "
-        "the target until a throw happens to land within the rater's next border."
+        "so nothing pulls PoWER's mean towards the target until a throw happens to land within "
+        "the rater's next border, and the re-proposals beyond the limits push it towards "
+        "slower throws meanwhile (next paragraph)."
     )

@@ -162,3 +162,36 @@ def test_worst_case_when_both_have_trials_that_never_hit() -> None:
                                     for r, fhs in plan.items() for k, fh in enumerate(fhs)])
     worst = next(c for c in analysis.claims(analysis.summarise(table)) if "worst case" in c)
     assert "**holds**" in worst
+
+
+def test_rejected_proposals_and_the_drift_of_tied_trials_are_reported() -> None:
+    n = 6
+    tied = _trial("signed", 0, 0, np.full(n, 2.0))
+    tied.label = np.array(["too_short"] * n)
+    tied.mean_landing_x = np.linspace(1.5, 1.2, n)  # the mean policy drifts shorter
+    tied.proposals = np.array([1, 3, 1, 1, 21, 1])  # 2 + 20 proposals rejected
+    tied.feasible[4] = False  # the fallback to the mean was rejected too: nothing thrown
+    tied.distance[4] = np.nan
+    level = _trial("signed", 0, 1, np.full(n, 2.0))
+    level.label = np.array(["too_long"] * n)  # tied too; its mean policy does not move
+    (s,) = analysis.summarise(ThrowTable.from_trials([tied, level]))
+    assert s.infeasible_share == pytest.approx(1 / 12)
+    assert s.rejected_share == pytest.approx(1 - 11 / 34)  # 11 thrown of 28 + 6 proposals
+    assert (s.flat_trials, s.flat_shorter) == (2, 1)
+    text = analysis.limits_markdown([s])
+    assert "signed 67.6 %" in text and "signed 1 of 2" in text
+
+
+def test_a_convergence_verdict_close_to_the_rule_says_one_seed_does_not_settle_it() -> None:
+    summaries = analysis.summarise(_grid_table())
+    ex = summaries[0]
+    ratio = ex.convergence_ratio()
+    late = float(np.nanmean(ex.mean_distance[-4:]))
+    assert ratio == pytest.approx(late / ex.mean_distance[0])
+    claims = "\n".join(analysis.claims(summaries))
+    assert f"late / first {ratio:.3f}" in claims
+    near = [s for s in summaries[:3] if abs(s.convergence_ratio() - analysis.CONVERGED) < 0.05]
+    assert ("one seed does not settle it" in claims) == bool(near)
+    ex.mean_distance = ex.mean_distance.copy()
+    ex.mean_distance[-4:] = analysis.CONVERGED * ex.mean_distance[0] - 0.001
+    assert "The verdict for exact is within 0.05" in "\n".join(analysis.claims(summaries))
