@@ -189,6 +189,11 @@ class PowerSettings(_Section):
     """Size L of the importance sampler."""
     tie_break: TieBreak = "newest"
     """Which of equally rewarded rollouts ranks first: ``"newest"`` or ``"oldest"``."""
+    start_at_rest: bool = False
+    """``true``: every proposal starts as the demonstration does (each joint's exploration
+    without the direction that changes its acceleration at t = 0,
+    :mod:`study.learners.exploration`), as the ``[robot]`` acceleration limits need;
+    ``false`` (default): the paper's Gaussian exploration."""
     seed: int | None = Field(default=None, ge=0, lt=2**63)
     """Base seed. Omitted: every run draws a fresh seed (keep it with the run to replay it).
     Given: run ``k`` gets :meth:`seed_for_run` ``(k)``, so a whole study replays."""
@@ -245,6 +250,7 @@ class OrdinalConfig(_Section):
     grow: float = _ORDINAL.grow
     backoff_after: int = _ORDINAL.backoff_after
     backoff: float = _ORDINAL.backoff
+    start_at_rest: bool = _ORDINAL.start_at_rest
     window: int = _ORDINAL.window
     em_iterations: int = _ORDINAL.em_iterations
     hit_radius: float | None = Field(default=None, gt=0, allow_inf_nan=False)

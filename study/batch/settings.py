@@ -294,6 +294,9 @@ class Params:
     """Factor on every simulated-rater border and noise, on top of :meth:`border_scale`'s (not
     on the hit border nor the sensor): ``throwlab sensitivity`` sweeps it. Left out of
     ``settings.json`` when 1, so runs from before the field keep their settings."""
+    start_at_rest: bool = False
+    """PoWER's ``[power] start_at_rest``; left out of ``settings.json`` when false, so runs from
+    before the field keep their settings."""
     learner_kind: str = DEFAULT_KIND
     """The learner (``[learner] kind``, :mod:`study.learners`); its settings are this object's
     (PoWER's: ``sigma_*``, ``n_best``, ``tie_break``). Left out of ``settings.json`` when
@@ -351,6 +354,7 @@ def params_of(cfg: StudyConfig) -> Params:
         sigma_y0=sigma(power.sigma_y0),
         n_best=int(power.n_best),
         tie_break=str(power.tie_break),
+        start_at_rest=bool(power.start_at_rest),
         star_borders=tuple(float(b) for b in raters.unsigned.borders),  # type: ignore[arg-type]
         star_noise=float(raters.unsigned.noise),
         signed_short_border=float(raters.signed.short_border),
@@ -451,6 +455,8 @@ def settings_from_params(
     data = json.loads(json.dumps(asdict(params)))  # tuples → lists: what settings.json holds
     if data.get("border_factor") == 1.0:  # the default: runs from before the field match
         del data["border_factor"]
+    if data.get("start_at_rest") is False:  # the default: runs from before it match
+        del data["start_at_rest"]
     if data.get("learner_kind") == DEFAULT_KIND:  # the default: runs from before it match
         del data["learner_kind"]
     settings = RunSettings(grid, physics, int(seed), data, relative_labels, border_model)

@@ -65,6 +65,7 @@ from scipy.special import log_ndtr, ndtr
 
 from study.dmp import ParameterLayout
 from study.learners.base import Rating
+from study.learners.exploration import check_rest, keep_rest
 
 FloatArray = NDArray[np.float64]
 
@@ -212,6 +213,10 @@ class OrdinalSettings:
     """Rejected proposals in a row after which the mean backs off towards the last throw."""
     backoff: float = 0.5
     """How far it backs off (a share of the way to the last throw)."""
+    start_at_rest: bool = False
+    """``True``: explore without the direction that changes each joint's acceleration at t = 0
+    (:mod:`study.learners.exploration`; when the learner is built with its DMP): every proposal
+    starts as the demonstration does, as the ``[robot]`` acceleration limits need."""
     window: int = 30
     """Ratings kept (the newest): the linear model is local."""
     em_iterations: int = 40
@@ -286,7 +291,8 @@ class OrdinalLearner:
     kind: ClassVar[str] = KIND
 
     def __init__(self, theta: ArrayLike, layout: ParameterLayout, settings: OrdinalSettings,
-                 rating_model: RatingModel, seed: int | None = None) -> None:
+                 rating_model: RatingModel, seed: int | None = None,
+                 rest: ArrayLike | None = None) -> None:
         origin = np.array(theta, dtype=float)
         if origin.shape != (layout.size,) or not np.all(np.isfinite(origin)):
             raise ValueError(f"θ must be {layout.size} finite values, got {origin.shape}")
@@ -301,6 +307,8 @@ class OrdinalLearner:
         if self._dims.size == 0:
             raise ValueError("no entry of θ is explored: every scale is 0")
         self._scale = scale[self._dims]
+        self.rest = check_rest(rest, layout)
+        """The directions removed from the exploration (:mod:`study.learners.exploration`)."""
         self._rng = np.random.Generator(np.random.PCG64(seed))
         self._center = np.zeros(self._dims.size)
         self._anchor = np.zeros(self._dims.size)  # the last thrown x
@@ -349,6 +357,10 @@ class OrdinalLearner:
             self._center = self._center + s.backoff * (self._anchor - self._center)
         self._drawn += 1
         eta = self._rng.standard_normal(self._dims.size)
+        if self.rest is not None:
+            full = np.zeros(self.layout.size)
+            full[self._dims] = eta
+            eta = keep_rest(full, self.rest, self.layout)[self._dims]
         return self._theta(self._center + self._rho * eta)
 
     def peek(self, n: int) -> FloatArray:
@@ -510,6 +522,7 @@ class OrdinalLearner:
             "intervals": [[list(i) for i in ints] for ints in self._intervals],
             "warm": list(self._warm),
             "generator": self._rng.bit_generator.state,
+            "rest": None if self.rest is None else self.rest.tolist(),
         }
         return json.dumps(_finite(state), allow_nan=False)
 
@@ -521,7 +534,8 @@ class OrdinalLearner:
         model = state["rating_model"]
         model["star_borders"] = tuple(model["star_borders"])
         learner = cls(state["origin"], ParameterLayout(**state["layout"]),
-                      OrdinalSettings.from_dict(state["settings"]), RatingModel(**model))
+                      OrdinalSettings.from_dict(state["settings"]), RatingModel(**model),
+                      rest=state["rest"])
         learner.rating_kind = str(state["rating_kind"])
         learner._center = np.array(state["center"], dtype=float)
         learner._anchor = np.array(state["anchor"], dtype=float)

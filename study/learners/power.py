@@ -57,6 +57,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from study.dmp import ParameterLayout
 from study.learners.base import FloatArray, Rating
+from study.learners.exploration import check_rest, keep_rest
 
 KIND = "power"
 """PoWER's name in the learner registry (``[learner] kind = "power"``, the default)."""
@@ -88,13 +89,18 @@ class PoWER:
         n_best: size :math:`L` of the importance sampler.
         seed: seed of the exploration generator (PCG64); None draws fresh OS entropy.
         tie_break: rank rollouts of equal :math:`|r|` ``"newest"`` first or ``"oldest"`` first.
+        rest: ``None`` (the paper's exploration), or per joint the direction of the exploration
+            that moves the acceleration at t = 0 (:func:`study.learners.exploration.
+            rest_directions`), removed from every draw so that the throw starts as the
+            demonstration does (``[power] start_at_rest``: for the robot's acceleration limits).
     """
 
     kind: ClassVar[str] = KIND
 
     def __init__(self, theta: ArrayLike, layout: ParameterLayout, *, sigma_w: ArrayLike,
                  sigma_g: ArrayLike, sigma_y0: ArrayLike, n_best: int = N_BEST,
-                 seed: int | None = None, tie_break: TieBreak = "newest") -> None:
+                 seed: int | None = None, tie_break: TieBreak = "newest",
+                 rest: ArrayLike | None = None) -> None:
         mean = np.array(theta, dtype=float)
         if mean.shape != (layout.size,):
             raise ValueError(f"θ must have {layout.size} values for {layout}, got {mean.shape}")
@@ -104,6 +110,7 @@ class PoWER:
                                         layout.n_joints)
         self.sigma: FloatArray = layout.broadcast(**self._sigma_parts)
         """Exploration standard deviation of every entry of θ (n_params,)."""
+        self.rest = check_rest(rest, layout)
         self._mean = mean
         # The kept rollouts (see the module docstring) by their position in the history, their
         # ranking as sort keys best first, and each side's best rollout.
@@ -140,9 +147,11 @@ class PoWER:
         what the ``i``-th of ``n`` calls one by one would have returned, and the generator ends
         in the same state.
         """
-        if n is None:
-            return self._mean + self.sigma * self._rng.standard_normal(self.layout.size)
-        return self._mean + self.sigma * self._rng.standard_normal((n, self.layout.size))
+        shape = self.layout.size if n is None else (n, self.layout.size)
+        noise = self._rng.standard_normal(shape)
+        if self.rest is not None:
+            noise = keep_rest(noise, self.rest, self.layout)
+        return self._mean + self.sigma * noise
 
     def peek(self, n: int) -> FloatArray:
         """The next ``n`` proposals :meth:`propose` would return (n, n_params), without drawing
@@ -252,6 +261,8 @@ class PoWER:
                      "reward": [self._kept[k][1] for k in kept]},
             "generator": self._rng.bit_generator.state,
         }
+        if self.rest is not None:  # only then: the paper's states stay as they were
+            state["rest"] = self.rest.tolist()
         return json.dumps(state, allow_nan=False)
 
     @classmethod
@@ -273,19 +284,19 @@ class PoWER:
         sigma = state["sigma"]
         return cls._restore(state["mean"], ParameterLayout(**state["layout"]), sigma,
                             state["n_best"], state["tie_break"], rollouts, n_rollouts,
-                            state["generator"])
+                            state["generator"], state.get("rest"))
 
     @classmethod
     def _restore(cls, mean: ArrayLike, layout: ParameterLayout, sigma: dict[str, Any],
                  n_best: int, tie_break: TieBreak,
                  rollouts: dict[int, tuple[ArrayLike, float]], n_rollouts: int,
-                 generator: dict[str, Any]) -> PoWER:
+                 generator: dict[str, Any], rest: ArrayLike | None = None) -> PoWER:
         """A learner in a given state: its settings (``sigma`` per part ``w``, ``g``, ``y0``),
         mean, the kept rollouts by history position, how many rollouts it has seen and its
         generator state (what :meth:`from_json` reads, and what
         :meth:`study.learners.power_batch.BatchPoWER.learner` hands over)."""
         learner = cls(mean, layout, sigma_w=sigma["w"], sigma_g=sigma["g"],
-                      sigma_y0=sigma["y0"], n_best=n_best, tie_break=tie_break)
+                      sigma_y0=sigma["y0"], n_best=n_best, tie_break=tie_break, rest=rest)
         size = learner.layout.size
         # Replaying the kept rollouts in history order rebuilds exactly the same ranking: the
         # forgotten ones could never have displaced them.

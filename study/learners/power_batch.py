@@ -46,6 +46,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from study.dmp import ParameterLayout
 from study.learners.base import FloatArray, Ratings
+from study.learners.exploration import check_rest, keep_rest
 from study.learners.power import (
     HIT_REWARD,
     KIND,
@@ -83,14 +84,15 @@ class BatchPoWER:
 
     def __init__(self, theta: ArrayLike, layout: ParameterLayout, *, sigma_w: ArrayLike,
                  sigma_g: ArrayLike, sigma_y0: ArrayLike, seeds: Sequence[int | None],
-                 n_best: int = N_BEST, tie_break: TieBreak = "newest") -> None:
+                 n_best: int = N_BEST, tie_break: TieBreak = "newest",
+                 rest: ArrayLike | None = None) -> None:
         generators = [np.random.Generator(np.random.PCG64(seed)) for seed in seeds]
         self._setup(theta, layout, {"w": sigma_w, "g": sigma_g, "y0": sigma_y0}, n_best,
-                    tie_break, [g.bit_generator.state for g in generators])
+                    tie_break, [g.bit_generator.state for g in generators], rest)
 
     def _setup(self, theta: ArrayLike, layout: ParameterLayout, sigma: dict[str, Any],
-               n_best: int, tie_break: str, generator_states: Sequence[Mapping[str, Any]]
-               ) -> None:
+               n_best: int, tie_break: str, generator_states: Sequence[Mapping[str, Any]],
+               rest: ArrayLike | None = None) -> None:
         n_trials, size = len(generator_states), layout.size
         if n_trials < 1:
             raise ValueError("a batch needs at least one trial (one seed each)")
@@ -104,6 +106,8 @@ class BatchPoWER:
         self._sigma_parts = sigma_parts(sigma, layout.n_joints)
         self.sigma: FloatArray = layout.broadcast(**self._sigma_parts)
         """Exploration standard deviation of every entry of θ (n_params,)."""
+        self.rest = check_rest(rest, layout)
+        """The directions removed from every draw (``PoWER``'s ``rest``), or ``None``."""
         self._means = means
         # Kept rollouts: L + 3 slots per trial (at most L + 2 kept, and the one being added),
         # θ, reward and position in the history; position −1 marks a free slot.
@@ -134,14 +138,15 @@ class BatchPoWER:
         states = [json.loads(learner.to_json()) for learner in learners]
         if not states:
             raise ValueError("a batch needs at least one trial (one learner each)")
-        settings = [(s["layout"], s["sigma"], s["n_best"], s["tie_break"]) for s in states]
+        settings = [(s["layout"], s["sigma"], s["n_best"], s["tie_break"], s.get("rest"))
+                    for s in states]
         if any(setting != settings[0] for setting in settings):
             raise ValueError("the learners of a batch must share layout, σ, n_best and "
                              "tie_break")
-        layout, sigma, n_best, tie_break = settings[0]
+        layout, sigma, n_best, tie_break, rest = settings[0]
         batch = cls.__new__(cls)
         batch._setup([s["mean"] for s in states], ParameterLayout(**layout), sigma, n_best,
-                     tie_break, [s["generator"] for s in states])
+                     tie_break, [s["generator"] for s in states], rest)
         batch._n[:] = [s["n_rollouts"] for s in states]
         for b, state in enumerate(states):
             kept = state["kept"]
@@ -172,13 +177,17 @@ class BatchPoWER:
         rows = self._trials(trials)
         noise = self._ahead(rows, 1)[:, 0]
         self._position[rows] += 1
-        return self._means[rows] + self.sigma * noise
+        return self._means[rows] + self.sigma * self._shaped(noise)
 
     def peek(self, n: int, trials: ArrayLike | None = None) -> FloatArray:
         """The next ``n`` proposals of each listed trial, (R, n, n_params), without drawing
         them (``PoWER.peek``); :meth:`skip` then moves past the ones used."""
         rows = self._trials(trials)
-        return self._means[rows, None] + self.sigma * self._ahead(rows, n)
+        return self._means[rows, None] + self.sigma * self._shaped(self._ahead(rows, n))
+
+    def _shaped(self, noise: FloatArray) -> FloatArray:
+        """The draws as PoWER shapes them (without the ``rest`` directions, if any)."""
+        return noise if self.rest is None else keep_rest(noise, self.rest, self.layout)
 
     def skip(self, counts: ArrayLike, trials: ArrayLike | None = None) -> None:
         """Advance each listed trial past ``counts`` proposals (one count for all, or one per
@@ -337,7 +346,7 @@ class BatchPoWER:
                     for s in kept}
         return PoWER._restore(self._means[trial], self.layout, self._sigma_parts, self.n_best,
                               self.tie_break, rollouts, int(self._n[trial]),
-                              self._generator_state(trial))
+                              self._generator_state(trial), self.rest)
 
     def to_json(self, trial: int) -> str:
         """Trial ``trial``'s learner state, exactly the JSON its :class:`PoWER` would write."""

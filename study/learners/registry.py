@@ -24,7 +24,8 @@ from typing import Any
 
 import numpy as np
 
-from study.learners.base import BatchLearners, Learner, LearnerList, LearnerSetup
+from study.learners.base import BatchLearners, FloatArray, Learner, LearnerList, LearnerSetup
+from study.learners.exploration import rest_directions
 from study.learners.ordinal import FORMAT as ORDINAL_FORMAT
 from study.learners.ordinal import KIND as ORDINAL
 from study.learners.ordinal import OrdinalLearner, OrdinalSettings, RatingModel
@@ -129,18 +130,36 @@ def _power() -> LearnerKind:
     def build(settings: Any, setup: LearnerSetup) -> Learner:
         return PoWER(setup.theta, setup.layout, sigma_w=settings.sigma_w,
                      sigma_g=settings.sigma_g, sigma_y0=settings.sigma_y0,
-                     n_best=settings.n_best, seed=setup.seed, tie_break=settings.tie_break)
+                     n_best=settings.n_best, seed=setup.seed, tie_break=settings.tie_break,
+                     rest=_power_rest(settings, setup))
 
     def batch(settings: Any, setups: Sequence[LearnerSetup]) -> BatchLearners:
         return BatchPoWER(np.stack([setup.theta for setup in setups]), setups[0].layout,
                           sigma_w=settings.sigma_w, sigma_g=settings.sigma_g,
                           sigma_y0=settings.sigma_y0,
                           seeds=[setup.seed for setup in setups], n_best=settings.n_best,
-                          tie_break=settings.tie_break)
+                          tie_break=settings.tie_break, rest=_power_rest(settings, setups[0]))
 
     return LearnerKind(kind=KIND, section="power", build=build,
                        owns=lambda state: state.get("format") in FORMATS,
                        from_json=PoWER.from_json, build_batch=batch)
+
+
+def _power_rest(settings: Any, setup: LearnerSetup) -> FloatArray | None:
+    """PoWER's ``rest`` directions when its settings ask for ``start_at_rest`` (from the
+    thrower's DMP), else ``None``."""
+    if not getattr(settings, "start_at_rest", False):
+        return None
+    sigma = setup.layout.broadcast(settings.sigma_w, settings.sigma_g, settings.sigma_y0)
+    return _rest(setup, sigma)
+
+
+def _rest(setup: LearnerSetup, scale: FloatArray) -> FloatArray:
+    """The directions that move the acceleration at t = 0, in units of ``scale``."""
+    if setup.thrower is None:
+        raise ValueError("exploration that starts at rest needs the thrower's DMP")
+    dmp = setup.thrower.dmp
+    return rest_directions(setup.layout, scale, dmp.alpha_z, dmp.alpha_x)
 
 
 def _ordinal() -> LearnerKind:
@@ -148,8 +167,13 @@ def _ordinal() -> LearnerKind:
     a batch runs it as a :class:`~study.learners.LearnerList`."""
     def build(settings: Any, setup: LearnerSetup) -> Learner:
         learner_settings, model = _ordinal_settings(settings, setup)
+        rest = None
+        if learner_settings.start_at_rest and setup.thrower is not None:
+            rest = _rest(setup, setup.layout.broadcast(learner_settings.scale_w,
+                                                       learner_settings.scale_g,
+                                                       learner_settings.scale_y0))
         return OrdinalLearner(setup.theta, setup.layout, learner_settings, model,
-                              seed=setup.seed)
+                              seed=setup.seed, rest=rest)
 
     return LearnerKind(kind=ORDINAL, section="ordinal", build=build,
                        owns=lambda state: state.get("format") == ORDINAL_FORMAT,
