@@ -81,6 +81,8 @@ _LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
 
 RESTARTS = 3
 """Restarts of the EM fit for ratings that do not tell the side (stars, exact distances)."""
+RESTART_SWEEPS = 8
+"""EM sweeps of each restart."""
 LAPSE_SCALE = 0.3
 """Spread (m) of the model with which a label's chance of being a slip is judged."""
 SIGNED_LABELS = ("too_short", "short", "hit", "long", "too_long")
@@ -448,8 +450,10 @@ class OrdinalLearner:
             for cut in order[np.linspace(0, n - 1, min(n, RESTARTS), dtype=int)]:
                 starts.append(np.where(along <= cut, -miss, miss))
         best: tuple[float, FloatArray] | None = None
-        for mu in starts:
-            for _ in range(s.em_iterations):
+        for start, mu in enumerate(starts):
+            # the restarts only need to show which sides fit best: a few sweeps each
+            sweeps = s.em_iterations if start == 0 else min(s.em_iterations, RESTART_SWEEPS)
+            for _ in range(sweeps):
                 target = _e_step(mu, s.noise, lo, hi, member, s.lapse, self.rating_kind)
                 new = smoother @ target
                 done = float(np.max(np.abs(new - mu))) < 1e-6
