@@ -537,8 +537,9 @@ def limits_markdown(summaries: Sequence[RewardSummary]) -> str:
         "from its Gaussian exploration cut to the limits, which leans away from the speed "
         "limits, so when the rewards tie PoWER's mean drifts towards slower, shorter throws "
         "instead of wandering evenly. Measured with a constant reward (`python -m "
-        "study.batch.limit_bias`, docs/reproduce/limits.md): about 86 % of runs end shorter "
-        "with the re-proposals against about 56 % when every proposal is thrown."
+        "study.batch.limit_bias`, docs/reproduce/limits.md; 300 runs of 120 iterations): 85 % "
+        "(95 % interval 80–88 %) of runs end shorter with the re-proposals against 52 % "
+        "(46–57 %) when every proposal is thrown."
     )
 
 
