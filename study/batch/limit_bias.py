@@ -62,14 +62,15 @@ def measure(variant: str, runs: int = 300, iterations: int = 120, seed: int = 0)
     """The drift of ``runs`` tied-reward PoWER runs (shipped settings, kinematic)."""
     if variant not in VARIANTS:
         raise ValueError(f"unknown variant {variant!r}; choose from {', '.join(VARIANTS)}")
-    params = params_of(default_config())
-    thrower = Thrower(params.thrower_settings("kinematic"))
+    config = default_config()
+    power = config.power
+    thrower = Thrower(params_of(config).thrower_settings("kinematic"))
     dmp, kinematic = thrower.dmp, thrower.kinematic
     seeds = np.random.SeedSequence(seed).generate_state(runs, np.uint64) >> np.uint64(1)
-    learners = BatchPoWER(dmp.theta, dmp.slices, sigma_w=params.sigma_w,
-                          sigma_g=params.sigma_g, sigma_y0=params.sigma_y0,
-                          seeds=[int(s) for s in seeds], n_best=params.n_best,
-                          tie_break=params.tie_break)  # type: ignore[arg-type]
+    learners = BatchPoWER(dmp.theta, dmp.slices, sigma_w=power.sigma_w,
+                          sigma_g=power.sigma_g, sigma_y0=power.sigma_y0,
+                          seeds=[int(s) for s in seeds], n_best=power.n_best,
+                          tie_break=power.tie_break)
     start = float(kinematic.land(dmp.theta[None])[0, 0])
     targets = np.stack([np.full(runs, start), np.zeros(runs)], axis=1)
     proposed = rejected = 0
