@@ -182,9 +182,10 @@ def _ordinal() -> LearnerKind:
 
 def _ordinal_settings(settings: Any, setup: LearnerSetup) -> tuple[OrdinalSettings, RatingModel]:
     """The ordinal learner's settings and assumed rating borders from what a builder is given:
-    the ``[ordinal]`` section (the web engine: its ``settings()`` and ``rating_model(radius)``),
-    or the batch study's parameters (their ``ordinal`` values if they carry them, else the
-    defaults, and the study's own rater borders and target radius)."""
+    the ``[ordinal]`` section (its ``settings()`` and ``rating_model(radius)``; the web engine
+    and the batch study both pass it), or settings without one (their ``ordinal`` values if
+    they carry them, else the defaults, with their rater borders), the hit radius theirs or the
+    thrower's."""
     radius = getattr(settings, "target_radius", None)
     if radius is None:
         radius = getattr(getattr(setup.thrower, "settings", None), "target_radius", None)
