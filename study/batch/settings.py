@@ -387,6 +387,8 @@ class Params:
         settings = self.learner.model_dump(mode="json", exclude={"seed"})
         if self.learner_kind == DEFAULT_KIND:
             data.update({key: settings[key] for key in _POWER_KEYS})
+            if settings.get("start_at_rest"):  # only then: default runs keep their settings
+                data["start_at_rest"] = True
         data.update({key: getattr(self.raters, key) for key in _RATER_KEYS
                      if key != "target_radius"})
         data["exact_scale"] = self.exact_scale
@@ -414,8 +416,9 @@ class Params:
 
         kind = data.get("learner_kind", DEFAULT_KIND)
         learner = section_of(kind).model_validate(
-            {key: data[key] for key in _POWER_KEYS} if kind == DEFAULT_KIND
-            else data["learner"])
+            {key: data[key] for key in _POWER_KEYS}
+            | ({"start_at_rest": True} if data.get("start_at_rest") else {})
+            if kind == DEFAULT_KIND else data["learner"])
         sections = {other: section_of(other).model_validate(values)
                     for other, values in data.get("learner_sections", {}).items()}
         raters = RaterModel(**{key: floats(data[key]) for key in _RATER_KEYS})
