@@ -33,6 +33,7 @@ from fastapi.responses import (
     StreamingResponse,
 )
 from pydantic import BaseModel
+from sqlalchemy.orm import Session
 
 from server.api.deps import SessionDep, SettingsDep
 from server.core.http import RATE_LIMITED
@@ -40,6 +41,7 @@ from server.core.schemas import ErrorOut, JoinOut
 from server.core.settings import Settings
 from server.experimenter import auth, dashboard, export, report, results
 from server.experimenter import participants as participant_admin
+from server.experimenter.answers_export import answers_csv_lines
 from server.experimenter.dashboard import (
     ConfigCreate,
     DashboardError,
@@ -52,6 +54,7 @@ from server.experimenter.dashboard import (
     StudyPatch,
     StudySummary,
 )
+from server.experimenter.export_bundle import export_zip
 from server.experimenter.participants import ExclusionIn, WithdrawalOut
 from server.participants import robot
 
@@ -194,6 +197,23 @@ def put_exclusion(participant_id: RowId, body: ExclusionIn, session: SessionDep
 def delete_exclusion(participant_id: RowId, session: SessionDep) -> ParticipantDetail:
     """The participant counts in the results again."""
     participant_admin.include(session, participant_id)
+    return dashboard.participant_detail(session, participant_id)
+
+
+@router.put("/participants/{participant_id}/test", response_model=ParticipantDetail,
+            responses={409: {"model": ErrorOut}}, summary="Mark a participant as test")
+def put_test(participant_id: RowId, session: SessionDep) -> ParticipantDetail:
+    """From now on a test participant: not counted in counterbalancing or the quota, left out
+    of results and export unless asked for."""
+    participant_admin.mark_test(session, participant_id, True)
+    return dashboard.participant_detail(session, participant_id)
+
+
+@router.delete("/participants/{participant_id}/test", response_model=ParticipantDetail,
+               responses={409: {"model": ErrorOut}}, summary="Mark a participant as real")
+def delete_test(participant_id: RowId, session: SessionDep) -> ParticipantDetail:
+    """No longer a test participant: counted, in results and export."""
+    participant_admin.mark_test(session, participant_id, False)
     return dashboard.participant_detail(session, participant_id)
 
 
@@ -366,6 +386,26 @@ class ExportFile(StrEnum):
     throws = "throws.csv"
     proposals = "proposals.csv"
     events = "events.csv"
+    questionnaire = "questionnaire.csv"
+
+
+StudyQuery = Annotated[str | None, Query(max_length=64, pattern=dashboard.SLUG_PATTERN,
+                                         description="One study's slug.")]
+
+
+def _export_study(session: Session, study: str | None) -> int | None:
+    if study is None:
+        return None
+    try:
+        return export.study_id_for(session, study)
+    except KeyError as exc:
+        raise HTTPException(404, str(exc.args[0])) from None
+
+
+def _export_name(study: str | None, name: str) -> str:
+    stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%SZ")
+    stem, dot, suffix = name.rpartition(".")
+    return f"{study + '-' if study else ''}{stem}-{stamp}{dot}{suffix}"
 
 
 @router.get("/export/{name}", response_class=StreamingResponse,
@@ -374,25 +414,20 @@ class ExportFile(StrEnum):
 def get_export(
     name: ExportFile,
     session: SessionDep,
-    study: Annotated[str | None, Query(max_length=64, pattern=dashboard.SLUG_PATTERN,
-                                       description="One study's slug.")] = None,
+    study: StudyQuery = None,
     include_test: IncludeTest = False,
 ) -> StreamingResponse:
     """``participants.csv``, ``runs.csv``, ``throws.csv`` (shown and rated throws),
-    ``proposals.csv`` (rejected proposals) or ``events.csv`` (all studies or one); the same bytes
-    as ``throwlab export``. Columns: ``docs/data-dictionary.md``."""
+    ``proposals.csv`` (rejected proposals), ``events.csv`` or ``questionnaire.csv`` (all studies
+    or one); the same bytes as ``throwlab export``. Columns: ``docs/data-dictionary.md``."""
     table = name.value.removesuffix(".csv")
-    study_id = None
-    if study is not None:
-        try:
-            study_id = export.study_id_for(session, study)
-        except KeyError as exc:
-            raise HTTPException(404, str(exc.args[0])) from None
-    stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%SZ")
-    filename = f"{study + '-' if study else ''}{table}-{stamp}.csv"
+    study_id = _export_study(session, study)
 
     def body() -> object:
         try:
+            if name is ExportFile.questionnaire:
+                yield "".join(answers_csv_lines(session, study_id, include_test)).encode("utf-8")
+                return
             yield from (chunk.encode("utf-8") for chunk in export.iter_csv(
                 session, table, study_id, include_test=include_test))
         finally:
@@ -401,9 +436,25 @@ def get_export(
     return StreamingResponse(
         body(),  # type: ignore[arg-type]
         media_type="text/csv; charset=utf-8",
-        headers={"Content-Disposition": f'attachment; filename="{filename}"',
+        headers={"Content-Disposition": f'attachment; filename="{_export_name(study, name.value)}"',
                  "Cache-Control": "no-store"},
     )
+
+
+@router.get("/export.zip", response_class=Response,
+            responses={200: {"content": {"application/zip": {}}, "description": "a zip"}},
+            summary="Download every export file in one zip")
+def get_export_zip(session: SessionDep, study: StudyQuery = None,
+                   include_test: IncludeTest = False) -> Response:
+    """Every CSV file and the configuration versions (``configs/<slug>-v<version>.toml``), read
+    in one transaction: what ``throwlab export`` writes into its folder."""
+    try:
+        body = export_zip(session, _export_study(session, study), include_test)
+    finally:
+        session.rollback()
+    return Response(body, media_type="application/zip", headers={
+        "Content-Disposition": f'attachment; filename="{_export_name(study, "export.zip")}"',
+        "Cache-Control": "no-store"})
 
 
 # ------------------------------------------------------------------------------- pages

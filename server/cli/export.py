@@ -1,5 +1,5 @@
-"""``throwlab export``: registered on the main CLI in :mod:`server.cli` (the CSV files are
-written by :func:`server.experimenter.export.export_all`, as the dashboard's download buttons)."""
+"""``throwlab export``: registered on the main CLI in :mod:`server.cli` (the files are written by
+:func:`server.experimenter.export_bundle.export_folder`, as the dashboard's download buttons)."""
 
 from __future__ import annotations
 
@@ -16,26 +16,17 @@ def export_command(
     include_test: Annotated[bool, typer.Option(
         "--include-test", help="Include test participants (Preview, bots --test).")] = False,
 ) -> None:
-    """Write participants.csv, runs.csv, throws.csv, proposals.csv, events.csv and questionnaire.csv
-    (docs/data-dictionary.md)."""
-    from server.core.db import make_engine, make_sessionmaker
-    from server.core.settings import Settings
-    from server.experimenter.answers_export import ANSWERS_FILE, export_answers
-    from server.experimenter.export import export_all
+    """Write participants.csv, runs.csv, throws.csv, proposals.csv, events.csv, questionnaire.csv
+    (docs/data-dictionary.md) and the studies' configuration versions (configs/*.toml)."""
+    from server.cli.database import cli_session
+    from server.experimenter.export_bundle import export_folder
 
-    settings = Settings()
-    engine = make_engine(settings.database_url)
-    try:
-        with make_sessionmaker(engine)() as session:
-            try:
-                written = export_all(session, out, study, include_test)
-                answers = export_answers(session, out, study)
-            except KeyError as exc:
-                typer.echo(f"error: {exc.args[0]}", err=True)
-                raise typer.Exit(2) from None
-    finally:
-        engine.dispose()
+    with cli_session() as (session, _):
+        try:
+            written = export_folder(session, out, study, include_test)
+        except KeyError as exc:
+            typer.echo(f"error: {exc.args[0]}", err=True)
+            raise typer.Exit(2) from None
     for r in written:
-        typer.echo(f"{r.path}: {r.rows} rows")
-    typer.echo(f"{out / ANSWERS_FILE}: {answers} rows")
+        typer.echo(f"{r.path}: {r.rows} {'rows' if r.path.suffix == '.csv' else 'lines'}")
     typer.echo("Columns are described in docs/data-dictionary.md.")

@@ -4,8 +4,8 @@ the database of ``THROWLAB_DATABASE_URL`` / ``THROWLAB_DATA_DIR`` (what the dash
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
+from contextlib import AbstractContextManager
 from typing import Annotated, TypeVar
 
 import typer
@@ -13,23 +13,16 @@ from sqlalchemy.orm import Session
 
 from server.core.settings import Settings
 
-participants_app = typer.Typer(help="List, exclude and withdraw a study's participants.",
-                               no_args_is_help=True)
+participants_app = typer.Typer(
+    help="List, exclude, mark as test and withdraw a study's participants.", no_args_is_help=True)
 
 T = TypeVar("T")
 
 
-@contextmanager
-def _session() -> Iterator[tuple[Session, Settings]]:
-    from server.core.db import make_engine, make_sessionmaker
+def _session() -> AbstractContextManager[tuple[Session, Settings]]:
+    from server.cli.database import cli_session
 
-    settings = Settings()
-    engine = make_engine(settings.database_url)
-    try:
-        with make_sessionmaker(engine)() as session:
-            yield session, settings
-    finally:
-        engine.dispose()
+    return cli_session()
 
 
 def _run(action: Callable[[], T]) -> T:
@@ -51,11 +44,12 @@ ParticipantId = Annotated[int, typer.Argument(min=1, help="The participant's id 
 def list_command(
     study: Annotated[str, typer.Option(help="The study's slug.")] = "demo",
 ) -> None:
-    """The study's participants: id, phase, flags, external id."""
+    """The study's participants: id, phase, flags, external id (a header row first)."""
     from server.experimenter.dashboard import list_participants
 
     with _session() as (session, _):
         data = _run(lambda: list_participants(session, study))
+    typer.echo("id\tphase\tflags\texternal_id")
     for p in sorted(data.participants, key=lambda p: p.id):
         flags = [name for name, on in (("test", p.is_test), ("excluded", p.excluded),
                                        ("dropped", p.dropped), ("withdrawn", p.withdrawn)) if on]
@@ -86,6 +80,20 @@ def include_command(participant_id: ParticipantId) -> None:
     with _session() as (session, _):
         _run(lambda: include(session, participant_id))
     typer.echo(f"participant {participant_id} included")
+
+
+@participants_app.command("mark-test")
+def mark_test_command(
+    participant_id: ParticipantId,
+    undo: Annotated[bool, typer.Option("--undo", help="Back to a real participant.")] = False,
+) -> None:
+    """Mark a participant as test (not counted, left out of results and export unless asked
+    for); with --undo, back to a real participant."""
+    from server.experimenter.participants import mark_test
+
+    with _session() as (session, _):
+        _run(lambda: mark_test(session, participant_id, not undo))
+    typer.echo(f"participant {participant_id} is {'a real' if undo else 'a test'} participant")
 
 
 @participants_app.command("withdraw")

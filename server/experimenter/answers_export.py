@@ -7,6 +7,10 @@ those later versions added), each a column ``q_<id>``: ``choice`` and ``text`` a
 cell: not answered (or the item was not in the participant's version). The cells follow
 ``export.py``'s format (formula neutralising included); ``docs/data-dictionary.md`` describes the
 file.
+
+Test participants follow the rule of every other file: left out unless ``include_test`` (a
+withdrawn test participant's stub too); their flags are ``participants.csv``'s columns (join on
+``participant_id``).
 """
 
 from __future__ import annotations
@@ -45,8 +49,10 @@ def item_columns(session: Session, study_id: int | None) -> list[tuple[str, str]
     return list(columns.items())
 
 
-def answers_csv_lines(session: Session, study_id: int | None = None) -> list[str]:
-    """``questionnaire.csv`` as CSV lines (header first), all studies or one."""
+def answers_csv_lines(session: Session, study_id: int | None = None,
+                      include_test: bool = False) -> list[str]:
+    """``questionnaire.csv`` as CSV lines (header first), all studies or one; test participants
+    only with ``include_test``."""
     from server.experimenter.export import format_cell
 
     items = item_columns(session, study_id)
@@ -55,6 +61,8 @@ def answers_csv_lines(session: Session, study_id: int | None = None) -> list[str
                                                                                  Participant.id)
     if study_id is not None:
         stmt = stmt.where(Study.id == study_id)
+    if not include_test:
+        stmt = stmt.where(Participant.is_test.is_(False))
 
     def line(cells: list[str]) -> str:
         buf = io.StringIO()
@@ -70,14 +78,15 @@ def answers_csv_lines(session: Session, study_id: int | None = None) -> list[str
     return lines
 
 
-def export_answers(session: Session, out_dir: Path, study_slug: str | None = None) -> int:
-    """Write ``questionnaire.csv`` into ``out_dir`` (one study or all) like the other files;
-    returns its number of data rows."""
+def export_answers(session: Session, out_dir: Path, study_slug: str | None = None,
+                   include_test: bool = False) -> int:
+    """Write ``questionnaire.csv`` into ``out_dir`` (one study or all; test participants only
+    with ``include_test``) like the other files; returns its number of data rows."""
     from server.experimenter.export import study_id_for
 
     with session.begin():
         study_id = study_id_for(session, study_slug) if study_slug is not None else None
-        lines = answers_csv_lines(session, study_id)
+        lines = answers_csv_lines(session, study_id, include_test)
 
     def write(fh: BinaryIO) -> None:
         os.fchmod(fh.fileno(), 0o600)  # participants' data: readable by its owner only

@@ -1,7 +1,8 @@
 """The experimenter's decisions about participants: test participants (Preview), exclusion and
 withdrawal (erasure).
 
-- A **test participant** goes through the real protocol but is flagged ``is_test``: not counted
+- A **test participant** (a Preview, ``bots --test``, or one marked so later: :func:`mark_test`)
+  goes through the real protocol but is flagged ``is_test``: not counted
   in counterbalancing or the quota, listed apart on the dashboard, and left out of results and
   export unless asked for.
 - An **excluded** participant is kept with a reason and left out of results (not of the export,
@@ -119,6 +120,23 @@ def include(session: Session, participant_id: int) -> None:
         raise
 
 
+def mark_test(session: Session, participant_id: int, is_test: bool) -> None:
+    """Mark a participant as a test participant (or back): from then on counted (or not) like one
+    in counterbalancing, the quota, the results and the export. Each change is a ``marked_test``
+    event with the new value; marking what is already so changes nothing."""
+    begin_write(session)
+    try:
+        p = _participant(session, participant_id)
+        if p.is_test != is_test:
+            p.is_test = is_test
+            session.add(Event(participant_id=p.id, kind="marked_test", server_time=utcnow(),
+                              data={"test": is_test}))
+        session.commit()
+    except BaseException:
+        session.rollback()
+        raise
+
+
 def _erase_rows(session: Session, p: Participant) -> _Erased:
     run_ids = list(session.scalars(select(Run.id).where(Run.participant_id == p.id)))
     paths: list[str] = []
@@ -199,6 +217,7 @@ __all__ = [
     "WithdrawalOut",
     "exclude",
     "include",
+    "mark_test",
     "preview",
     "withdraw",
 ]

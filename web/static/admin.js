@@ -317,10 +317,12 @@
     setNav(slug);
     const downloads = $("downloads");
     const withTests = h("input", { type: "checkbox", id: "include-test" });
-    const links = ["participants", "runs", "throws", "proposals", "events"].map((t) =>
+    const links = ["participants", "runs", "throws", "proposals", "events", "questionnaire"].map((t) =>
       h("a", { class: "button", download: `${t}.csv`, "data-table": t }, `${t}.csv`));
+    links.push(h("a", { class: "button", download: "export.zip", "data-zip": "1" }, "All files (zip)"));
     const setLinks = () => links.forEach((a) => {
-      a.href = `/api/admin/export/${a.dataset.table}.csv?study=${encodeURIComponent(slug)}${withTests.checked ? "&include_test=true" : ""}`;
+      const query = `?study=${encodeURIComponent(slug)}${withTests.checked ? "&include_test=true" : ""}`;
+      a.href = a.dataset.zip ? `/api/admin/export.zip${query}` : `/api/admin/export/${a.dataset.table}.csv${query}`;
     });
     withTests.addEventListener("change", setLinks);
     setLinks();
@@ -483,6 +485,8 @@
       $("participant-sub").replaceChildren(phaseBadge(p.phase), " ", ...flagBadges(p), ` ${d.study_title} · config v${d.config_version}`);
       $("exclude-button").textContent = p.excluded ? "Change the reason" : "Exclude";
       $("include-button").hidden = !p.excluded;
+      $("test-button").textContent = p.is_test ? "Mark as a real participant" : "Mark as test";
+      $("test-button").dataset.test = p.is_test ? "1" : "0";
       if (p.excluded && document.activeElement !== $("exclude-reason")) $("exclude-reason").value = p.exclusion_reason || "";
       const rows = [
         ["Joined", localTime(p.created_at)], ["Consent", localTime(d.consent_at)],
@@ -563,6 +567,7 @@
       decide(() => api("PUT", `/participants/${encodeURIComponent(pid)}/exclusion`, { reason }));
     });
     $("include-button").addEventListener("click", () => decide(() => api("DELETE", `/participants/${encodeURIComponent(pid)}/exclusion`)));
+    $("test-button").addEventListener("click", () => decide(() => api($("test-button").dataset.test === "1" ? "DELETE" : "PUT", `/participants/${encodeURIComponent(pid)}/test`)));
     $("withdraw-button").addEventListener("click", () => { $("withdraw-confirm").hidden = false; $("withdraw-yes").focus(); });
     $("withdraw-no").addEventListener("click", () => { $("withdraw-confirm").hidden = true; });
     $("withdraw-yes").addEventListener("click", async () => {

@@ -117,13 +117,11 @@
     state = next;
     $("study-title").textContent = next.study && next.study.title ? next.study.title : t("page.title");
     document.title = $("study-title").textContent;
-    const progress = $("progress");
+    let header = "";
     if (next.phase === "rating" && next.iteration) {
       const values = { part: next.condition_index + 1, parts: next.n_conditions,
         iteration: next.iteration, max: next.max_iterations };
-      progress.textContent = t(next.n_conditions > 1 ? "progress.part_throw" : "progress.throw", values);
-    } else {
-      progress.textContent = "";
+      header = t(next.n_conditions > 1 ? "progress.part_throw" : "progress.throw", values);
     }
     if (next.phase !== "rating") {
       stopView();
@@ -158,7 +156,16 @@
         showError(t("error.unknown_step"));
         return;
     }
+    // While the previous landing is still in view (the next throw loads behind it) the header
+    // names the throw in view: it changes when the next throw starts (onFront).
+    if (next.phase === "rating" && previousInView()) view.header = header;
+    else $("progress").textContent = header;
     showPhase(next.phase);
+  }
+
+  // The throw to rate is loading behind the previous one, whose landing is still on screen.
+  function previousInView() {
+    return Boolean(view && !view.playing && viewer.front);
   }
 
   // A state-changing call whose answer is the next state.
@@ -275,7 +282,10 @@
     const ready = Boolean(enabled) && !busy && !(view && view.replaying);
     for (const b of $("label-buttons").querySelectorAll("button")) b.disabled = !ready;
     $("replay-button").disabled = !ready;
-    $("rating-status").textContent = ready ? t("rating.rate") : t("rating.watch");
+    // "Watch the throw" once it starts; until then the previous throw's "Thanks" stays.
+    if (ready || !previousInView()) {
+      $("rating-status").textContent = ready ? t("rating.rate") : t("rating.watch");
+    }
   }
 
   async function rate(value) {
@@ -402,6 +412,8 @@
       view.playing = true;
       clearTimeout(view.watchdog);
       $("viewer-status").hidden = true;
+      if (view.header !== undefined) $("progress").textContent = view.header;
+      if (!view.replaying && view.shownAt === null) $("rating-status").textContent = t("rating.watch");
     },
     onLanded: () => {},
     // for landing_inset.js: the throw in front and whether it has come down

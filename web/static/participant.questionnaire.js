@@ -44,11 +44,13 @@
     const choices = document.createElement("div");
     choices.className = "choices";
     choices.classList.toggle("scale", scale);
-    if (scale && q.low_label) {
-      const low = document.createElement("span");
-      low.className = "scale-end muted";
-      low.textContent = q.low_label;
-      choices.append(low);
+    // A scale is one row of its points on every screen (the measure must not differ by device),
+    // its end labels on the line below under the first and the last point.
+    const row = scale ? document.createElement("div") : choices;
+    if (scale) {
+      row.className = "scale-points";
+      row.style.setProperty("--points", String(options.length));
+      choices.append(row);
     }
     options.forEach((option, j) => {
       const label = document.createElement("label");
@@ -59,13 +61,18 @@
       input.id = `${id}-${j}`;
       input.required = Boolean(q.required);
       label.append(input, document.createTextNode(option));
-      choices.append(label);
+      row.append(label);
     });
-    if (scale && q.high_label) {
-      const high = document.createElement("span");
-      high.className = "scale-end muted";
-      high.textContent = q.high_label;
-      choices.append(high);
+    if (scale && (q.low_label || q.high_label)) {
+      const ends = document.createElement("div");
+      ends.className = "scale-ends";
+      for (const [cls, text] of [["low", q.low_label], ["high", q.high_label]]) {
+        const end = document.createElement("span");
+        end.className = `scale-end muted ${cls}`;
+        end.textContent = text || "";
+        ends.append(end);
+      }
+      choices.append(ends);
     }
     fieldset.append(legend, choices);
     return fieldset;
