@@ -226,7 +226,7 @@ def test_touch_screen_targets_hints_and_no_stale_highlight(server: str, browser:
     looks = page.evaluate("""() => [...document.querySelectorAll('#label-buttons button')]
         .map((b) => { const s = getComputedStyle(b);
                       return [s.backgroundColor, s.borderColor, s.color].join(' '); })""")
-    assert looks[1] == looks[0] == looks[3], looks  # [2] may be "hit", outlined on purpose
+    assert looks[1] == looks[0] == looks[3], looks  # and [2] (test_rating_scales: all five)
 
     # …until a key is pressed: then the hints show, and the keys rate.
     second = page.evaluate("() => window.throwlab.state.throw.id")
