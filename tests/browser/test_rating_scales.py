@@ -149,7 +149,7 @@ def test_each_scale_is_one_row(server: LiveServer, open_page: OpenPage, tmp_path
         assert ends[0]["left"] <= first["left"] + 1 and ends[-1]["right"] >= last["right"] - 1
 
 
-def test_no_button_looks_selected_before_the_participant_acts(
+def test_no_button_looks_selected_and_the_counter_waits_for_the_next_throw(
         server: LiveServer, open_page: OpenPage) -> None:
     page = open_page(1366, 768).page
     join(page, server.url, SLUG, PROLIFIC_PID="FOCUS-1")
@@ -175,3 +175,32 @@ def test_no_button_looks_selected_before_the_participant_acts(
         "(l) => [...document.querySelectorAll('#label-buttons button')]"
         ".findIndex((b) => b.dataset.label === l)", focused)], looks
     assert first.is_enabled()
+    # Item 5: after a rating the header and the status name the throw in view (its landing
+    # stays on screen while the next one loads behind it) and change when the next one starts.
+    page.evaluate("""() => {
+      window.__frames = [];
+      const sample = () => {
+        const tl = window.throwlab;
+        window.__frames.push({ throwId: tl.state && tl.state.throw ? tl.state.throw.id : null,
+          playing: Boolean(tl.view && tl.view.playing),
+          header: document.getElementById('progress').textContent,
+          status: document.getElementById('rating-status').textContent });
+        requestAnimationFrame(sample);
+      };
+      requestAnimationFrame(sample);
+    }""")
+    before = page.evaluate("() => [window.throwlab.state.throw.id,"
+                           " document.getElementById('progress').textContent]")
+    watch = page.evaluate("() => window.ThrowLabText.t('rating.watch')")
+    page.locator("#label-buttons button").nth(1).click()  # not the success label: a next throw
+    page.wait_for_function("(id) => { const tl = window.throwlab;"
+                           " return tl.view && tl.view.id !== id && tl.view.playing; }",
+                           arg=before[0], timeout=90_000)
+    page.wait_for_timeout(100)  # a few frames of the next throw
+    frames = page.evaluate("() => window.__frames")
+    loading = [f for f in frames if f["throwId"] != before[0] and not f["playing"]]
+    playing = [f for f in frames if f["throwId"] != before[0] and f["playing"]]
+    assert loading and playing, frames[-3:]
+    assert {f["header"] for f in loading} == {before[1]}, loading[:3]
+    assert watch not in {f["status"] for f in loading}, loading[:3]
+    assert before[1] not in {f["header"] for f in playing} and playing[0]["status"] == watch
