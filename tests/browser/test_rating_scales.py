@@ -19,7 +19,9 @@ from typing import Any
 
 import httpx
 import pytest
-from browser_helpers import (
+
+from server.core.studyconfig import default_config_toml
+from tests.utils.browser import (
     LiveServer,
     OpenPage,
     join,
@@ -28,8 +30,6 @@ from browser_helpers import (
     wait_phase,
     wait_rateable,
 )
-
-from server.core.studyconfig import default_config_toml
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 

@@ -11,13 +11,13 @@ import zipfile
 from pathlib import Path
 
 import pytest
-from admin_helpers import BEARER, admin_client, create_study, run_participant
 from fastapi.testclient import TestClient
 from typer.testing import CliRunner
 
 from server.cli import app as cli_app
 from server.core.settings import Settings
 from server.experimenter.export_bundle import FILES
+from tests.utils.admin import BEARER, admin_client, create_study, run_participant
 
 
 def _ids(c: TestClient) -> dict[str, int]:
