@@ -51,6 +51,11 @@ INSTRUCTIONS_TEXT = """\
 A robot arm stands on a stand and throws a yellow ball at a **red target** on the floor. After
 every throw, a dark mark shows where the ball landed.
 
+When the ball comes down the view moves close to the target, where the robot is out of sight: a
+faint line on the floor comes from the robot and stops at the target. A throw that falls on the
+line's side, towards the robot, is **short**; one that flies past the target, away from the
+robot (to the right in the close view), is **long**.
+
 Watch each throw, then tell the robot how good it was. After your rating the robot throws again.
 The rating buttons switch on once the throw has been shown. You can watch a throw again with
 *Replay* (key R).
@@ -63,7 +68,8 @@ CONDITION_TEXTS = {
     "unsigned": "Rate each throw with one to five stars: five stars for a throw that hits the "
                 "target, fewer stars the worse it is. Click a button or press its key ({keys}).",
     "signed": "Tell the robot where the ball landed compared with the target: too short, short, "
-              "hit, long or too long. Click a button or press its key ({keys}).",
+              "hit, long or too long (long: past the target, away from the robot). Click a "
+              "button or press its key ({keys}).",
     "exact": "The distance is measured; there is nothing to rate.",
 }
 

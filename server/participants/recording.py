@@ -5,7 +5,8 @@ ephemeral loopback port (viser makes its scene messages through a live server; n
 to it: participants' browsers play recordings through the viser client that *our* FastAPI app
 serves at ``/viser/``), loads the PA-10 URDF once with :class:`viser.extras.ViserUrdf` (the same
 file PyBullet simulates; it carries the floor slab and the 1 m stand) and adds the ball with a
-blob shadow, the target disc and the landing mark. Those static parts stay in the server's
+blob shadow, the target disc, the landing mark and the line from the robot to the target
+(:mod:`server.participants.direction_cue`). Those static parts stay in the server's
 scene; every recording starts from a snapshot of them (``get_scene_serializer()``), so a
 recording is self-contained and replays anywhere, and moves the camera itself (the overview until
 the release, then to the landing shot: :mod:`server.participants.camera`; with the study's
@@ -77,7 +78,7 @@ from viser.infra._infra import (
     _remap_binary_placeholder_indices,
 )
 
-from server.participants import camera
+from server.participants import camera, direction_cue
 
 LEAD_IN_SECONDS: Final = 0.4
 """Still start pose before the robot moves, so the eye can find the scene."""
@@ -309,6 +310,7 @@ class ThrowRecorder:
             position=(3.0, 0.0, self._target_height + _DISC_HEIGHT / 2),
         )
         self._target_radius = 0.05
+        self._line = direction_cue.add_line(scene)  # from the robot to the target's edge
         # The cross: a frame that moves, two bars that never do (so no per-bar pose to send).
         self._marker = scene.add_frame(_MARKER, show_axes=False, position=_PARKED)
         for bar, dims in (("along", (MARKER_ARM, MARKER_BAR_WIDTH, _MARKER_HEIGHT)),
@@ -446,6 +448,7 @@ class ThrowRecorder:
             self._target_radius = target_radius
         _set_position(self._target, (float(target[0]), float(target[1]),
                                      self._target_height + _DISC_HEIGHT / 2))
+        direction_cue.place_line(self._line, target, target_radius)
         _set_position(self._marker, _PARKED)
         _set_position(self._ball, _tuple3(ball_xyz[0]))
         _set_position(self._shadow, (float(ball_xyz[0, 0]), float(ball_xyz[0, 1]), _SHADOW_Z))

@@ -14,7 +14,7 @@ import pytest
 import zstandard
 
 import sim
-from server.participants import camera
+from server.participants import camera, direction_cue
 from server.participants.recording import (
     HOLD_SECONDS,
     LEAD_IN_SECONDS,
@@ -406,3 +406,27 @@ def test_landing_mark_is_a_cross_not_a_disc(recorder: ThrowRecorder) -> None:
     assert all(created[n]["type"] == "BoxMessage" for n in ("/landing/along", "/landing/across"))
     (l0, w0, _), (w1, l1, _) = bars
     assert l0 == l1 > 4 * w0 and w0 == w1  # long thin bars, one along and one across the throw
+
+
+def test_a_faint_line_runs_from_the_robot_to_the_near_edge_of_the_target(
+        recorder: ThrowRecorder) -> None:
+    """The direction cue (issue 25 item 4): in the start state of every recording, static during
+    the throw, ending at the target's near edge (nothing beyond it: no border drawn)."""
+    for target, radius in (((2.4, 0.0), 0.05), ((3.8, 0.5), 0.10)):
+        data = recorder.record(fake_throw(), target, radius, 0.0335)
+        msgs = messages_of(data)
+        line = [(t, m) for t, m in msgs if m.get("name") == direction_cue.NODE]
+        assert line and all(t == 0.0 for t, _ in line)  # nothing sent while the throw plays
+        created = next(m for _, m in line if m["type"] == "BoxMessage")
+        assert created["props"]["opacity"] == direction_cue.LINE_OPACITY < 1
+        start = {m["type"]: m for _, m in line}
+        length = np.broadcast_to(next(
+            m["updates"]["scale"] for _, m in line if m["type"] == "SceneNodeUpdateMessage"
+            and "scale" in m["updates"]), 3)[0]
+        centre = np.array(start["SetPositionMessage"]["position"])
+        w, _, _, z = start["SetOrientationMessage"]["wxyz"]
+        heading = np.array([np.cos(2 * np.arctan2(z, w)), np.sin(2 * np.arctan2(z, w))])
+        near, far = centre[:2] - heading * length / 2, centre[:2] + heading * length / 2
+        assert near == pytest.approx([0.0, 0.0], abs=1e-9)  # from the robot's base
+        assert np.hypot(*(np.array(target) - far)) == pytest.approx(radius)  # to the edge
+        assert centre[2] < 0.004  # under the target disc and the landing cross
