@@ -18,6 +18,7 @@ from __future__ import annotations
 import asyncio
 import datetime as dt
 import html
+import json
 from enum import StrEnum
 from pathlib import Path as FilePath
 from typing import Annotated
@@ -56,7 +57,7 @@ from server.experimenter.dashboard import (
 )
 from server.experimenter.export_bundle import export_zip
 from server.experimenter.participants import ExclusionIn, WithdrawalOut
-from server.participants import robot
+from server.participants import camera, robot
 
 WEB_ADMIN = FilePath(__file__).resolve().parent.parent.parent / "web" / "admin"
 
@@ -530,8 +531,14 @@ def results_page(slug: str, request: Request) -> Response:
 
 @pages.get("/admin/participants/{participant_id}")
 def participant_page(participant_id: RowId, request: Request) -> Response:
-    """One participant: runs, throws, plot, 3D replay."""
-    return _page(request, "participant.html")
+    """One participant: runs, throws, plot, 3D replay (its view's field of view as the
+    participant page's: ``web/static/view_camera.js`` reads the camera's designed shape)."""
+    page = _page(request, "participant.html")
+    if not isinstance(page, FileResponse):
+        return page
+    view = json.dumps({"fov_degrees": camera.FOV_DEGREES, "design_aspect": camera.DESIGN_ASPECT})
+    text = (WEB_ADMIN / "participant.html").read_text("utf-8").replace("{{view}}", view)
+    return HTMLResponse(text, headers=PAGE_HEADERS)
 
 
 @pages.get("/admin/login", name="admin_login")

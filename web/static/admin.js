@@ -468,7 +468,7 @@
       $("viewer-placeholder").hidden = true;
       const viewer = $("viewer");
       viewer.removeAttribute("src");
-      viewer.src = window.ThrowReplay.viewerUrl(t.recording_url);
+      viewer.src = window.ThrowReplay.viewerUrl(t.recording_url, viewer);
       viewer.dataset.throwId = String(t.id);
       $("replay-caption").textContent = `Throw ${t.id}: ${condName(run.condition)} run, ${throwName(t)}; `
         + `rated ${labelText(t.label)}; landed ${num(t.distance)} m from the target centre (signed error ${num(t.signed_error)} m).`;
@@ -534,7 +534,7 @@
             .map(([c, title], j) => h("th", { class: j >= 2 && j <= 6 ? "num" : "", title: c ? title : null },
               c || h("span", { class: "visually-hidden" }, title))))),
           h("tbody", {}, r.throws.filter((t) => showRejected || t.recording_url).map((t) => h("tr", { "data-throw": t.id, "data-kind": t.kind, class: `${t.recording_url ? "" : "dim"} ${t.id === selected ? "selected" : ""}` },
-            h("td", { class: t.attempt ? "small nowrap" : "num" }, t.attempt ? throwName(t) : t.iteration),
+            h("td", { class: t.attempt ? "small proposal" : "num" }, t.attempt ? throwName(t) : t.iteration),
             t.recording_url
               ? h("td", { class: "label nowrap" }, labelText(t.label), t.kind === "mean" ? h("span", { class: "muted small" }, " (mean θ)") : null)
               : h("td", { class: "small", title: t.violation || "" }, t.kind === "infeasible" ? "not executed: outside the limits" : "no landing"),

@@ -5,9 +5,12 @@
 (() => {
   const $ = (id) => document.getElementById(id);
 
-  function viewerUrl(recordingUrl) {
-    // The same viser client and flags as the participant page (web/static/participant.js).
-    return `/viser/?playbackPath=${encodeURIComponent(recordingUrl)}&hideViserLogo`;
+  function viewerUrl(recordingUrl, frame) {
+    // The same viser client and flags as the participant page (web/static/participant.js), and
+    // its field of view for a view narrower than the recordings' design (view_camera.js): the
+    // replay's 4:3 box cut off the robot's wind-up at the left and top.
+    const fov = frame && window.throwlabViewCamera ? window.throwlabViewCamera.query(frame) : "";
+    return `/viser/?playbackPath=${encodeURIComponent(recordingUrl)}&hideViserLogo${fov}`;
   }
 
   // A recording ends with a hold of this long on the landing (the participant rates meanwhile).
