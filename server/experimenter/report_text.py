@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import statistics
 from typing import TYPE_CHECKING, Any
 
 from study import previous_throw
@@ -59,14 +60,22 @@ def paired_md(c: PairedComparison | None) -> str:
 
 
 def order_md(report: Report) -> str:
+    """The condition-order table; a run without a success counts as the maximum + 1, as in the
+    first-success table above (the dashboard's results count it as the maximum)."""
     rows = ["| condition | rated | runs | success rate | iterations to success median (mean) |",
             "|---|---|---|---|---|"]
+    cap = int(report.params.max_iterations) + 1
+    finished = [r.run for r in report.runs if r.run.status == "finished"]
     for o in report.study.order:
-        its = o["iterations_to_success"]
+        its = [float(r.first_success_iteration or cap) for r in finished
+               if r.condition == o["condition"] and r.position == o["position"]]
+        median, mean = (statistics.median(its), statistics.fmean(its)) if its else (None, None)
         rate = o["success_rate"]
         rows.append(f"| {o['condition']} | {'first' if o['position'] == 0 else 'second'} | "
                     f"{o['runs']} | {_f(None if rate is None else 100 * rate, 0)} % | "
-                    f"{_f(its['median'])} ({_f(its['mean'])}) |")
+                    f"{_f(median)} ({_f(mean)}) |")
+    rows.append("")
+    rows.append("Runs without a success count as the maximum + 1.")
     tests = [f"- {t['condition']}: {t['test']}: n = {t['n_first']} / {t['n_second']}, "
              f"p = {_p(t['p'])}" for t in report.study.order_tests]
     return "\n".join(rows) + "\n\n" + ("\n".join(tests) if tests else "")

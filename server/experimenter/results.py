@@ -622,8 +622,10 @@ def baseline_summary(base: BaselineTrials, weights: list[float]) -> dict[str, An
                       "success_rate": len(succ) / n if n else None,
                       "iteration": _stats(succ), "true_hits": len(true),
                       "true_hit_iteration": _stats(true)})
+    used = sum(1 for ti in range(len(base.targets)) if ti < len(weights) and weights[ti] > 0)
     return {"curves": curves, "first_success": first, "physics": base.physics,
             "trials_per_target": base.trials_per_target, "targets": base.targets,
+            "targets_used": used,  # the participants' targets: the curves' n is trials × this
             "seconds": base.seconds, "fingerprint": base.fingerprint}
 
 

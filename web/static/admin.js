@@ -630,7 +630,7 @@
       const b = res.baseline || {};
       const badge = $("baseline-status");
       badge.className = `badge ${b.status === "ready" ? "ok" : b.status === "computing" ? "warn" : "bad"}`;
-      badge.textContent = b.status === "ready" ? `Baseline: ${b.trials_per_target} simulated trials × ${b.targets.length} targets per condition (${b.physics})`
+      badge.textContent = b.status === "ready" ? `Baseline: ${b.trials_per_target} simulated trials × ${b.targets_used} of ${b.targets.length} targets (the participants') = n ${b.trials_per_target * b.targets_used} per condition (${b.physics})`
         : b.status === "computing" ? "Baseline: computing the simulated raters…" : `Baseline: ${b.status || "none"}`;
 
       // Learning curves: participants (solid, ± 1 SE band) and the baseline (dashed), up to the

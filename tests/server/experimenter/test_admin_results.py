@@ -125,6 +125,9 @@ def test_baseline_is_cut_at_the_raters_first_success_and_cached(tmp_path: Path) 
     assert sig["mean"] == pytest.approx(far_only.tolist())
     assert next(f for f in s_all["first_success"] if f["condition"] == "signed")["runs"] == \
         2 * base.trials_per_target
+    # the caption's n is the curves' n: trials × the targets the participants had
+    assert (s_all["targets_used"], s_far["targets_used"]) == (2, 1)
+    assert max(sig["n"]) == s_far["targets_used"] * base.trials_per_target
     # another configuration is another baseline
     other = parse_config(small_config(max_iterations=7))
     assert cache.settings_for(other).fingerprint() != fp

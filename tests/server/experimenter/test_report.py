@@ -98,3 +98,19 @@ def test_report_routes_draw_serve_and_zip(settings: Settings) -> None:
                      headers=BEARER).status_code == 422
         assert c.get("/api/admin/studies/nope/report", headers=BEARER).status_code == 404
         assert c.get("/api/admin/studies/rep/report.zip").status_code == 401
+
+
+def test_the_order_table_counts_a_run_without_success_as_the_first_success_table_does() -> None:
+    """report.md's two tables, one rule: no success is the maximum + 1 (issue 25 item 12; the
+    order table said the maximum)."""
+    from server.experimenter.report_text import order_md
+
+    runs = [SimpleNamespace(run=SimpleNamespace(status="finished", condition="signed",
+                                                position=1, first_success_iteration=fs))
+            for fs in (None, 3)]
+    order = [{"condition": "signed", "position": 1, "runs": 2, "success_rate": 0.5}]
+    fake = SimpleNamespace(params=SimpleNamespace(max_iterations=10), runs=runs,
+                           study=SimpleNamespace(order=order, order_tests=[]))
+    table = order_md(fake)  # type: ignore[arg-type]
+    assert "| signed | second | 2 | 50 % | 7.0 (7.0) |" in table  # (11 + 3) / 2
+    assert report.first_success("signed", [r.run for r in runs], 10).iterations == [11, 3]
