@@ -34,7 +34,7 @@ from pydantic import (
 )
 from pydantic_core import ErrorDetails
 
-from sim.demonstration import Demonstration, choose_demonstration
+from sim.demonstration import Demonstration, DemonstrationError, choose_demonstration
 from sim.limits import JointLimits
 from sim.modes import PhysicsMode
 from study.dmp import ALPHA_X, ALPHA_Z, N_KERNELS, ParameterLayout
@@ -385,8 +385,13 @@ class StudyConfig(_Section):
             raise ValueError(f"raters.signed: borders must lie beyond the target radius {radius} m")
         try:
             self.demonstration()
-        except ValueError as exc:  # DemonstrationError is one
+        except DemonstrationError as exc:  # the file the user named
             raise ValueError(f"throw.demonstration: {exc}") from exc
+        except ValueError as exc:  # the generated throw: the targets the user wrote are too far
+            if self.throw.demonstration != "centre":
+                raise ValueError(f"throw.demonstration: {exc}") from exc
+            raise ValueError(f"targets.distances: out of the robot's reach: the demonstration "
+                             f"lands at the centre of the target range, and {exc}") from exc
         return self
 
     def demonstration(self) -> Demonstration:

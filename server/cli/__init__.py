@@ -2,7 +2,8 @@
 :mod:`~server.cli.bots`, :mod:`~server.cli.export`, :mod:`~server.cli.report`,
 :mod:`~server.cli.reproduce`, :mod:`~server.cli.sensitivity`, :mod:`~server.cli.robot`,
 :mod:`~server.cli.trajectory`), the ``throwlab bench`` group (:mod:`server.cli.bench`) and
-``throwlab participants`` (:mod:`server.cli.participants`), ``throwlab backup`` and ``restore``
+``throwlab participants`` (:mod:`server.cli.participants`), ``throwlab study``
+(:mod:`server.cli.study`), ``throwlab backup`` and ``restore``
 (:mod:`server.cli.backup`), all registered here, so ``throwlab --help``
 lists the whole tool.
 """
@@ -22,6 +23,7 @@ from server.cli import (
     robot,
     sensitivity,
     serve,
+    study,
     trajectory,
 )
 
@@ -33,6 +35,7 @@ app = typer.Typer(
 )
 app.add_typer(bench.bench_app, name="bench")
 app.add_typer(participants.participants_app, name="participants")
+app.add_typer(study.study_app, name="study")
 
 
 @app.callback()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from pathlib import Path
 from typing import Annotated
 
 import typer
@@ -34,8 +35,12 @@ def serve(
     workers: Annotated[int, typer.Option(min=1, help="Worker processes (state is in the DB).")] = (
         1
     ),
+    study: Annotated[Path | None, typer.Option(
+        "--study", dir_okay=False, help="A study configuration file: the study of its slug is "
+        "made, or given the file as a new version if it differs (`throwlab study`).")] = None,
 ) -> None:
-    """Run the study server: upgrade the database, ready the demo study, print the links."""
+    """Run the study server: upgrade the database, ready the demo study (and the --study file's),
+    print the links."""
     import uvicorn
 
     overrides: dict[str, object] = {}
@@ -49,11 +54,14 @@ def serve(
     # Workers read the same settings from the environment: pin the resolved data directory.
     os.environ["THROWLAB_DATA_DIR"] = str(settings.data_dir)
     prepare_database(settings)
+    slug = _ready_study(settings, study) if study is not None else None
     shown_host = settings.host if settings.host not in ("0.0.0.0", "::") else "127.0.0.1"
     base = f"http://{shown_host}:{settings.port}"
     typer.echo(f"ThrowLab: database {_safe_url(settings.database_url)}")
     typer.echo(f"  data directory: {settings.data_dir}")
     typer.echo(f"  participant link (demo study): {base}/join/demo")
+    if slug is not None:
+        typer.echo(f"  participant link ({slug}):{' ' * max(1, 13 - len(slug))}{base}/join/{slug}")
     typer.echo(f"  experimenter dashboard:        {base}/admin/")
     uvicorn.run(
         "server.app:create_app",
@@ -68,6 +76,30 @@ def serve(
         timeout_keep_alive=75,
         log_level="info",
     )
+
+
+def _ready_study(settings: Settings, path: Path) -> str:
+    """The slug of the study of configuration file ``path``, made or updated; an invalid file
+    stops the command with the dashboard's messages (exit status 1) before the server starts."""
+    from server.cli.study import ensure_study
+    from server.core.db import make_engine, make_sessionmaker
+    from server.experimenter.dashboard import DashboardError, validate_config
+
+    try:
+        text = path.read_text("utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        typer.echo(f"error: cannot read {path}: {exc}", err=True)
+        raise typer.Exit(2) from None
+    engine = make_engine(settings.database_url)
+    try:
+        with make_sessionmaker(engine)() as session:
+            typer.echo(ensure_study(session, path))
+            return validate_config(text, path.name).slug
+    except DashboardError as exc:
+        typer.echo(exc.detail if exc.status == 422 else f"error: {exc.detail}", err=True)
+        raise typer.Exit(1 if exc.status == 422 else 2) from None
+    finally:
+        engine.dispose()
 
 
 def _safe_url(url: str) -> str:

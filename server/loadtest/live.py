@@ -31,6 +31,7 @@ def live_server(
     info: dict[str, int] | None = None,
     source: Path | None = None,
     start_timeout: float = 60.0,
+    args: tuple[str, ...] = (),
 ) -> Iterator[str]:
     """``throwlab serve`` in a subprocess on a free loopback port; yields its base URL.
 
@@ -38,7 +39,8 @@ def live_server(
     ``env``. Stopped (SIGTERM, then SIGKILL) on exit; its output goes to ``server.log``.
     ``info``, if given, receives the server's process id as ``"pid"``. ``source``: run the code
     of this checkout instead (its directory first on ``PYTHONPATH``; a baseline revision).
-    ``start_timeout``: seconds the server may take to come up.
+    ``start_timeout``: seconds the server may take to come up. ``args``: more options of
+    ``throwlab serve`` (``--study FILE``).
     """
     port = free_port()
     environ = {k: v for k, v in os.environ.items() if not k.startswith("THROWLAB_")}
@@ -49,7 +51,7 @@ def live_server(
     log = open(data_dir / "server.log", "wb")  # noqa: SIM115 - closed below
     proc = subprocess.Popen(
         [sys.executable, "-c", "from server.cli import app; app()", "serve",
-         "--host", "127.0.0.1", "--port", str(port), "--workers", str(workers)],
+         "--host", "127.0.0.1", "--port", str(port), "--workers", str(workers), *args],
         env=environ, stdout=log, stderr=subprocess.STDOUT, cwd=source,
     )
     url = f"http://127.0.0.1:{port}"
