@@ -17,10 +17,7 @@ from __future__ import annotations
 
 import asyncio
 import datetime as dt
-import html
-import json
 from enum import StrEnum
-from pathlib import Path as FilePath
 from typing import Annotated
 from urllib.parse import parse_qs, urlencode
 
@@ -41,6 +38,7 @@ from server.core.http import RATE_LIMITED
 from server.core.schemas import ErrorOut, JoinOut
 from server.core.settings import Settings
 from server.experimenter import auth, dashboard, export, report, results
+from server.experimenter import pages as admin_pages
 from server.experimenter import participants as participant_admin
 from server.experimenter.answers_export import answers_csv_lines
 from server.experimenter.dashboard import (
@@ -57,9 +55,7 @@ from server.experimenter.dashboard import (
 )
 from server.experimenter.export_bundle import export_zip
 from server.experimenter.participants import ExclusionIn, WithdrawalOut
-from server.participants import camera, robot
-
-WEB_ADMIN = FilePath(__file__).resolve().parent.parent.parent / "web" / "admin"
+from server.participants import robot
 
 ERRORS: dict[int | str, dict[str, object]] = {
     401: {"model": ErrorOut, "description": "The experimenter token is missing or wrong"},
@@ -118,7 +114,7 @@ def get_studies(
              summary="Create a study from a configuration")
 def post_study(body: StudyCreate, session: SessionDep) -> StudySummary:
     """Create an open study; the configuration is validated with the CLI's messages (422)."""
-    return dashboard.create_study(session, body)
+    return dashboard.add_study(session, body)
 
 
 @router.get("/config/default", response_model=DefaultConfigOut,
@@ -486,10 +482,7 @@ def _safe_next(target: str | None) -> str:
 
 def login_page(next_path: str, error: str | None = None, status_code: int = 200) -> HTMLResponse:
     """The login form, then ``next_path``; 401 only after a wrong token."""
-    text = (WEB_ADMIN / "login.html").read_text(encoding="utf-8")
-    text = text.replace("{{next}}", html.escape(_safe_next(next_path), quote=True))
-    text = text.replace("{{error}}", html.escape(error) if error else "")
-    text = text.replace("{{error_hidden}}", "" if error else "hidden")
+    text = admin_pages.login_page(_safe_next(next_path), error)
     headers = dict(PAGE_HEADERS)
     if status_code == 401:
         headers.update(auth.UNAUTHORIZED_HEADERS)
@@ -502,7 +495,7 @@ def _page(request: Request, name: str) -> Response:
         path = request.url.path + (f"?{request.url.query}" if request.url.query else "")
         return RedirectResponse(f"/admin/login?{urlencode({'next': _safe_next(path)})}",
                                 status_code=303, headers={"Cache-Control": "no-store"})
-    return FileResponse(WEB_ADMIN / name, media_type="text/html", headers=PAGE_HEADERS)
+    return HTMLResponse(admin_pages.dashboard_page(name), headers=PAGE_HEADERS)
 
 
 @pages.get("/admin")
@@ -531,14 +524,8 @@ def results_page(slug: str, request: Request) -> Response:
 
 @pages.get("/admin/participants/{participant_id}")
 def participant_page(participant_id: RowId, request: Request) -> Response:
-    """One participant: runs, throws, plot, 3D replay (its view's field of view as the
-    participant page's: ``web/static/view_camera.js`` reads the camera's designed shape)."""
-    page = _page(request, "participant.html")
-    if not isinstance(page, FileResponse):
-        return page
-    view = json.dumps({"fov_degrees": camera.FOV_DEGREES, "design_aspect": camera.DESIGN_ASPECT})
-    text = (WEB_ADMIN / "participant.html").read_text("utf-8").replace("{{view}}", view)
-    return HTMLResponse(text, headers=PAGE_HEADERS)
+    """One participant: runs, throws, plot, 3D replay."""
+    return _page(request, "participant.html")
 
 
 @pages.get("/admin/login", name="admin_login")

@@ -63,12 +63,12 @@ def create_command(
 ) -> None:
     """Make a new open study from FILE (configuration version 1)."""
     from server.cli.database import cli_session
-    from server.experimenter.dashboard import DashboardError, StudyCreate, create_study
+    from server.experimenter.dashboard import DashboardError, StudyCreate, add_study
 
     text = _read(path)
     with cli_session() as (session, _):
         try:
-            made = create_study(session, StudyCreate(config_toml=text, slug=slug, title=title,
+            made = add_study(session, StudyCreate(config_toml=text, slug=slug, title=title,
                                                      source=path.name))
         except DashboardError as exc:
             raise _refused(exc) from None
@@ -124,14 +124,14 @@ def ensure_study(session: Session, path: Path) -> str:
     from sqlalchemy import select
 
     from server.core.models import Study
-    from server.experimenter.dashboard import StudyCreate, create_study, validate_config
+    from server.experimenter.dashboard import StudyCreate, add_study, validate_config
 
     text = path.read_text("utf-8")
     slug = validate_config(text, path.name).slug
     exists = session.scalar(select(Study.id).where(Study.slug == slug)) is not None
     session.rollback()
     if not exists:
-        create_study(session, StudyCreate(config_toml=text, source=path.name))
+        add_study(session, StudyCreate(config_toml=text, source=path.name))
         return f"study '{slug}' made from {path.name} (configuration v1)"
     version, added = ensure_config(session, slug, text, path.name)
     return f"study '{slug}': {path.name} is configuration v{version}" + (
