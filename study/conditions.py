@@ -99,7 +99,8 @@ def _signed() -> RatingCondition:
         text_keys={label: f"label.{label}" for label in labels},
         paper=True, person=True,
         text="Tell the robot where the ball landed compared with the target: too short, short, "
-             "hit, long or too long. Click a button or press its key ({keys}).")
+             "hit, long or too long (long: past the target, away from the robot). Click a "
+             "button or press its key ({keys}).")
 
 
 def _unsigned() -> RatingCondition:

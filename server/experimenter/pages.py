@@ -1,6 +1,7 @@
 """The experimenter's HTML pages (``web/admin``), rendered on the server (Jinja2, autoescaped):
-each extends ``base.html``, the one ``<head>`` they share. The dashboard pages take no values
-(their scripts fetch everything) and are rendered once; the log-in form takes where to go next and
+each extends ``base.html``, the one ``<head>`` they share. The dashboard pages take one value,
+the camera's designed shape (``view``, for the replay's ``view_camera.js``), and are rendered
+once (their scripts fetch everything else); the log-in form takes where to go next and
 the error of a wrong token."""
 
 from __future__ import annotations
@@ -11,6 +12,8 @@ from pathlib import Path
 
 from jinja2 import Environment, FileSystemLoader, StrictUndefined, select_autoescape
 from markupsafe import Markup
+
+from server.participants import camera
 
 ADMIN_DIR = Path(__file__).resolve().parent.parent.parent / "web" / "admin"
 
@@ -30,7 +33,9 @@ def dashboard_page(name: str) -> str:
     """The dashboard page ``name`` (one of :data:`PAGES`)."""
     if name not in PAGES:
         raise KeyError(name)
-    return _environment().get_template(name).render()
+    # the camera's designed shape, for the replay's view_camera.js (as the participant page's)
+    view = {"fov_degrees": camera.FOV_DEGREES, "design_aspect": camera.DESIGN_ASPECT}
+    return _environment().get_template(name).render(view=view)
 
 
 def login_page(next_path: str, error: str | None) -> str:

@@ -319,10 +319,12 @@
     setNav(slug);
     const downloads = $("downloads");
     const withTests = h("input", { type: "checkbox", id: "include-test" });
-    const links = ["participants", "runs", "throws", "proposals", "events"].map((t) =>
+    const links = ["participants", "runs", "throws", "proposals", "events", "questionnaire"].map((t) =>
       h("a", { class: "button", download: `${t}.csv`, "data-table": t }, `${t}.csv`));
+    links.push(h("a", { class: "button", download: "export.zip", "data-zip": "1" }, "All files (zip)"));
     const setLinks = () => links.forEach((a) => {
-      a.href = `/api/admin/export/${a.dataset.table}.csv?study=${encodeURIComponent(slug)}${withTests.checked ? "&include_test=true" : ""}`;
+      const query = `?study=${encodeURIComponent(slug)}${withTests.checked ? "&include_test=true" : ""}`;
+      a.href = a.dataset.zip ? `/api/admin/export.zip${query}` : `/api/admin/export/${a.dataset.table}.csv${query}`;
     });
     withTests.addEventListener("change", setLinks);
     setLinks();
@@ -468,7 +470,7 @@
       $("viewer-placeholder").hidden = true;
       const viewer = $("viewer");
       viewer.removeAttribute("src");
-      viewer.src = window.ThrowReplay.viewerUrl(t.recording_url);
+      viewer.src = window.ThrowReplay.viewerUrl(t.recording_url, viewer);
       viewer.dataset.throwId = String(t.id);
       $("replay-caption").textContent = `Throw ${t.id}: ${condName(run.condition)} run, ${throwName(t)}; `
         + `rated ${labelText(t.label)}; landed ${num(t.distance)} m from the target centre (signed error ${num(t.signed_error)} m).`;
@@ -485,6 +487,8 @@
       $("participant-sub").replaceChildren(phaseBadge(p.phase), " ", ...flagBadges(p), ` ${d.study_title} · config v${d.config_version}`);
       $("exclude-button").textContent = p.excluded ? "Change the reason" : "Exclude";
       $("include-button").hidden = !p.excluded;
+      $("test-button").textContent = p.is_test ? "Mark as a real participant" : "Mark as test";
+      $("test-button").dataset.test = p.is_test ? "1" : "0";
       if (p.excluded && document.activeElement !== $("exclude-reason")) $("exclude-reason").value = p.exclusion_reason || "";
       const rows = [
         ["Joined", localTime(p.created_at)], ["Consent", localTime(d.consent_at)],
@@ -532,7 +536,7 @@
             .map(([c, title], j) => h("th", { class: j >= 2 && j <= 6 ? "num" : "", title: c ? title : null },
               c || h("span", { class: "visually-hidden" }, title))))),
           h("tbody", {}, r.throws.filter((t) => showRejected || t.recording_url).map((t) => h("tr", { "data-throw": t.id, "data-kind": t.kind, class: `${t.recording_url ? "" : "dim"} ${t.id === selected ? "selected" : ""}` },
-            h("td", { class: t.attempt ? "small nowrap" : "num" }, t.attempt ? throwName(t) : t.iteration),
+            h("td", { class: t.attempt ? "small proposal" : "num" }, t.attempt ? throwName(t) : t.iteration),
             t.recording_url
               ? h("td", { class: "label nowrap" }, labelText(t.label), t.kind === "mean" ? h("span", { class: "muted small" }, " (mean θ)") : null)
               : h("td", { class: "small", title: t.violation || "" }, t.kind === "infeasible" ? "not executed: outside the limits" : "no landing"),
@@ -565,6 +569,7 @@
       decide(() => api("PUT", `/participants/${encodeURIComponent(pid)}/exclusion`, { reason }));
     });
     $("include-button").addEventListener("click", () => decide(() => api("DELETE", `/participants/${encodeURIComponent(pid)}/exclusion`)));
+    $("test-button").addEventListener("click", () => decide(() => api($("test-button").dataset.test === "1" ? "DELETE" : "PUT", `/participants/${encodeURIComponent(pid)}/test`)));
     $("withdraw-button").addEventListener("click", () => { $("withdraw-confirm").hidden = false; $("withdraw-yes").focus(); });
     $("withdraw-no").addEventListener("click", () => { $("withdraw-confirm").hidden = true; });
     $("withdraw-yes").addEventListener("click", async () => {
@@ -627,7 +632,7 @@
       const b = res.baseline || {};
       const badge = $("baseline-status");
       badge.className = `badge ${b.status === "ready" ? "ok" : b.status === "computing" ? "warn" : "bad"}`;
-      badge.textContent = b.status === "ready" ? `Baseline: ${b.trials_per_target} simulated trials × ${b.targets.length} targets per condition (${b.physics})`
+      badge.textContent = b.status === "ready" ? `Baseline: ${b.trials_per_target} simulated trials × ${b.targets_used} of ${b.targets.length} targets (the participants') = n ${b.trials_per_target * b.targets_used} per condition (${b.physics})`
         : b.status === "computing" ? "Baseline: computing the simulated raters…" : `Baseline: ${b.status || "none"}`;
 
       // Learning curves: participants (solid, ± 1 SE band) and the baseline (dashed), up to the

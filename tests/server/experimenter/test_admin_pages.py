@@ -25,8 +25,8 @@ def test_a_page_has_its_title_scripts_and_one_head() -> None:
     assert html.startswith("<!doctype html>\n<html lang=\"en\">\n<head>\n")
     assert html.count("<head>") == 1 and html.endswith("</body>\n</html>\n")
     assert "<title>Participant · ThrowLab experimenter</title>" in html
-    assert re.findall(r'<script src="/static/([a-z.]+)" defer></script>', html) == [
-        "admin.charts.js", "admin.replay.js", "admin.js"]
+    assert re.findall(r'<script src="/static/([a-z_.]+)" defer></script>', html) == [
+        "admin.charts.js", "view_camera.js", "admin.replay.js", "admin.js"]
     assert '<body data-page="participant">' in html
 
 
