@@ -16,6 +16,7 @@ PostgreSQL. The database is not ours to copy: back it up with ``pg_dump`` (the R
 
 from __future__ import annotations
 
+import copy
 import datetime as dt
 import gzip
 import io
@@ -138,9 +139,53 @@ def _unpack(tar: tarfile.TarFile, archive: Path, data_dir: Path) -> int:
         if member.name != DATABASE_MEMBER and not member.name.startswith(
                 f"{RECORDINGS_MEMBER}/"):
             raise BackupError(f"{archive}: unexpected member {member.name!r}")
-        tar.extract(member, data_dir, filter="data")  # no paths outside data_dir
+        if hasattr(tarfile, "data_filter"):
+            tar.extract(member, data_dir, filter="data")  # no paths outside data_dir
+        else:  # Python before 3.11.4 (Debian 12's 3.11.2): the same refusals, done here
+            tar.extract(_data_member(member, data_dir, archive), data_dir)
         n_files += member.name != DATABASE_MEMBER
     return n_files
+
+
+def _data_member(member: tarfile.TarInfo, dest: Path, archive: Path) -> tarfile.TarInfo:
+    """``member`` as tarfile's ``"data"`` extraction filter (Python 3.11.4+) lets it through, for
+    the Pythons without one: refused are absolute paths, paths that leave ``dest`` (``..``, or
+    through a link already extracted), links that point outside it or are absolute, and device
+    files and FIFOs; the mode loses its set-id and group/other write bits (a file keeps owner
+    read/write), and the files belong to the restoring user."""
+    def refuse(why: str) -> BackupError:
+        return BackupError(f"{archive}: not a ThrowLab backup ({member.name!r} {why})")
+
+    root = os.path.realpath(dest)
+
+    def inside(path: str) -> bool:
+        return os.path.commonpath([os.path.realpath(path), root]) == root
+
+    name = member.name.lstrip("/" + os.sep)  # as the filter does; the name check refused it
+    if os.path.isabs(name):
+        raise refuse("is an absolute path")
+    if not inside(os.path.join(root, name)):
+        raise refuse("would be extracted outside the data directory")
+    if member.islnk() or member.issym():
+        if os.path.isabs(member.linkname):
+            raise refuse("is a link to an absolute path")
+        base = os.path.join(root, os.path.dirname(name)) if member.issym() else root
+        if not inside(os.path.join(base, member.linkname)):
+            raise refuse("links outside the data directory")
+    elif not (member.isreg() or member.isdir()):
+        raise refuse("is a special file (device or FIFO)")
+    safe = copy.copy(member)
+    safe.name = name
+    mode = member.mode & 0o755
+    if member.isreg() or member.islnk():
+        if not mode & 0o100:
+            mode &= ~0o111
+        mode |= 0o600
+    elif member.isdir():
+        mode |= 0o700  # the filter leaves a directory's mode alone; here it stays usable
+    safe.mode = mode
+    safe.uid, safe.gid, safe.uname, safe.gname = os.getuid(), os.getgid(), "", ""
+    return safe
 
 
 def _restore(archive: Path, data_dir: Path) -> BackupResult:

@@ -68,7 +68,7 @@ def describe(fits: Sequence[pt.RunFit | None], seed: int = 0) -> list[str]:
     lines = [f"runs {len(fits)}, modelled {n}; p < 0.05 {_share(int((p < 0.05).sum()), n)}; "
              f"p < 0.01 {_share(int((p < 0.01).sum()), n)}; β_Δ < 0 "
              f"{_share(sum(f.beta_change < 0 for f in good), n)}; KS against uniform p "
-             f"{stats.kstest(p, 'uniform').pvalue:.2g}"]
+             f"{stats.kstest(p, stats.uniform.cdf).pvalue:.2g}"]
     every = np.array([np.nan if f is None else f.p_directed for f in fits])
     rng = np.random.default_rng(seed)
     for size in STUDY_SIZES:

@@ -246,7 +246,7 @@ def check_independent_normal_noise(noise: np.ndarray, sigma: float) -> None:
         x = noise[:, j]
         assert abs(x.mean()) <= z * sigma / math.sqrt(n), (j, x.mean())
         assert chi_low <= (n - 1) * x.var(ddof=1) / sigma**2 <= chi_high, (j, x.std(ddof=1))
-        assert stats.kstest(x, "norm", args=(0.0, sigma)).pvalue > FALSE_ALARM, j
+        assert stats.kstest(x, stats.norm(0.0, sigma).cdf).pvalue > FALSE_ALARM, j
     for i in range(k):
         for j in range(i + 1, k):
             r = stats.pearsonr(noise[:, i], noise[:, j])
@@ -385,7 +385,7 @@ def test_the_exact_sensor_adds_its_noise_to_each_coordinate() -> None:
 
     sensor = ExactSensor(noise=0.02, seed=8)
     d = np.array([sensor.rate(0.0, 0.0) for _ in range(NOISE_SAMPLES)])
-    assert stats.kstest((d / 0.02) ** 2, "chi2", args=(2,)).pvalue > FALSE_ALARM
+    assert stats.kstest((d / 0.02) ** 2, stats.chi2(2).cdf).pvalue > FALSE_ALARM
     twin = np.random.Generator(np.random.PCG64(8))
     sensor = ExactSensor(noise=0.02, seed=8)
     for e, lat in ((0.3, -0.4), (1.0, 0.2), (-0.5, 0.0)):
