@@ -7,17 +7,33 @@
 #
 # Against PostgreSQL instead of SQLite: add -e THROWLAB_DATABASE_URL=postgresql+psycopg://USER:PASSWORD@HOST:5432/DB
 # (the driver is installed below; recordings still go to /data). Several workers: append
-# `throwlab serve --host 0.0.0.0 --workers 2` to `docker run`. See the README's "Docker" section.
-FROM python:3.11-slim
+# `throwlab serve --host 0.0.0.0 --workers 2` to `docker run`. See docs/deployment.md, "Docker".
 
-# System libraries: none beyond the slim base. Every compiled dependency ships a manylinux wheel
-# (pybullet, numpy, scipy, matplotlib, uvloop, psycopg[binary] with its own libpq) that needs
-# only libc, libm, libstdc++, libgcc_s and zlib, which the base image has; tests/test_dockerfile.py
-# checks every installed extension module for any other library.
+# Python 3.13, the newest ThrowLab supports. PyPI's pybullet has wheels for 3.11 only, so a
+# builder stage compiles it (g++, 7-10 min); the runtime stage installs that wheel and has no
+# compiler. (Needs BuildKit, Docker's default builder since 23.0, for the RUN --mount below.)
+FROM python:3.13-slim AS builder
+RUN apt-get update \
+    && apt-get install -y --no-install-recommends g++ \
+    && rm -rf /var/lib/apt/lists/*
+COPY pyproject.toml /src/pyproject.toml
+# pybullet as pyproject.toml requires it, compiled into a wheel
+RUN pip wheel --no-cache-dir --no-deps --wheel-dir /wheels "$(python3 -c 'import tomllib; \
+        print(next(d for d in tomllib.load(open("/src/pyproject.toml", "rb"))["project"]["dependencies"] \
+                   if d.startswith("pybullet")))')"
+
+FROM python:3.13-slim
+
+# System libraries: none beyond the slim base. Every compiled dependency is a manylinux wheel
+# (numpy, scipy, matplotlib, uvloop, psycopg[binary] with its own libpq) or the builder's
+# pybullet wheel, and needs only libc, libm, libstdc++, libgcc_s and zlib, which the base image
+# has; tests/test_dockerfile.py checks every installed extension module for any other library.
 ENV PYTHONUNBUFFERED=1 \
     PYTHONDONTWRITEBYTECODE=1 \
     PIP_NO_CACHE_DIR=1 \
     PIP_DISABLE_PIP_VERSION_CHECK=1
+# While the image builds (ARG: not kept in the image), pip takes the builder's wheels first.
+ARG PIP_FIND_LINKS=/wheels
 
 # A non-root user owns the code, the environment and the data volume.
 RUN useradd --create-home --uid 10001 --shell /usr/sbin/nologin throwlab \
@@ -28,9 +44,11 @@ COPY --chown=throwlab:throwlab . /app
 USER throwlab
 
 # The README's set-up, word for word (first command, up to `throwlab serve`), then the README's
-# PostgreSQL driver line.
-RUN python3 -m venv .venv && .venv/bin/pip install -e .
-RUN .venv/bin/pip install -e '.[postgres]'
+# PostgreSQL driver line; the builder's wheels are mounted for them only (not copied into a layer).
+RUN --mount=type=bind,from=builder,source=/wheels,target=/wheels \
+    python3 -m venv .venv && .venv/bin/pip install -e .
+RUN --mount=type=bind,from=builder,source=/wheels,target=/wheels \
+    .venv/bin/pip install -e '.[postgres]'
 
 ENV PATH=/app/.venv/bin:$PATH \
     THROWLAB_DATA_DIR=/data \

@@ -1,12 +1,22 @@
 #!/usr/bin/env bash
 # The whole test suite from a fresh machine: system packages, the .venv, services, lint, types, tests.
 # Extra arguments go to pytest (e.g. `bash tests/run.sh tests/study -x`).
+# THROWLAB_PYTHON (default python3) is the Python, THROWLAB_VENV (default .venv) its environment:
+# .ci/run's second leg runs `THROWLAB_PYTHON=python3.13 THROWLAB_VENV=.venv-3.13 bash tests/run.sh …`.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 # runuser and pg_ctlcluster live in the sbin folders, which a minimal PATH lacks
 export PATH="$PATH:/usr/sbin:/sbin"
 
 as_root() { if [ "$(id -u)" = 0 ]; then "$@"; else sudo "$@"; fi; }
+
+python=${THROWLAB_PYTHON:-python3}
+venv=${THROWLAB_VENV:-.venv}
+command -v "$python" >/dev/null || { echo "no $python on PATH" >&2; exit 1; }
+# Python 3.11.2 (Debian 12's) to 3.13 (pyproject.toml's requires-python)
+"$python" -c 'import sys; sys.exit(not ((3, 11, 2) <= sys.version_info[:3] < (3, 14)))' || {
+  echo "ThrowLab needs Python 3.11.2 to 3.13; $python is $("$python" -V 2>&1)" >&2; exit 1; }
+pyver=$("$python" -c 'import sys; print("%d.%d" % sys.version_info[:2])')
 
 # System packages: Debian's Chromium drives the browser tests (Playwright cannot download a browser
 # here); PostgreSQL is the second database every database test also runs against; npm installs
@@ -15,17 +25,28 @@ missing=()
 [ -x /usr/bin/chromium ] || missing+=(chromium)
 command -v pg_ctlcluster >/dev/null || missing+=(postgresql)
 command -v npm >/dev/null || missing+=(npm)
+# Debian's own Python makes environments only with its venv package; PyPI's pybullet has wheels
+# for 3.11 only, so on any other Python pip compiles it: g++ and the Python headers (7-10 min).
+debian_python=false
+case "$(readlink -f "$(command -v "$python")")" in /usr/bin/*) debian_python=true ;; esac
+if $debian_python && ! dpkg -s "python${pyver}-venv" >/dev/null 2>&1; then
+  missing+=("python${pyver}-venv")
+fi
+if [ "$pyver" != 3.11 ]; then
+  command -v g++ >/dev/null || missing+=(g++)
+  "$python" -c 'import os, sys, sysconfig
+sys.exit(not os.path.exists(os.path.join(sysconfig.get_path("include"), "Python.h")))' \
+    || { $debian_python && missing+=("python${pyver}-dev"); } \
+    || { echo "$python has no C headers (Python.h): pybullet cannot be compiled" >&2; exit 1; }
+fi
 if [ ${#missing[@]} -gt 0 ]; then
   echo "== installing system packages: ${missing[*]}"
   as_root env DEBIAN_FRONTEND=noninteractive apt-get update -qq
   as_root env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
 fi
 
-# Python 3.11.4 or a later 3.11 (the backup restore relies on tarfile's extraction filters)
-python3 -c 'import sys; sys.exit(not ((3, 11, 4) <= sys.version_info[:3] < (3, 12)))' || {
-  echo "ThrowLab needs Python 3.11.4 or a later 3.11; python3 is $(python3 -V 2>&1)" >&2; exit 1; }
-[ -x .venv/bin/python ] || python3 -m venv .venv
-.venv/bin/python -m pip install -q --disable-pip-version-check -e '.[test]'
+[ -x "$venv/bin/python" ] || "$python" -m venv "$venv"
+"$venv/bin/python" -m pip install -q --disable-pip-version-check -e '.[test]'
 # The browser tests' JavaScript (axe-core), exactly as the lock file pins it.
 npm ci --prefix tests/browser/axe --no-audit --no-fund --silent
 
@@ -45,8 +66,8 @@ SQL
 fi
 
 echo "== ruff"
-.venv/bin/ruff check .
+"$venv/bin/ruff" check .
 echo "== mypy"
-.venv/bin/mypy
-echo "== pytest"
-exec .venv/bin/pytest "$@"
+"$venv/bin/mypy"
+echo "== pytest ($("$venv/bin/python" -V))"
+exec "$venv/bin/pytest" "$@"

@@ -1,6 +1,8 @@
 """The Dockerfile's claims that can be checked without a Docker engine (none runs here).
 
-Checked: the base image is a slim Python of the version ``pyproject.toml`` requires; a non-root
+Checked: both stages are the slim image of the newest Python ``pyproject.toml`` allows (the
+one CI's second leg tests); only the builder installs a compiler, and what it builds is the
+pybullet ``pyproject.toml`` requires; a non-root
 user is created and is the one that runs the server; the image installs exactly with the
 README's set-up commands; the data directory is ``/data`` and a volume; the port it exposes is
 the server's; the ``HEALTHCHECK`` command, run as written, passes against a real server started
@@ -43,12 +45,13 @@ SLIM_BASE_LIBS = {
     "libresolv.so.2", "libgcc_s.so.1", "libstdc++.so.6", "libz.so.1", "ld-linux-x86-64.so.2",
     "linux-vdso.so.1",
 }
-"""Shared libraries of python:3.11-slim (Debian bookworm-slim: libc6, libgcc-s1, libstdc++6 (apt
+"""Shared libraries of python:3.13-slim (Debian trixie-slim: libc6, libgcc-s1, libstdc++6 (apt
 needs it) and zlib1g are all essential packages there)."""
 
 
-def instructions() -> list[tuple[str, str]]:
-    """(INSTRUCTION, arguments) of the Dockerfile, continuation lines joined, comments dropped."""
+def all_instructions() -> list[tuple[str, str]]:
+    """(INSTRUCTION, arguments) of the whole Dockerfile, continuation lines joined, comments
+    dropped, a ``RUN``'s ``--mount=…`` options left out."""
     out: list[tuple[str, str]] = []
     current = ""
     for line in DOCKERFILE.read_text().splitlines():
@@ -61,9 +64,26 @@ def instructions() -> list[tuple[str, str]]:
             stripped.removesuffix("\\").strip()
         if not stripped.endswith("\\"):
             word, _, rest = current.partition(" ")
+            if word.upper() == "RUN":
+                rest = re.sub(r"^(--mount=\S+\s+)+", "", rest.strip())
             out.append((word.upper(), rest.strip()))
             current = ""
     return out
+
+
+def stages() -> list[list[tuple[str, str]]]:
+    """The instructions of each build stage, from its ``FROM`` on."""
+    out: list[list[tuple[str, str]]] = []
+    for ins in all_instructions():
+        if ins[0] == "FROM" or not out:
+            out.append([])
+        out[-1].append(ins)
+    return out
+
+
+def instructions() -> list[tuple[str, str]]:
+    """The final (runtime) stage's instructions and the global ``ARG``s before it."""
+    return stages()[-1]
 
 
 def one(name: str) -> str:
@@ -83,20 +103,57 @@ def env() -> dict[str, str]:
 
 
 def readme_commands() -> list[str]:
-    """Every line of the README's shell code blocks."""
-    text = (ROOT / "README.md").read_text()
+    """Every line of the shell code blocks of the README and of the documentation's install and
+    deployment pages."""
+    text = "".join((ROOT / page).read_text()
+                   for page in ("README.md", "docs/install.md", "docs/deployment.md"))
     blocks = re.findall(r"```(?:bash|sh|shell)\n(.*?)```", text, re.S)
     return [line.strip() for b in blocks for line in b.splitlines()
             if line.strip() and not line.strip().startswith("#")]
 
 
-def test_base_image_is_slim_python_of_the_required_version() -> None:
-    base = one("FROM")
+def _newest_allowed_python() -> str:
     requires = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["requires-python"]
-    m = re.fullmatch(r"python:(\d+\.\d+)-slim(-\w+)?", base)
-    assert m, base
-    assert f">={m.group(1)}" in requires and m.group(1) == f"{sys.version_info[0]}." \
-        f"{sys.version_info[1]}"  # the version the tests run on
+    m = re.search(r"<3\.(\d+)\b", requires)
+    assert m, requires
+    return f"3.{int(m.group(1)) - 1}"
+
+
+def test_both_stages_are_slim_images_of_the_newest_supported_python() -> None:
+    newest = _newest_allowed_python()
+    builder, runtime = stages()
+    assert builder[0] == ("FROM", f"python:{newest}-slim AS builder"), builder[0]
+    assert runtime[0] == ("FROM", f"python:{newest}-slim"), runtime[0]
+    # the newest supported Python is the one CI's second leg tests
+    assert f"newest={newest}\n" in (ROOT / ".ci" / "run").read_text()
+
+
+def test_only_the_builder_has_a_compiler_and_it_builds_the_required_pybullet(
+        tmp_path: Path) -> None:
+    builder, runtime = stages()
+    builder_runs = [args for name, args in builder if name == "RUN"]
+    assert any("apt-get install" in r and "g++" in r for r in builder_runs), builder_runs
+    runtime_runs = " ".join(args for name, args in runtime if name == "RUN")
+    assert not re.search(r"apt-get|apk |g\+\+|gcc|build-essential", runtime_runs)
+    assert ("COPY", "pyproject.toml /src/pyproject.toml") in builder
+    wheel = next(r for r in builder_runs if "pip wheel" in r)
+    assert "--wheel-dir /wheels" in wheel and "--no-deps" in wheel
+    # the requirement it builds, run as written against this pyproject.toml
+    command = re.search(r'"\$\((python3 -c .*)\)"$', wheel)
+    assert command, wheel
+    (tmp_path / "src").mkdir()
+    script = command.group(1).replace("/src/pyproject.toml", str(ROOT / "pyproject.toml"))
+    built = subprocess.run(["sh", "-c", script.replace("python3", sys.executable, 1)],
+                           capture_output=True, text=True, check=True).stdout.strip()
+    required = [d for d in tomllib.loads((ROOT / "pyproject.toml").read_text())["project"][
+        "dependencies"] if Requirement(d).name == "pybullet"]
+    assert [built] == required
+    # the runtime stage's installs see those wheels (mounted, so not kept in a layer)
+    text = DOCKERFILE.read_text()
+    assert "ARG PIP_FIND_LINKS=/wheels" in text
+    pip_runs = [args for name, args in runtime if name == "RUN" and "pip install" in args]
+    assert text.count("--mount=type=bind,from=builder,source=/wheels,target=/wheels") == len(
+        pip_runs) == 2
 
 
 def test_runs_as_a_non_root_user_it_creates() -> None:
