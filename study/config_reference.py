@@ -121,7 +121,15 @@ def _section(model: type[BaseModel], title: str, schema: dict[str, Any],
     required = set(schema.get("required", []))
     rows = ["| key | type | default | meaning |", "| --- | --- | --- | --- |"]
     for key, prop in schema.get("properties", {}).items():
-        doc = _rst_to_markdown(docs.get(names.get(key, key), ""))
+        name = names.get(key, key)
+        doc = docs.get(name, "")
+        section = model.model_fields[name].annotation if name in model.model_fields else None
+        if not doc and isinstance(section, type) and issubclass(section, BaseModel):
+            # a table: the first paragraph of its model's docstring, without the table's name
+            doc = re.sub(r"^``\[[^\]]+\]``:\s*", "", inspect.cleandoc(section.__doc__ or ""))
+            doc = doc.split("\n\n")[0]
+            doc = doc[:1].upper() + doc[1:]
+        doc = _rst_to_markdown(doc)
         rows.append(f"| `{key}` | {_type(prop, defs)} | {_default(prop, key in required)} | "
                     f"{doc} |")
     return out + rows + [""]

@@ -131,8 +131,11 @@ class ConditionTexts(_Section):
     of the buttons in the instructions and the break."""
 
     unsigned: Markdown = CONDITION_TEXTS["unsigned"]
+    """The five stars."""
     signed: Markdown = CONDITION_TEXTS["signed"]
+    """The five signed buttons, too short … too long."""
     exact: Markdown = CONDITION_TEXTS["exact"]
+    """The measured distance (nothing to rate)."""
 
 
 class TextSettings(_Section):
@@ -168,14 +171,18 @@ class ChoiceItem(_Item):
     """One of several answers (radio buttons)."""
 
     kind: Literal["choice"]
+    """The item's kind."""
     choices: tuple[Annotated[str, Field(min_length=1, max_length=200)], ...] = Field(min_length=2)
+    """The answers, in the order shown."""
 
 
 class ScaleItem(_Item):
     """A rating scale 1 … ``points`` with labelled ends (e.g. a Likert item)."""
 
     kind: Literal["scale"]
+    """The item's kind."""
     points: int = Field(default=5, ge=2, le=11)
+    """How many points the scale has."""
     low_label: str = Field(default="", max_length=100)
     """What 1 means (shown at the low end)."""
     high_label: str = Field(default="", max_length=100)
@@ -186,16 +193,22 @@ class TextItem(_Item):
     """Free text."""
 
     kind: Literal["text"]
+    """The item's kind."""
     max_length: int = Field(default=2000, ge=1, le=10_000)
+    """The longest answer accepted, in characters."""
 
 
 class NumberItem(_Item):
     """A number between ``min`` and ``max`` (whole numbers only if ``integer``)."""
 
     kind: Literal["number"]
+    """The item's kind."""
     min: float | None = Field(default=None, allow_inf_nan=False)
+    """The smallest answer accepted; no bound if omitted."""
     max: float | None = Field(default=None, allow_inf_nan=False)
+    """The largest answer accepted; no bound if omitted."""
     integer: bool = False
+    """Whether only whole numbers are accepted."""
 
     @model_validator(mode="after")
     def _bounds_in_order(self) -> NumberItem:

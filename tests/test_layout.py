@@ -1,4 +1,4 @@
-"""The house rules of the layout (README "Where things live"), checked on the source.
+"""The house rules of the layout (docs/layout.md, "Where things live"), checked on the source.
 
 Arrows point one way (``server → study → sim``), no import circle (module-level or inside a
 function), one room per file (no Python file outside ``tests/`` longer than 800 lines), and one
