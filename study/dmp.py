@@ -265,11 +265,13 @@ class RolloutOperator:
         w, g, y0 = self.layout.unpack(np.atleast_2d(theta_))
         params = np.concatenate([w, g[..., None], y0[..., None]], axis=2)  # (B, J, K + 2)
         n = len(self.t)
-        columns = self.matrix if accelerations else self.matrix[:, : 2 * n]
-        out = np.matmul(params, columns)  # (B, J, 3T or 2T): one fixed-shape product each
+        # (B, J, 2T): positions and velocities are this one fixed-shape product with or without
+        # accelerations, so both give the same bits (one product over all 3T columns did not with
+        # NumPy 2.5.5 on Python 3.13: some columns of a 2T and a 3T product rounded differently)
+        out = np.matmul(params, self.matrix[:, : 2 * n])
         q, qd = (out[:, :, i * n: (i + 1) * n].transpose(0, 2, 1) for i in range(2))
         if accelerations:
-            qdd = out[:, :, 2 * n:].transpose(0, 2, 1)
+            qdd = np.matmul(params, self.matrix[:, 2 * n:]).transpose(0, 2, 1)
         else:
             qdd = np.broadcast_to(np.array(np.nan), q.shape)
         if single:
