@@ -1,4 +1,4 @@
-"""The house rules of the layout (README "Where things live"), checked on the source.
+"""The house rules of the layout (docs/layout.md, "Where things live"), checked on the source.
 
 Arrows point one way (``server → study → sim``; inside the server, ``experimenter`` may use
 ``participants``, never the reverse), no import circle (module-level, inside a function or
