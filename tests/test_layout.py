@@ -129,3 +129,14 @@ def test_tests_import_their_helpers_by_full_name() -> None:
                      if isinstance(node, ast.Import) else [])
             bare += [f"{path.relative_to(ROOT)}: {n}" for n in names if n.split(".")[0] in stems]
     assert not bare, f"test helpers imported by bare name (use tests.utils.…): {bare}"
+
+
+def test_test_files_have_names_of_their_own() -> None:
+    """pytest imports test files by their bare name (the test folders are no packages), so two
+    files of one name in different folders stop the collection of the whole suite ("import file
+    mismatch")."""
+    names: dict[str, list[str]] = {}
+    for path in TESTS.rglob("test_*.py"):
+        if "node_modules" not in path.parts:
+            names.setdefault(path.name, []).append(str(path.relative_to(ROOT)))
+    assert not {n: p for n, p in names.items() if len(p) > 1}
