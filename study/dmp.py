@@ -255,9 +255,7 @@ class RolloutOperator:
         Args:
             theta: the parameters.
             accelerations: also compute ``qdd``; without, ``qdd`` is a read-only array of NaN
-                (a thrower that needs no accelerations saves a third of the work; ``q`` and
-                ``qd`` are then the full product's to rounding: a BLAS may sum a narrower
-                product's last columns in another order).
+                (a thrower that needs no accelerations saves a third of the work).
 
         The arrays are (B, T, J) views of joint-major memory (B, J, T), so reductions over time
         (limit checks) read contiguous memory.

@@ -183,14 +183,9 @@ def test_operator_equals_the_rollout_and_is_batch_independent(dmp: DMP) -> None:
         np.testing.assert_array_equal(alone.q, fast.q[i])
         np.testing.assert_array_equal(alone.qd, fast.qd[i])
         np.testing.assert_array_equal(operator(thetas[i: i + 3]).qdd[0], fast.qdd[i])
-    # without accelerations the product is narrower: the BLAS may sum its last columns in
-    # another order (OpenBLAS's Haswell kernel: 9 of 12,635 velocities 1-2 ulp apart), so the
-    # lean rollout is the full one to rounding; it is bit for bit its own batch-independent self
     lean = operator(thetas[:5], accelerations=False)
-    for name in ("q", "qd"):
-        np.testing.assert_allclose(getattr(lean, name), getattr(fast, name)[:5], rtol=0,
-                                   atol=4 * np.finfo(float).eps * scale[name])
-    np.testing.assert_array_equal(operator(thetas[3], accelerations=False).qd, lean.qd[3])
+    np.testing.assert_array_equal(lean.q, fast.q[:5])
+    np.testing.assert_array_equal(lean.qd, fast.qd[:5])
     assert np.isnan(lean.qdd).all()
 
 
