@@ -191,3 +191,33 @@ def test_the_openapi_document_declares_the_429s(client: TestClient) -> None:
     admin_ops = [op for p, ops in paths.items() if p.startswith("/api/admin/")
                  for op in ops.values()]
     assert admin_ops and all("429" in op["responses"] for op in admin_ops)
+
+
+def test_only_addresses_done_waiting_and_quiet_for_an_hour_are_forgotten(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Beyond the tracked addresses' cap, an address is forgotten only when its wait is over
+    *and* its last wrong token is more than an hour (3600 s) old: one still waiting, or one seen
+    recently, keeps its count."""
+    from server.core import ratelimit
+
+    assert (ratelimit.FORGET_FAILURES_AFTER_S, ratelimit.MAX_TRACKED_ADDRESSES) == (3600.0, 10_000)
+    monkeypatch.setattr(ratelimit, "MAX_TRACKED_ADDRESSES", 3)
+    clock = Clock()
+    clock.now = 0.0
+    failures = ratelimit.TokenFailures(free=0, delay_s=1.0, max_delay_s=100_000.0, clock=clock)
+    assert failures.failed("quiet", "q1") == 1.0  # waits until 1, last seen at 0
+    for i in range(13):  # 1, 2, 4, … 4096 s: waits until 4096, last seen at 0
+        failures.failed("waiting", f"w{i}")
+    assert failures.wait("waiting") == 4096.0
+    clock.now = 1.0
+    failures.failed("edge", "e1")  # last seen at 1: exactly 3600 s old at 3601
+    clock.now = 3000.0
+    assert failures.failed("recent", "r1") == 1.0  # waits until 3001, last seen at 3000
+    clock.now = 3601.0
+    assert failures.failed("new", "n1") == 1.0  # 4 tracked > 3: the forgettable go first
+    assert set(failures._by_address) == {"waiting", "edge", "recent", "new"}
+    assert failures.wait("waiting") == 4096.0 - 3601.0
+    # the forgotten address starts again at its first wrong token, the others count on
+    assert failures.failed("quiet", "q2") == 1.0
+    assert failures.failed("recent", "r2") == 2.0
+    assert failures.failed("edge", "e2") == 2.0

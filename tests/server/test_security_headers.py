@@ -56,6 +56,9 @@ def check_headers(r: Any, where: str) -> None:
             assert "'unsafe-eval'" not in sources, (where, name)
         assert not [s for s in sources if s.startswith(("http:", "https:"))], (where, name)
     assert "'unsafe-inline'" not in policy.get("script-src", []), where
+    # frames, plug-ins and forms of our own origin only (the viewer is our own frame)
+    assert policy["frame-src"] == ["'self'"], where
+    assert "child-src" not in policy, where
     if where.startswith("/viser"):  # only our own pages may frame the viewer
         assert policy["frame-ancestors"] == ["'self'"], where
         assert r.headers["x-frame-options"] == "SAMEORIGIN", where
@@ -142,6 +145,25 @@ def test_the_viewer_policy_hashes_exactly_the_viser_clients_inline_code() -> Non
                                     "'wasm-unsafe-eval'", "'unsafe-eval'"]
     assert policy["worker-src"] == ["'self'", "blob:"]
     assert policy["connect-src"] == ["'self'", "data:"]
+    assert {k: v for k, v in policy.items() if k != "script-src"} == {
+        "default-src": ["'self'"], "img-src": ["'self'", "data:", "blob:"],
+        "frame-src": ["'self'"], "object-src": ["'none'"], "base-uri": ["'none'"],
+        "form-action": ["'none'"], "frame-ancestors": ["'self'"],
+        "worker-src": ["'self'", "blob:"], "style-src": ["'self'", "'unsafe-inline'"],
+        "font-src": ["'self'", "data:"], "connect-src": ["'self'", "data:"]}
+
+
+def test_a_page_without_inline_code_gets_exactly_the_base_policy() -> None:
+    """Written out, not read from :data:`server.core.csp.BASE`: a source added to the base
+    (say ``frame-src *``) must fail here."""
+    assert csp.page_policy() == (
+        "default-src 'self'; img-src 'self' data:; frame-src 'self'; object-src 'none'; "
+        "base-uri 'none'; form-action 'self'; frame-ancestors 'none'")
+    assert csp.page_policy(scripts=["a()"], style_attributes=["color: red"]) == (
+        csp.page_policy() + f"; script-src 'self' {csp.source_hash('a()')}"
+        f"; style-src 'self' 'unsafe-hashes' {csp.source_hash('color: red')}")
+    assert csp.source_hash("a()") == "'sha256-" + base64.b64encode(
+        hashlib.sha256(b"a()").digest()).decode() + "'"
 
 
 def test_the_join_page_and_messages_allow_only_their_own_inline_code(client: TestClient) -> None:

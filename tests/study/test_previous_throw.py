@@ -104,3 +104,44 @@ def test_the_ridge_gives_the_change_no_direction_where_the_distance_orders_the_g
     # within the 99 % two-sided binomial bounds of one half
     assert stats.binom.ppf(0.005, 200, 0.5) <= negative <= stats.binom.ppf(0.995, 200, 0.5), \
         negative
+
+
+def _noisy_run(n: int, seed: int = 5) -> tuple[np.ndarray, list[int]]:
+    """``n`` throws graded 1–3 by noisy borders on the distance (no hits)."""
+    rng = np.random.default_rng(seed)
+    d = np.abs(rng.normal(0.6, 0.3, n)) + 0.06
+    grades = 3 - np.searchsorted(np.array([0.4, 0.8]), d + rng.normal(0, 0.15, n))
+    return d, [int(g) for g in np.clip(grades, 1, 3)]
+
+
+def test_a_run_needs_six_modelled_throws_and_six_are_enough() -> None:
+    """Six throws with a previous one (seven throws) are modelled, five are not; written out,
+    not read from ``MIN_THROWS``."""
+    assert pt.MIN_THROWS == 6
+    d, grades = _noisy_run(7)
+    assert len(set(grades[1:])) >= 2  # (so only the length can stop the fit)
+    six = pt.fit_run(d, grades)
+    assert six is not None and six.n == 6
+    assert pt.fit_run(d[:6], grades[:6]) is None
+    # hits are previous throws, not modelled: 7 modelled of 8 throws with one hit
+    fit = pt.fit_run(np.append(d, 0.01), [*grades, 4], hit_grade=4)
+    assert fit is not None and fit.n == 6
+
+
+def test_the_likelihood_ratio_is_chi_squared_with_one_degree_of_freedom() -> None:
+    """One added slope, one degree of freedom: p = P(χ²₁ > LR) = erfc(√(LR/2)), written out
+    (with two degrees of freedom p would be exp(−LR/2))."""
+    import math
+
+    checked = 0
+    for seed in range(12):
+        d, grades = _noisy_run(30, seed)
+        fit = pt.fit_run(d, grades)
+        if fit is None or fit.lr < 0.5:
+            continue
+        checked += 1
+        assert fit.p == pytest.approx(math.erfc(math.sqrt(fit.lr / 2)), rel=1e-9)
+        assert fit.p < math.exp(-fit.lr / 2)
+        half = fit.p / 2
+        assert fit.p_directed == pytest.approx(half if fit.beta_change < 0 else 1 - half)
+    assert checked >= 3, checked

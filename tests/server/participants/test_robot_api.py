@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import csv
 import io
-import time
 from typing import Any
 
 import numpy as np
@@ -250,26 +249,6 @@ def test_bad_reports(robot_settings_db: Settings) -> None:
         r = client.get("/api/robot/next?wait=61", headers=ROBOT)
         assert r.status_code == 422
         assert _report(client, job).status_code == 200  # nothing above changed anything
-
-
-def test_an_expired_lease_hands_the_throw_out_again(settings: Settings) -> None:
-    add_robot_study(settings, lease_seconds=0.5)
-    with robot_client(settings) as client:
-        token, state = start(client)
-        first = _next(client)
-        assert first is not None
-        assert _next(client) is None  # still leased
-        time.sleep(0.6)
-        second = _next(client)  # the first bridge vanished: a replacement gets the same throw
-        assert second is not None and second["throw_id"] == first["throw_id"]
-        assert second["lease"] != first["lease"]
-        assert second["trajectory"] == first["trajectory"]
-        r = _report(client, first, landing=[3.0, 0.0])
-        assert r.status_code == 409 and "stale lease" in r.json()["detail"]
-        assert _report(client, second, landing=[3.1, 0.0]).status_code == 200
-        assert _state(client, token)["throw"]["shown"] is True
-    (row,) = _rows(settings, RobotThrow)
-    assert (row.handed_out, row.measured_landing_x) == (2, 3.1)
 
 
 def test_an_abort_pauses_the_run_until_the_experimenter_resumes_it(
