@@ -62,7 +62,9 @@ class BotResult:
     ``acknowledged`` lists every rating the server answered with 200, in order; ``unanswered``
     every state-changing call (method, path, JSON body) that got no answer (the connection
     failed or was cut: it may or may not have taken effect); ``last_state`` is the last
-    participant state the bot received.
+    participant state the bot received; ``unavailable`` counts the 503 answers (storage full or
+    the database unreachable) the bot waited out and sent again (not errors: the participant
+    page does the same).
     """
 
     index: int
@@ -77,6 +79,7 @@ class BotResult:
     acknowledged: list[RatingAck] = field(default_factory=list)
     unanswered: list[tuple[str, str, Any]] = field(default_factory=list)
     last_state: dict[str, Any] | None = None
+    unavailable: int = 0  # 503 answers waited out (Retry-After) and sent again, as the page does
 
 
 @dataclass
@@ -185,7 +188,7 @@ class Bot:
         self, method: str, path: str, **kw: Any
     ) -> tuple[dict[str, Any], httpx.Headers]:
         try:
-            response = await self.client.request(method, path, **kw)
+            response = await self._request(method, path, **kw)
         except httpx.TransportError:
             if method != "GET":
                 self.result.unanswered.append((method, path, kw.get("json")))
@@ -198,6 +201,19 @@ class Bot:
         if "phase" in data:
             self.result.last_state = data
         return data, response.headers
+
+    async def _request(self, method: str, path: str, **kw: Any) -> httpx.Response:
+        """The answer to one request; a 503 with ``Retry-After`` is waited out and the same
+        request sent again (nothing was changed), up to :data:`MAX_UNAVAILABLE_S` in all."""
+        waited = 0.0
+        while True:
+            response = await self.client.request(method, path, **kw)
+            retry = _retry_after(response)
+            if retry is None or waited + retry > MAX_UNAVAILABLE_S:
+                return response
+            self.result.unavailable += 1
+            waited += retry
+            await asyncio.sleep(retry)
 
     def _think(self) -> float:
         return self.think_time * self.rng.uniform(0.8, 1.2) if self.think_time > 0 else 0.0
@@ -276,7 +292,7 @@ class Bot:
         if throw is None:
             raise BotError("rating phase without a throw")
         if self.fetch_recordings:
-            response = await self.client.get(throw["recording_url"])
+            response = await self._request("GET", throw["recording_url"])
             if response.status_code != 200 or not response.content:
                 raise BotError(f"recording: {response.status_code}")
         if not throw["shown"]:
@@ -303,6 +319,21 @@ class Bot:
         if timing:
             self.result.server_timings.append(timing)
         return new_state
+
+
+MAX_UNAVAILABLE_S = 120.0
+"""How long in all a bot waits out 503 answers for one request before it counts an error."""
+
+
+def _retry_after(response: httpx.Response) -> float | None:
+    """The seconds a 503 with ``Retry-After`` asks to wait (capped at 8 s, as the page's
+    backoff); None for any other answer."""
+    if response.status_code != 503:
+        return None
+    try:
+        return min(8.0, max(0.1, float(response.headers.get("retry-after", ""))))
+    except ValueError:
+        return None
 
 
 def parse_server_timing(header: str) -> dict[str, float]:

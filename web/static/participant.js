@@ -85,9 +85,15 @@
       }
       offlineCount += 1;
       setOffline(true);
-      await sleep(delay + Math.random() * 200);
+      await sleep(Math.max(delay, retryAfterMs(res)) + Math.random() * 200);
       delay = Math.min(delay * 2, MAX_BACKOFF_MS);
     }
+  }
+
+  // A 503's Retry-After (the database restarting, a full disk), capped at the longest backoff.
+  function retryAfterMs(res) {
+    const seconds = res ? parseFloat(res.headers.get("Retry-After") || "") : NaN;
+    return Number.isFinite(seconds) ? Math.min(seconds * 1000, MAX_BACKOFF_MS) : 0;
   }
 
   // ---- phases ----------------------------------------------------------------------------
