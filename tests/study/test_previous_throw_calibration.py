@@ -31,6 +31,21 @@ signed run more often uses one grade only)."""
 POWER_TRIALS = 15
 """Relative-rater runs per target and condition."""
 
+# The module docstring's figures (study.previous_throw), written out: the runs here (other seeds,
+# fewer runs) must agree with each within its 99 % binomial range, and the docstring must still
+# state it, so neither can change without the other.
+DOC_NULL = {"unsigned": 0.017, "signed": 0.007}  # one-sided p < 0.05 among null runs
+DOC_NEGATIVE = {"unsigned": 0.45, "signed": 0.43}  # β_Δ < 0 among null runs
+DOC_POWER = (0.77, 0.78)  # relative rater, p < 0.05 (bots' configuration)
+DOC_TEXT = ("One-sided p < 0.05 in 1.7 % [95 % CI 0.8, 2.9] (stars) and 0.7 % [0.2, 2.1] "
+            "(signed) of the modelled runs, p < 0.01 in none; β_Δ < 0 in 45 % and 43 %.",
+            "gives p < 0.05 in 77–78 % of its runs (bots' configuration)")
+
+
+def _within(count: int, n: int, share: float) -> bool:
+    """Whether ``count`` of ``n`` is inside the 99 % range of Binomial(n, share)."""
+    return bool(stats.binom.ppf(0.005, n, share) <= count <= stats.binom.ppf(0.995, n, share))
+
 
 def _bots_config_text() -> str:
     text = resources.files("study").joinpath(DEFAULT_STUDY_FILE).read_text(encoding="utf-8")
@@ -65,6 +80,15 @@ def test_absolute_raters_are_significant_no_more_often_than_chance(
     negative = sum(f.beta_change < 0 for f in fits)
     assert stats.binom.ppf(0.005, n, 0.5) <= negative <= stats.binom.ppf(0.995, n, 0.5), \
         (negative, n)
+    # and from below: the test is conservative, not dead. At p < 0.25 it rejects in 15–19 % of
+    # these runs (an exact test would in 25 %): at least the 0.5th percentile of 10 %, at most
+    # the 99.5th of 25 %
+    quarter = sum(f.p_directed < 0.25 for f in fits)
+    assert stats.binom.ppf(0.005, n, 0.10) <= quarter <= stats.binom.ppf(0.995, n, 0.25), \
+        (quarter, n)
+    # the docstring's figures for these runs
+    assert _within(below, n, DOC_NULL[condition]), (below, n)
+    assert _within(negative, n, DOC_NEGATIVE[condition]), (negative, n)
     # all of them as one study (a hundred and more participants): still no effect
     pooled = pt.summarise_fits(condition, fits)
     assert pooled.effect is False and pooled.fisher_p is not None and pooled.fisher_p > 0.5
@@ -75,11 +99,19 @@ def test_relative_rater_is_found_in_most_runs(condition: RelativeLabels) -> None
     fits = [f for f in _fits(condition, "relative") if f is not None]
     n = len(fits)
     assert n >= 20, n
-    share = sum(f.p_directed < 0.05 for f in fits) / n
-    assert share >= 0.6, share  # measured on 700 such runs: 77–78 %
+    found = sum(f.p_directed < 0.05 for f in fits)
+    # the 77–78 % measured on 700 such runs (the docstring), both ways: 70 and 72 % here
+    assert _within(found, n, DOC_POWER[0]) and _within(found, n, DOC_POWER[1]), (found, n)
+    assert found <= n - 2, (found, n)  # not every run: the relative rater is noisy too
     # the first six of them, as a study of six participants, give the verdict
     six = pt.summarise_fits(condition, fits[:6])
     assert six.effect is True and six.fisher_p is not None and six.fisher_p < 1e-4
+
+
+def test_the_docstring_states_the_figures_checked_here() -> None:
+    doc = " ".join((pt.__doc__ or "").split())
+    for text in DOC_TEXT:
+        assert text in doc, text
 
 
 def test_the_measurement_reads_its_numbers_from_the_runs() -> None:
