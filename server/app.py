@@ -33,6 +33,7 @@ from server.core.http import (
 )
 from server.core.ratelimit import RateLimits
 from server.core.settings import Settings, get_settings
+from server.core.shared_limits import database_rate_limits
 from server.participants.engine import LearningEngineProtocol
 from server.participants.protocol import ProtocolError
 
@@ -158,7 +159,9 @@ def create_app(
     app.state.sessionmaker = make_sessionmaker(db_engine)
     app.state.get_learning_engine = get_learning_engine
     app.state.engine_built = lambda: bool(built)
-    app.state.rate_limits = RateLimits(settings)
+    app.state.rate_limits = (database_rate_limits(settings, db_engine)
+                             if settings.rate_limit_storage == "database"
+                             else RateLimits(settings))
 
     @app.exception_handler(ProtocolError)
     async def _protocol_error(request: Request, exc: ProtocolError) -> JSONResponse:

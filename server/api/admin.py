@@ -36,6 +36,7 @@ from pydantic import BaseModel
 
 from server.api.deps import SessionDep, SettingsDep
 from server.core.http import RATE_LIMITED
+from server.core.recordings_store import recording_response
 from server.core.schemas import ErrorOut, JoinOut
 from server.core.settings import Settings
 from server.experimenter import auth, dashboard, export, report, results
@@ -253,15 +254,13 @@ def resume_run(run_id: RowId, session: SessionDep) -> ResumedOut:
             responses={200: {"content": {"application/octet-stream": {}},
                              "description": ".viser file"}},
             summary="A throw's 3D recording")
-def get_recording(throw_id: RowId, session: SessionDep, settings: SettingsDep) -> FileResponse:
+def get_recording(throw_id: RowId, session: SessionDep, settings: SettingsDep) -> Response:
     """The ``.viser`` recording of any throw (for the replay in the dashboard)."""
     rel = dashboard.throw_recording_path(session, throw_id)
-    root = settings.recordings_dir.resolve()
-    path = (root / rel).resolve()
-    if not path.is_relative_to(root) or not path.is_file():
+    found = recording_response(session, settings, rel, {"Cache-Control": "private, no-store"})
+    if found is None:
         raise HTTPException(404, f"the recording of throw {throw_id} is missing")
-    return FileResponse(path, media_type="application/octet-stream",
-                        headers={"Cache-Control": "private, no-store"})
+    return found
 
 
 @router.get("/studies/{slug}/results", response_model=results.StudyResults,

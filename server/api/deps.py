@@ -42,7 +42,8 @@ LearningEngineDep = Annotated[LearningEngineProtocol, Depends(get_learning_engin
 def get_context(settings: SettingsDep, engine: LearningEngineDep) -> Context:
     """What the protocol functions need besides the session."""
     return Context(engine=engine, recordings_dir=settings.recordings_dir,
-                   test_pause_dir=settings.test_pause_dir)
+                   test_pause_dir=settings.test_pause_dir,
+                   recordings_in_database=settings.recordings_store == "database")
 
 
 ContextDep = Annotated[Context, Depends(get_context)]

@@ -10,6 +10,7 @@ from fastapi.responses import FileResponse
 
 from server.api.deps import ContextDep, DbId, EnrolmentLimit, SessionDep, SettingsDep, Token
 from server.core.http import RATE_LIMITED
+from server.core.recordings_store import recording_response
 from server.core.schemas import (
     ClientContext,
     ErrorOut,
@@ -142,13 +143,10 @@ def rate_throw(
 )
 def throw_recording(
     token: Token, throw_id: DbId, session: SessionDep, settings: SettingsDep
-) -> FileResponse:
+) -> Response:
     """The throw's ``.viser`` scene recording (for the viser client's ``?playbackPath=``)."""
-    path = settings.recordings_dir / throws.recording_path(session, token, throw_id)
-    if not path.is_file():
+    found = recording_response(session, settings, throws.recording_path(session, token, throw_id),
+                               {"Cache-Control": "private, max-age=31536000, immutable"})
+    if found is None:
         raise protocol.not_found(f"the recording of throw {throw_id} is missing")
-    return FileResponse(
-        path,
-        media_type="application/octet-stream",
-        headers={"Cache-Control": "private, max-age=31536000, immutable"},
-    )
+    return found

@@ -18,6 +18,7 @@ from sqlalchemy import (
     ForeignKey,
     Index,
     Integer,
+    LargeBinary,
     MetaData,
     String,
     Text,
@@ -277,15 +278,58 @@ class Event(Base):
     data: Mapped[dict[str, Any] | None] = mapped_column()
 
 
+class RecordingBlob(Base):
+    """A throw's ``.viser`` recording kept in the database (``THROWLAB_RECORDINGS_STORE=database``:
+    every host behind one database serves every recording), under the throw's
+    ``recording_path``. Written in the transaction that stores its throw; erased with the
+    participant's data at a withdrawal."""
+
+    __tablename__ = "recording_blobs"
+
+    path: Mapped[str] = mapped_column(String(200), primary_key=True)
+    participant_id: Mapped[int] = mapped_column(
+        ForeignKey("participants.id", ondelete="CASCADE"), index=True
+    )
+    data: Mapped[bytes] = mapped_column(LargeBinary)
+    created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
+
+
+class RateLimitHit(Base):
+    """One counted request of a rate limit's moving window (``THROWLAB_RATE_LIMIT_STORAGE=
+    database``: the limits of every host behind one database counted together)."""
+
+    __tablename__ = "rate_limit_hits"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    key: Mapped[str] = mapped_column(String(300), index=True)
+    at: Mapped[float] = mapped_column(Float)  # Unix time, s
+
+
+class TokenFailureRow(Base):
+    """One client address's wrong experimenter tokens (``THROWLAB_RATE_LIMIT_STORAGE=database``):
+    :class:`server.core.ratelimit.TokenFailures`'s state, shared by every host."""
+
+    __tablename__ = "token_failures"
+
+    address: Mapped[str] = mapped_column(String(100), primary_key=True)
+    count: Mapped[int] = mapped_column(Integer)
+    seen: Mapped[list[Any]] = mapped_column()  # digests of the distinct wrong tokens
+    wait_until: Mapped[float] = mapped_column(Float)  # Unix time, s
+    last: Mapped[float] = mapped_column(Float, index=True)
+
+
 __all__ = [
     "SHOWN_KINDS",
     "Base",
     "Event",
     "Participant",
+    "RateLimitHit",
+    "RecordingBlob",
     "RobotThrow",
     "Run",
     "Study",
     "StudyConfigVersion",
     "Throw",
+    "TokenFailureRow",
     "utcnow",
 ]

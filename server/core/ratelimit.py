@@ -19,8 +19,11 @@ right token could make) is never held up, and a right token forgets the address'
 Every limit answers :class:`RateLimited` (a JSON 429 with ``Retry-After``) and logs one line
 with the client address and what was limited, never a token.
 
-The counts live in this process's memory. With ``--workers N`` each worker counts on its own,
-so a client spread over the workers gets up to N times the limits; a restart forgets them.
+By default the counts live in this process's memory. With ``--workers N`` each worker counts on
+its own, so a client spread over the workers gets up to N times the limits; a restart forgets
+them. With ``THROWLAB_RATE_LIMIT_STORAGE=database`` they live in the database
+(:mod:`server.core.shared_limits`): every worker and every host behind the database counts
+together, and a restart forgets nothing.
 """
 
 from __future__ import annotations
@@ -31,10 +34,12 @@ import math
 import threading
 import time
 from collections.abc import Callable
+from contextlib import AbstractContextManager
 from dataclasses import dataclass, field
+from typing import Protocol
 
 from limits import RateLimitItem, parse
-from limits.storage import MemoryStorage
+from limits.storage import MemoryStorage, Storage
 from limits.strategies import MovingWindowRateLimiter
 from starlette.requests import HTTPConnection
 
@@ -74,6 +79,40 @@ class _Failures:
     wait_until: float = 0.0
     last: float = 0.0
 
+    def note(self, digest: str, now: float, free: int, delay_s: float,
+             max_delay_s: float) -> float:
+        """Count the wrong token of ``digest`` at ``now``; the wait the address now has."""
+        self.last = now
+        if digest in self.seen:
+            return max(0.0, self.wait_until - now)
+        if len(self.seen) < MAX_REMEMBERED_TOKENS:
+            self.seen.add(digest)
+        self.count += 1
+        beyond = self.count - free
+        if beyond <= 0:
+            return 0.0
+        delay = min(delay_s * 2.0 ** (beyond - 1), max_delay_s)
+        self.wait_until = now + delay
+        return delay
+
+    def forgettable(self, now: float) -> bool:
+        """Done waiting and quiet for :data:`FORGET_FAILURES_AFTER_S`."""
+        return self.wait_until <= now and now - self.last > FORGET_FAILURES_AFTER_S
+
+
+def token_digest(token: str) -> str:
+    """What is remembered of a wrong token (never the token)."""
+    return hashlib.sha256(token.encode("utf-8", "replace")).hexdigest()[:32]
+
+
+class FailureCounter(Protocol):
+    """Where the wrong tokens are counted: :class:`TokenFailures` (this process's memory) or
+    :class:`server.core.shared_limits.DatabaseTokenFailures`."""
+
+    def wait(self, address: str) -> float: ...
+    def failed(self, address: str, token: str) -> float: ...
+    def succeeded(self, address: str) -> None: ...
+
 
 class TokenFailures:
     """Distinct wrong experimenter tokens per client address, and the wait they cost.
@@ -98,24 +137,13 @@ class TokenFailures:
 
     def failed(self, address: str, token: str) -> float:
         """Note a wrong ``token`` from ``address``; the wait it now has (0 while still free)."""
-        digest = hashlib.sha256(token.encode("utf-8", "replace")).hexdigest()[:32]
+        digest = token_digest(token)
         now = self.clock()
         with self._lock:
             if len(self._by_address) > MAX_TRACKED_ADDRESSES:
                 self._forget_old(now)
             failures = self._by_address.setdefault(address, _Failures())
-            failures.last = now
-            if digest in failures.seen:
-                return max(0.0, failures.wait_until - now)
-            if len(failures.seen) < MAX_REMEMBERED_TOKENS:
-                failures.seen.add(digest)
-            failures.count += 1
-            beyond = failures.count - self.free
-            if beyond <= 0:
-                return 0.0
-            delay = min(self.delay_s * 2.0 ** (beyond - 1), self.max_delay_s)
-            failures.wait_until = now + delay
-            return delay
+            return failures.note(digest, now, self.free, self.delay_s, self.max_delay_s)
 
     def succeeded(self, address: str) -> None:
         """The address presented the right token: forget its wrong ones."""
@@ -123,8 +151,7 @@ class TokenFailures:
             self._by_address.pop(address, None)
 
     def _forget_old(self, now: float) -> None:
-        for address in [a for a, f in self._by_address.items()
-                        if f.wait_until <= now and now - f.last > FORGET_FAILURES_AFTER_S]:
+        for address in [a for a, f in self._by_address.items() if f.forgettable(now)]:
             del self._by_address[address]
 
 
@@ -132,22 +159,29 @@ class RateLimits:
     """The rate limits of one app (``app.state.rate_limits``); all no-ops when switched off."""
 
     def __init__(self, settings: Settings,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic, *,
+                 storage: Storage | None = None,
+                 atomic: Callable[[], AbstractContextManager[object]] | None = None,
+                 token_failures: FailureCounter | None = None) -> None:
+        """In this process's memory, or (``storage``, ``atomic``, ``token_failures``) shared:
+        :func:`server.core.shared_limits.database_rate_limits`."""
         self.enabled = settings.rate_limits
         self.enrol_per_address: RateLimitItem = parse(settings.enrol_limit_per_address)
         self.enrol_per_study: RateLimitItem = parse(settings.enrol_limit_per_study)
-        self._windows = MovingWindowRateLimiter(MemoryStorage())
-        self._enrol_lock = threading.Lock()  # test-then-hit of both windows as one step
-        self.token_failures = TokenFailures(settings.token_failures_free,
-                                            settings.token_failure_delay_s,
-                                            settings.token_failure_max_delay_s, clock)
+        self._windows = MovingWindowRateLimiter(storage or MemoryStorage())
+        # test-then-hit of both windows as one step (across hosts when shared)
+        self._enrol_lock: Callable[[], AbstractContextManager[object]] = \
+            atomic or _thread_lock(threading.Lock())
+        self.token_failures: FailureCounter = token_failures or TokenFailures(
+            settings.token_failures_free, settings.token_failure_delay_s,
+            settings.token_failure_max_delay_s, clock)
 
     def check_enrolment(self, address: str, slug: str) -> None:
         """Count one enrolment into study ``slug`` from ``address``; raise
         :class:`RateLimited` if either window is full (then nothing is counted)."""
         if not self.enabled:
             return
-        with self._enrol_lock:
+        with self._enrol_lock():
             self._check_enrolment(address, slug)
 
     def _check_enrolment(self, address: str, slug: str) -> None:
@@ -192,6 +226,10 @@ class RateLimits:
         log.warning("rate limit: refused a request from %s (%s; Retry-After %d s)",
                     address, detail, refused.retry_after)
         raise refused
+
+
+def _thread_lock(lock: threading.Lock) -> Callable[[], AbstractContextManager[object]]:
+    return lambda: lock
 
 
 def get_rate_limits(request: HTTPConnection) -> RateLimits:

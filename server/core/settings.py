@@ -21,10 +21,15 @@
 | ``THROWLAB_TOKEN_FAILURES_FREE`` | ``5`` | wrong experimenter tokens per address before a delay |
 | ``THROWLAB_TOKEN_FAILURE_DELAY_S`` | ``1`` | the first delay; it doubles with every further |
 |  |  | wrong token, up to ``THROWLAB_TOKEN_FAILURE_MAX_DELAY_S`` (``300``) |
+| ``THROWLAB_RATE_LIMIT_STORAGE`` | ``memory`` | ``database``: the limits counted in the database, |
+|  |  | shared by every worker and host (docs/deployment-several-hosts.md) |
+| ``THROWLAB_RECORDINGS_STORE`` | ``folder`` | ``database``: the throws' recordings kept in the |
+|  |  | database, which every host reads, instead of ``<DATA_DIR>/recordings`` |
 | ``THROWLAB_TEST_PAUSE_DIR`` | unset | TESTS ONLY: arms the pause points of |
 |  |  | :mod:`server.core.faults` (the kill-mid-rating test); never set it in a study |
 
-The rate limits are counted in each worker process's memory: see the README's security section.
+By default the rate limits are counted in each worker process's memory: see the README's
+security section, and ``THROWLAB_RATE_LIMIT_STORAGE`` for several hosts.
 """
 
 from __future__ import annotations
@@ -93,6 +98,16 @@ class Settings(BaseSettings):
         description="Enrolments into one study from all addresses together: bounds how fast a "
         "script with many addresses can fill a study and skew its counterbalancing, while a "
         "crowd-sourcing launch (hundreds of people within minutes) stays below it.",
+    )
+    rate_limit_storage: Literal["memory", "database"] = Field(
+        default="memory",
+        description="Where the rate limits are counted: 'memory' (each worker process on its "
+        "own) or 'database' (every worker and host behind the database together).",
+    )
+    recordings_store: Literal["folder", "database"] = Field(
+        default="folder",
+        description="Where the throws' recordings are kept: 'folder' (DATA_DIR/recordings) or "
+        "'database' (every host behind the database serves every recording).",
     )
     token_failures_free: int = Field(
         default=5, ge=0,

@@ -8,10 +8,10 @@ withdrawal (erasure).
   where ``excluded`` and ``exclusion_reason`` are columns).
 - A **withdrawn** participant's data are erased: their throws, ratings, learner states (runs),
   events (which hold the questionnaire answers, the client context and the external id), their
-  recordings on disk, and every personal column of their row (external id, answers, completion
-  code, times). What stays is a stub row (id, seq, condition order, target, the test flag) and one
-  ``withdrawn`` event without personal data, so the study's counts stay explainable; the old
-  participant link stops working (the token is replaced).
+  recordings (on disk or in the database), and every personal column of their row (external
+  id, answers, completion code, times). What stays is a stub row (id, seq, condition order,
+  target, the test flag) and one ``withdrawn`` event without personal data, so the study's
+  counts stay explainable; the old participant link stops working (the token is replaced).
 """
 
 from __future__ import annotations
@@ -28,6 +28,7 @@ from sqlalchemy.orm import Session
 
 from server.core.db import begin_write
 from server.core.models import Event, Participant, Run, Throw, utcnow
+from server.core.recordings_store import erase_blobs
 from server.core.schemas import JoinOut
 from server.experimenter.dashboard import DashboardError
 from server.participants import protocol
@@ -59,7 +60,8 @@ class WithdrawalOut(BaseModel):
     runs: int
     throws: int
     events: int
-    recordings: int = Field(description="Recording files deleted from disk.")
+    recordings: int = Field(description="Recordings deleted (files on disk, or rows in the "
+                            "database with THROWLAB_RECORDINGS_STORE=database).")
 
 
 @dataclass(frozen=True)
@@ -68,6 +70,7 @@ class _Erased:
     throws: int
     events: int
     recording_paths: list[str]
+    recording_blobs: int  # recordings kept in the database (THROWLAB_RECORDINGS_STORE)
 
 
 def preview(session: Session, slug: str, base_url: str) -> JoinOut:
@@ -133,7 +136,8 @@ def _erase_rows(session: Session, p: Participant) -> _Erased:
     if run_ids:
         session.execute(delete(Throw).where(Throw.run_id.in_(run_ids)))
         session.execute(delete(Run).where(Run.id.in_(run_ids)))
-    return _Erased(len(run_ids), n_throws, int(n_events or 0), paths)
+    blobs = erase_blobs(session, p.id)
+    return _Erased(len(run_ids), n_throws, int(n_events or 0), paths, blobs)
 
 
 def _erase_files(recordings_dir: Path, participant_id: int, paths: list[str]) -> int:
@@ -186,7 +190,8 @@ def withdraw(session: Session, participant_id: int, recordings_dir: Path) -> Wit
     if sqlite:
         with session.get_bind().connect() as conn:  # type: ignore[union-attr]
             conn.exec_driver_sql("PRAGMA wal_checkpoint(TRUNCATE)")
-    files = _erase_files(recordings_dir, participant_id, erased.recording_paths)
+    files = _erase_files(recordings_dir, participant_id, erased.recording_paths) \
+        + erased.recording_blobs
     log.info("participant %d withdrawn: %d runs, %d throws, %d events, %d recordings erased",
              participant_id, erased.runs, erased.throws, erased.events, files)
     return WithdrawalOut(participant_id=participant_id, runs=erased.runs, throws=erased.throws,

@@ -64,6 +64,7 @@ from server.core.models import (
     Throw,
     utcnow,
 )
+from server.core.recordings_store import BLOB_KEY, store_blobs
 from server.core.schemas import (
     ClientContext,
     JoinOut,
@@ -124,6 +125,7 @@ class Context:
     engine: LearningEngineProtocol
     recordings_dir: Path
     test_pause_dir: Path | None = None
+    recordings_in_database: bool = False  # into recording_blobs with their throws, not files
 
 
 # --------------------------------------------------------------------------------- helpers
@@ -325,7 +327,8 @@ def _write_recording(ctx: Context, participant_id: int, run_index: int, a: Attem
     rel = Path(f"p{participant_id}") / name
     recording = a.recording
     # No fsync: this is on every rating's path; the file survives a killed server, as the rating.
-    atomic_write_bytes(ctx.recordings_dir / rel, lambda fh: fh.write(recording), fsync=False)
+    if not ctx.recordings_in_database:  # (else stored with its throw: insert_throws)
+        atomic_write_bytes(ctx.recordings_dir / rel, lambda fh: fh.write(recording), fsync=False)
     return rel.as_posix(), len(recording)
 
 
@@ -347,7 +350,8 @@ def throw_rows(
         if a.recording is not None and a.showable:
             tw = time.perf_counter()
             rel, size = _write_recording(ctx, participant_id, run_index, a, iteration)
-            written.append(ctx.recordings_dir / rel)
+            if not ctx.recordings_in_database:
+                written.append(ctx.recordings_dir / rel)
             if timings is not None:
                 timings["files"] = timings.get("files", 0.0) + elapsed_ms(tw)
         landing, mean_landing = a.landing, a.mean_landing
@@ -371,6 +375,8 @@ def throw_rows(
             "recording_bytes": size,
             "timings": dict(it.timings) if a is it.shown else (a.timings or None),
         })
+        if rel is not None and ctx.recordings_in_database:
+            rows[-1][BLOB_KEY] = a.recording
     return rows
 
 
@@ -387,6 +393,7 @@ def insert_throws(
     the shown one) in one call and queue their events; returns the shown throw's id."""
     if not rows:
         return None
+    store_blobs(conn, rows, participant_id, now)  # THROWLAB_RECORDINGS_STORE=database
     for row in rows:
         row["run_id"] = run_id
         row["created_at"] = now

@@ -3,8 +3,10 @@ address with a growing wait, each a JSON 429 with ``Retry-After`` and one log li
 tokens; the client address from a trusted proxy's ``X-Forwarded-For`` only; all of it off with
 ``THROWLAB_RATE_LIMITS=false``.
 
-In-process (scripted engine, SQLite and PostgreSQL). The wait after wrong tokens runs on a fake
-clock, so the doubling is checked to the second without sleeping.
+In-process (scripted engine, SQLite and PostgreSQL), each with the counts in the process's memory
+and in the database (``THROWLAB_RATE_LIMIT_STORAGE``; two apps sharing the database count
+together: ``test_shared_limits``). The wait after wrong tokens runs on a fake clock, so the
+doubling is checked to the second without sleeping.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from server_helpers import ScriptedEngine
 from server.app import create_app
 from server.core.ratelimit import RateLimits
 from server.core.settings import Settings
+from server.core.shared_limits import database_rate_limits
 from server.experimenter import auth
 
 
@@ -40,8 +43,16 @@ def make_client(settings: Settings, clock: Clock | None = None, **overrides: Any
     settings = settings.model_copy(update={"admin_token": SecretStr(ADMIN_TOKEN), **overrides})
     app = create_app(settings, engine_factory=ScriptedEngine)
     if clock is not None:
-        app.state.rate_limits = RateLimits(settings, clock=clock)
+        app.state.rate_limits = (
+            database_rate_limits(settings, app.state.sessionmaker.kw["bind"], clock)
+            if settings.rate_limit_storage == "database" else RateLimits(settings, clock=clock))
     return TestClient(app)
+
+
+@pytest.fixture(params=["memory", "database"])
+def settings(settings: Settings, request: pytest.FixtureRequest) -> Settings:
+    """The settings of conftest, with the rate limits counted in memory or in the database."""
+    return settings.model_copy(update={"rate_limit_storage": request.param})
 
 
 @pytest.fixture
