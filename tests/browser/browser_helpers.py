@@ -180,6 +180,30 @@ def wait_next_throw(page: Any, throw_id: int) -> None:
         arg=throw_id, timeout=THROW_TIMEOUT_MS)
 
 
+def frames_drawn(page: Any, n: int = 10, iframe: str | None = None) -> None:
+    """Wait until the page (or the same-origin ``iframe`` of that selector) has drawn ``n``
+    more animation frames: what a check that something did *not* change waits for (every frame
+    was a chance to change it), instead of a fixed time."""
+    page.evaluate(
+        """([n, sel]) => new Promise((done) => {
+             const win = sel ? document.querySelector(sel).contentWindow : window;
+             let k = 0;
+             const next = () => (++k >= n ? done() : win.requestAnimationFrame(next));
+             win.requestAnimationFrame(next); })""", [n, iframe])
+
+
+def settled(page: Any) -> None:
+    """Wait until the page's fonts and images have loaded and it has drawn two frames since
+    (before a screenshot or an accessibility check)."""
+    page.evaluate(
+        """async () => {
+             await document.fonts.ready;
+             await Promise.all([...document.images].map((img) => img.complete ? null
+               : new Promise((r) => { img.onload = img.onerror = r; })));
+             await new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r)));
+           }""")
+
+
 @dataclass
 class Tab:
     """A page in a browser context of its own, with what went wrong in it so far."""

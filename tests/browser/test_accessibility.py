@@ -86,9 +86,9 @@ def test_every_participant_page_passes_axe(server: LiveServer, open_page: OpenPa
     # The join page posts itself at once: hold the POST (204: the browser stays on the page).
     page.route(f"{server.url}/join/**", lambda route: route.fulfill(status=204)
                if route.request.method == "POST" else route.continue_())
-    page.goto(f"{server.url}/join/{SLUG}?PROLIFIC_PID=AX-1", wait_until="commit")
-    page.wait_for_selector("form[method=post] button[type=submit]")
-    page.wait_for_timeout(500)  # the page's script has posted the form (held)
+    with page.expect_request(lambda req: req.method == "POST" and "/join/" in req.url):
+        page.goto(f"{server.url}/join/{SLUG}?PROLIFIC_PID=AX-1", wait_until="commit")
+    page.wait_for_selector("form[method=post] button[type=submit]")  # posted (and held)
     check_accessible(page, "join page")
     page.unroute(f"{server.url}/join/**")
 

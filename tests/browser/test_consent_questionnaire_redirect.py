@@ -172,9 +172,15 @@ def test_own_consent_questionnaire_and_completion_redirect(
     # The questionnaire: the required item first, then the server's own check.
     page.get_by_role("heading", name="A few last questions").wait_for()
     assert page.locator("#questionnaire-skip").is_hidden()
+    # the browser refuses the form itself (the required item is unanswered): nothing is sent
+    page.evaluate("() => { window.__refused = 0; document.getElementById('questionnaire-form')"
+                  ".addEventListener('invalid', () => { window.__refused += 1; }, true); }")
+    sent: list[str] = []
+    page.on("request", lambda req: sent.append(req.url) if req.method == "POST" else None)
     page.get_by_role("button", name="Send answers").click()
-    page.wait_for_timeout(500)
+    page.wait_for_function("() => window.__refused > 0")
     assert page_state(page)["phase"] == "questionnaire"
+    assert not [u for u in sent if u.endswith("/next")], sent
     refused = page.evaluate("""async (token) => {
         const r = await fetch(`/api/participants/${token}/next`, {method: 'POST',
           headers: {'Content-Type': 'application/json'},

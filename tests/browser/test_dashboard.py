@@ -26,7 +26,7 @@ from urllib.parse import urlparse
 import httpx
 import pytest
 from axe_helpers import VIEWER_IFRAME, check_accessible
-from browser_helpers import OpenPage, shot_path
+from browser_helpers import OpenPage, frames_drawn, settled, shot_path
 from sqlalchemy import select
 
 from server.core.db import make_engine, make_sessionmaker
@@ -110,8 +110,10 @@ def _check_replay_bar(page: Any) -> None:
                            timeout=TIMEOUT_MS)
     page.wait_for_selector("#replay-play:text-is('Play')", timeout=TIMEOUT_MS)
     stopped = page.evaluate(CLIENT_CLOCK)[0]
-    assert end + 0.4 <= stopped < end + 2.0, (stopped, end)
-    page.wait_for_timeout(500)
+    # stopped once past the landing (the page stops the client from half a second after it),
+    # early in the hold rather than played through it
+    assert end + 0.5 - 0.01 <= stopped < end + HOLD_SECONDS / 2, (stopped, end)
+    frames_drawn(page, 30, "#viewer")  # 30 frames in which a running client would move on
     assert page.evaluate(CLIENT_CLOCK)[0] == stopped
     # the clock shows the landing to 0.1 s (the page rounds its unrounded time, `end` is the
     # bar's 0.01 s value, so a half-way value may round either way)
@@ -120,7 +122,7 @@ def _check_replay_bar(page: Any) -> None:
     # Dragging our bar seeks the client (and pauses it).
     page.fill("#replay-time", f"{end / 2:.2f}")
     page.wait_for_function(f"() => Math.abs(({CLIENT_CLOCK})()[0] - {end / 2:.2f}) < 0.02")
-    page.wait_for_timeout(400)
+    frames_drawn(page, 30, "#viewer")  # paused there: it does not move on
     assert abs(page.evaluate(CLIENT_CLOCK)[0] - end / 2) < 0.02
     # Play goes on from there; at the end, Play starts the throw again.
     page.click("#replay-play")
@@ -180,7 +182,7 @@ def test_dashboard(server: tuple[str, Path], open_page: OpenPage, tmp_path: Path
     page.fill("#token", TOKEN)
     page.click("#login-button")
     page.wait_for_selector("tr[data-slug=demo]")
-    page.wait_for_timeout(500)
+    page.wait_for_load_state("networkidle")  # the studies page's requests have all answered
     assert tab.console_errors == wrong_token_errors, tab.console_errors
     check_accessible(page, "studies page")
     cookies = {c["name"]: c for c in context.cookies()}
@@ -233,7 +235,7 @@ def test_dashboard(server: tuple[str, Path], open_page: OpenPage, tmp_path: Path
             " return !c || c.textContent !== old; }", arg=[cell, before], timeout=TIMEOUT_MS)
         assert page.inner_text("#live").startswith("Live")
         check_accessible(page, "participants page")
-        page.wait_for_timeout(300)
+        settled(page)
         page.screenshot(path=str(shot_path("dashboard-participants.png", tmp_path)),
                         full_page=True)
     finally:
@@ -315,12 +317,15 @@ def test_dashboard(server: tuple[str, Path], open_page: OpenPage, tmp_path: Path
     assert first.count() == 4  # two conditions × (participants, simulated)
     assert page.locator("#order-table tbody tr").count() == 4
     assert page.locator("#order-chart svg rect").count() >= 4
-    page.wait_for_timeout(300)
+    settled(page)
     page.screenshot(path=str(shot_path("dashboard-results.png", tmp_path)), full_page=True)
     check_accessible(page, "results page")
     page.click("#report-make")  # the report: the paper's figures from this study
     page.wait_for_selector("#report-figures img", timeout=TIMEOUT_MS)
-    page.wait_for_timeout(300)
+    page.wait_for_function("() => [...document.querySelectorAll('#report-figures img')]"
+                           ".every((img) => img.complete && img.naturalWidth > 0)",
+                           timeout=TIMEOUT_MS)
+    settled(page)
     check_accessible(page, "results page with the report")
 
     assert not errors, errors
@@ -403,7 +408,7 @@ def test_preview_exclusion_and_withdrawal(server: tuple[str, Path], open_page: O
                            timeout=TIMEOUT_MS)
     page.wait_for_selector(f"#participants-table tr[data-participant='{excluded}'] "
                            ".badge.flag:has-text('Excluded')")
-    page.wait_for_timeout(300)
+    settled(page)
     page.screenshot(path=str(shot_path("dashboard-manage.png", tmp_path)), full_page=True)
 
     # -- what is left: the stub and its one event; no throws, runs or recordings

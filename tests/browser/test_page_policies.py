@@ -30,6 +30,7 @@ import pytest
 from browser_helpers import THROW_TIMEOUT_MS, OpenPage, Tab, join
 
 from server.loadtest.live import free_port
+from server.participants.recording import HOLD_SECONDS
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -152,8 +153,16 @@ def test_pages_and_the_viewer_run_under_their_policies(server: str, open_page: O
             page.locator("#label-buttons button:not([disabled])").first.click()
             page.wait_for_function("(id) => window.throwlab.state.throw.id !== id", arg=first,
                                    timeout=THROW_TIMEOUT_MS)
-    page.wait_for_timeout(3000)  # the second throw has played; the view holds its landing
+    # the second throw has played: the front viewer's clock is past its landing, in the hold
+    page.wait_for_function(
+        """(hold) => { const f = document.querySelector('iframe.viewer-frame.front');
+             const player = f && f.contentWindow.throwlabPlayer;
+             const c = player && player.clock();
+             return c && c.url === window.throwlab.state.throw.recording_url
+               && c.now >= c.max - hold + 0.2; }""", arg=HOLD_SECONDS, timeout=THROW_TIMEOUT_MS)
     frame = page.locator("iframe.viewer-frame.front")  # the one in view
+    frame.evaluate("(f) => new Promise((r) => f.contentWindow.requestAnimationFrame("
+                   "() => f.contentWindow.requestAnimationFrame(r)))")  # and drawn
     _check_scene(frame.screenshot(path=str(tmp_path / "viewer.png")))
     violations = w.violations()
     errors = [e[:300] for e in w.errors]
@@ -176,7 +185,7 @@ def test_api_docs_work_offline_with_our_assets_only(server: str, open_page: Open
     assert page.locator(".opblock").count() == operations
     page.locator(".opblock").first.click()  # an operation opens (its parameters, responses)
     page.wait_for_selector(".opblock-body", timeout=30_000)
-    page.wait_for_timeout(500)
+    page.wait_for_load_state("networkidle")
     assert w.violations() == [], w.violations()
     assert not [e for e in w.errors if "Content Security Policy" in e], w.errors
     assert w.refused == [] and w.foreign_requests() == []

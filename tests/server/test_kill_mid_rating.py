@@ -55,8 +55,9 @@ def rate_in_background(url: str, label: str, response_time_ms: float) -> threadi
             r = httpx.post(url, json={"label": label, "response_time_ms": response_time_ms},
                            timeout=120)
             outcome["status"] = r.status_code
+            outcome["body"] = r.text[:2000]
         except httpx.HTTPError as exc:
-            outcome["error"] = type(exc).__name__
+            outcome["error"] = f"{type(exc).__name__}: {exc}"
 
     thread = threading.Thread(target=post, daemon=True)
     thread.outcome = outcome  # type: ignore[attr-defined]
@@ -64,13 +65,19 @@ def rate_in_background(url: str, label: str, response_time_ms: float) -> threadi
     return thread
 
 
-def wait_reached(pause_dir: Path, point: str, timeout: float = 120.0) -> int:
-    """The throw id the rating announced at ``point`` once it is waiting there."""
+def wait_reached(pause_dir: Path, point: str, rater: threading.Thread,
+                 timeout: float = 120.0) -> int:
+    """The throw id the rating announced at ``point`` once it is waiting there. The rating's
+    own failure (an answer, or an error, before the pause point: the thread ended) is reported
+    at once, with what it got, not as a timeout."""
     reached = pause_dir / f"{point}.reached"
     deadline = time.monotonic() + timeout
     while not reached.exists():
+        outcome = rater.outcome  # type: ignore[attr-defined]
+        assert rater.is_alive() or reached.exists(), (
+            f"the rating ended before it reached {point}: {outcome}")
         assert time.monotonic() < deadline, f"no rating reached {point} within {timeout} s"
-        time.sleep(0.01)
+        rater.join(timeout=0.01)
     return int(reached.read_text())
 
 
@@ -110,7 +117,7 @@ def test_a_kill_inside_a_ratings_write_loses_or_keeps_it_whole(
 
             (pause_dir / point).touch()  # arm
             rater = rate_in_background(f"{base}/throws/{throw['id']}/rating", label, 800.0 + k)
-            assert wait_reached(pause_dir, point) == throw["id"]
+            assert wait_reached(pause_dir, point, rater) == throw["id"]
             server.kill()
             rater.join(timeout=30)
             assert "error" in rater.outcome, rater.outcome  # type: ignore[attr-defined]
