@@ -27,10 +27,10 @@ from typing import Any
 
 import httpx
 import pytest
-from browser_helpers import THROW_TIMEOUT_MS, OpenPage, Tab, join
 
 from server.loadtest.live import free_port
 from server.participants.recording import HOLD_SECONDS
+from tests.utils.browser import THROW_TIMEOUT_MS, OpenPage, Tab, join
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 

@@ -12,17 +12,16 @@ from typing import Any
 import psycopg
 import pytest
 from fastapi.testclient import TestClient
-from live_helpers import ADMIN_TOKEN, BEARER
 from pydantic import SecretStr
-from server_helpers import ScriptedEngine
 from sqlalchemy.exc import DBAPIError, OperationalError
 from sqlalchemy.exc import TimeoutError as PoolTimeoutError
-from test_security import routes
 
 from server.app import create_app
 from server.core import unwritable
 from server.core.settings import Settings
 from server.loadtest.live import free_port
+from tests.utils.live import ADMIN_TOKEN, BEARER
+from tests.utils.server import ScriptedEngine, routes
 
 TOKEN = "A" * 43
 BODIES: dict[str, Any] = {

@@ -17,16 +17,16 @@ import time
 from collections import Counter
 from pathlib import Path
 
-import pg_instance
 import pytest
-from live_helpers import LiveServer
-from server_helpers import prepare
 from sqlalchemy import func, select
 
 from server.core.db import make_engine, make_sessionmaker
 from server.core.models import Event, Throw
 from server.core.studyconfig import rater_factory
 from server.loadtest.bots import BotsReport, run_bots
+from tests.utils import pg_instance
+from tests.utils.live import LiveServer
+from tests.utils.server import prepare
 
 pytestmark = [pytest.mark.slow,
               pytest.mark.skipif(not pg_instance.available(),

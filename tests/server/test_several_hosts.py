@@ -14,13 +14,13 @@ from typing import Any
 
 import httpx
 import pytest
-from live_helpers import LiveServer
-from server_helpers import prepare
 from sqlalchemy import func, select
 
 from server.core.db import make_engine, make_sessionmaker
 from server.core.models import Event, RecordingBlob, Throw
 from server.loadtest.pgtemp import temporary_database
+from tests.utils.live import LiveServer
+from tests.utils.server import prepare
 
 pytestmark = [pytest.mark.slow, pytest.mark.postgres]
 

@@ -4,12 +4,12 @@ withdrawal (:mod:`server.core.recordings_store`); on SQLite and PostgreSQL."""
 
 from __future__ import annotations
 
-from admin_helpers import BEARER, admin_client, create_study, run_participant
 from sqlalchemy import func, select
 
 from server.core.db import make_engine, make_sessionmaker
 from server.core.models import Participant, RecordingBlob, Throw
 from server.core.settings import Settings
+from tests.utils.admin import BEARER, admin_client, create_study, run_participant
 
 
 def _blobs(settings: Settings) -> dict[str, tuple[int, int]]:

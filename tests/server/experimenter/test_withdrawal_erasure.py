@@ -9,13 +9,13 @@ import io
 from pathlib import Path
 from typing import Any
 
-from admin_helpers import BEARER, admin_client, create_study, run_participant
 from sqlalchemy import event, select, update
 
 from server.core.db import make_engine, make_sessionmaker
 from server.core.models import Participant
 from server.core.settings import Settings
 from server.experimenter.participants import withdraw
+from tests.utils.admin import BEARER, admin_client, create_study, run_participant
 
 EXTERNAL_ID = "PID-77c1-withdrawn"
 USER_AGENT = "Mozilla/5.0 (X11) SecretBrowser/4.2.1-b7e9"

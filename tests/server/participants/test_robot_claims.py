@@ -7,7 +7,6 @@ import datetime as dt
 from typing import Any
 
 import pytest
-from robot_helpers import ROBOT, add_robot_study, robot_client, start
 from sqlalchemy import select
 
 from server.core.db import make_engine, make_sessionmaker
@@ -15,6 +14,7 @@ from server.core.models import RobotThrow
 from server.core.settings import Settings
 from server.participants import robot
 from server.participants.robot import TrajectoryPlanner
+from tests.utils.robot import ROBOT, add_robot_study, robot_client, start
 
 
 def _rows(settings: Settings) -> list[Any]:
