@@ -122,16 +122,37 @@ def bench_load_command(
         "--server-env", help="KEY=VALUE for the server's environment, e.g. "
         "THROWLAB_SQLITE_SYNCHRONOUS=NORMAL or THROWLAB_THREADS=4 (repeatable).")] = None,
     out: Annotated[Path | None, typer.Option(help="Also write the report here.")] = None,
+    hosts_bots: Annotated[int | None, typer.Option(
+        min=1, help="Also run this many bots on one host and split across two hosts behind one "
+        "PostgreSQL (shared recordings and rate limits), same run: p95 and errors side by "
+        "side. With --databases '' only this.")] = None,
 ) -> None:
     """Largest number of concurrent bots served with p95 rating latency under the limit and
-    zero errors, with SQLite and PostgreSQL, and where the time goes."""
+    zero errors, with SQLite and PostgreSQL, and where the time goes; with --hosts-bots, one
+    host against two."""
+    import sys
+
+    from server.core.studyconfig import rater_factory
+    from server.loadtest.hosts import compare
     from server.loadtest.load import main
 
-    text = main([d.strip() for d in databases.split(",") if d.strip()],
-                [int(w) for w in workers.split(",") if w.strip()], postgres_url,
-                think=think_time, limit_ms=p95_ms, start=start, maximum=maximum,
-                resolution=resolution, ramp=ramp, seconds=seconds, repeats=repeats,
-                server_env=dict(kv.split("=", 1) for kv in server_env or []))
+    env = dict(kv.split("=", 1) for kv in server_env or [])
+    chosen = [d.strip() for d in databases.split(",") if d.strip()]
+    parts = []
+    if chosen:
+        parts.append(main(chosen, [int(w) for w in workers.split(",") if w.strip()],
+                          postgres_url, think=think_time, limit_ms=p95_ms, start=start,
+                          maximum=maximum, resolution=resolution, ramp=ramp, seconds=seconds,
+                          repeats=repeats, server_env=env))
+    if hosts_bots is not None:
+        if not postgres_url:
+            raise typer.BadParameter("--hosts-bots needs --postgres-url (or "
+                                     "THROWLAB_TEST_POSTGRES_URL): the hosts share PostgreSQL")
+        parts.append(compare(hosts_bots, int(workers.split(",")[0]), postgres_url,
+                             rater_factory(None), think=think_time, ramp=ramp, seconds=seconds,
+                             repeats=repeats, server_env=env,
+                             log=lambda m: print(m, file=sys.stderr, flush=True)))
+    text = "\n\n".join(parts)
     typer.echo(text)
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)

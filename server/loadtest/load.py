@@ -44,7 +44,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -217,15 +217,18 @@ class Step:
         return float(np.median(rest)) if rest else math.nan
 
 
-async def _drive(url: str, n: int, think: float, ramp: float, seconds: float,
+async def _drive(urls: Sequence[str], n: int, think: float, ramp: float, seconds: float,
                  make_rater: RaterFactory, seed: int) -> tuple[list[TimedBot], float, float]:
+    """N bots, bot i against ``urls[i % len(urls)]`` (several hosts: the bots split evenly)."""
     limits = httpx.Limits(max_connections=max(10, 2 * n), max_keepalive_connections=2 * n)
     start = time.perf_counter()
     window_start = start + ramp
     deadline = window_start + seconds
-    async with httpx.AsyncClient(base_url=url, timeout=60, limits=limits) as client:
-        bots = [TimedBot(client, "demo", i, think, make_rater, seed * 100_003 + i,
-                         deadline=deadline) for i in range(n)]
+    async with contextlib.AsyncExitStack() as stack:
+        clients = [await stack.enter_async_context(
+            httpx.AsyncClient(base_url=url, timeout=60, limits=limits)) for url in urls]
+        bots = [TimedBot(clients[i % len(clients)], "demo", i, think, make_rater,
+                         seed * 100_003 + i, deadline=deadline) for i in range(n)]
 
         async def one(i: int, bot: TimedBot) -> None:
             await asyncio.sleep(ramp * i / max(1, n))  # arrivals spread over the ramp
@@ -235,15 +238,21 @@ async def _drive(url: str, n: int, think: float, ramp: float, seconds: float,
     return bots, window_start, deadline
 
 
-def run_step(server: ServerProcess, n: int, think: float, ramp: float, seconds: float,
-             make_rater: RaterFactory, seed: int) -> Step:
-    """N bots against ``server``: ramp, then ``seconds`` of steady state."""
+def run_step(server: ServerProcess | Sequence[ServerProcess], n: int, think: float, ramp: float,
+             seconds: float, make_rater: RaterFactory, seed: int) -> Step:
+    """N bots against ``server`` (or split across several): ramp, then ``seconds`` of steady
+    state."""
+    servers = [server] if isinstance(server, ServerProcess) else list(server)
     step = Step(bots=n)
-    cpu0, me0, (busy0, total0) = server.cpu(), time.process_time(), _machine_busy()
+
+    def cpu() -> float:
+        return sum(s.cpu() for s in servers)
+
+    cpu0, me0, (busy0, total0) = cpu(), time.process_time(), _machine_busy()
     t0 = time.perf_counter()
     try:
         bots, w0, w1 = asyncio.run(asyncio.wait_for(
-            _drive(server.url, n, think, ramp, seconds, make_rater, seed),
+            _drive([s.url for s in servers], n, think, ramp, seconds, make_rater, seed),
             timeout=ramp + seconds + 90))
     except TimeoutError:
         step.hung = True
@@ -251,7 +260,7 @@ def run_step(server: ServerProcess, n: int, think: float, ramp: float, seconds: 
         return step
     wall = time.perf_counter() - t0
     busy1, total1 = _machine_busy()
-    step.server_cpu = (server.cpu() - cpu0) / wall
+    step.server_cpu = (cpu() - cpu0) / wall
     step.client_cpu = (time.process_time() - me0) / wall
     step.machine_busy = (busy1 - busy0) / max(1.0, total1 - total0)
     step.window_s = w1 - w0
@@ -265,7 +274,7 @@ def run_step(server: ServerProcess, n: int, think: float, ramp: float, seconds: 
                 if k < len(timings):
                     step.timings.append(timings[k])
     if step.errors:  # the server's side of it, before its log goes with the data directory
-        step.errors += [f"server log: {line}" for line in server.problems()]
+        step.errors += [f"server log: {line}" for s in servers for line in s.problems()]
     return step
 
 

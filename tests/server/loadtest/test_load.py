@@ -67,3 +67,20 @@ def test_the_benchmark_runs_without_rate_limits() -> None:
         log = (server.data_dir / "server.log").read_text()
     assert not step.errors and not step.hung, step.errors
     assert step.latencies and "rate limit" not in log and " 429 " not in log
+
+
+@pytest.mark.slow
+def test_one_host_against_two_in_the_same_run(postgres_server_url: str) -> None:
+    """``--hosts-bots``: the bots on one host, then split across two behind one database, each
+    with the recordings and the rate limits shared; both without an error."""
+    from server.loadtest.hosts import compare
+
+    lines: list[str] = []
+    text = compare(4, 1, postgres_server_url, rater_factory(None), think=0.05, ramp=0.2,
+                   seconds=3.0, repeats=1, log=lines.append)
+    assert [line.split(",")[0].strip() for line in lines] == [
+        "1 host(s) x 1 worker(s)", "2 host(s) x 1 worker(s)", "1 host(s) x 2 worker(s)"]
+    rows = [line.split("|") for line in text.splitlines() if line.startswith(("| 1 ", "| 2 "))]
+    assert [(r[1].strip(), r[2].strip()) for r in rows] == [("1", "1"), ("2", "1"), ("1", "2")]
+    assert [r[6].strip() for r in rows] == ["0", "0", "0"]  # errors
+    assert all(int(r[5]) > 0 for r in rows) and "First errors" not in text
