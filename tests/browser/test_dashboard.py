@@ -127,7 +127,11 @@ def _check_replay_bar(page: Any) -> None:
     # Play goes on from there; at the end, Play starts the throw again.
     page.click("#replay-play")
     page.wait_for_function(f"() => ({CLIENT_CLOCK})()[0] > {end / 2 + 0.2:.2f}", timeout=TIMEOUT_MS)
-    page.wait_for_selector("#replay-play:text-is('Play')", timeout=TIMEOUT_MS)
+    # stopped at the landing: the client's clock there and the button back to Play (the label
+    # alone also flips when a starved client draws nothing for 300 ms)
+    page.wait_for_function(f"() => ({CLIENT_CLOCK})()[0] >= {end + 0.49:.2f} && document"
+                           ".getElementById('replay-play').textContent === 'Play'",
+                           timeout=TIMEOUT_MS)
     page.click("#replay-play")
     page.wait_for_function(f"() => ({CLIENT_CLOCK})()[0] < {end / 2:.2f}", timeout=TIMEOUT_MS)
 
