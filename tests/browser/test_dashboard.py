@@ -224,7 +224,7 @@ def test_dashboard(server: tuple[str, Path], open_page: OpenPage, tmp_path: Path
     slow_thread, slow = in_thread(url, SLOW_BOTS, 0.6, seed=12)
     try:
         page.click(f"tr[data-slug={SLUG}] a[href='/admin/studies/{SLUG}']")
-        page.wait_for_url(f"{url}/admin/studies/{SLUG}")
+        page.wait_for_url(f"{url}/admin/studies/{SLUG}", timeout=TIMEOUT_MS)
         page.wait_for_function(
             "(n) => document.querySelectorAll('tr[data-phase=done]').length >= n",
             arg=FINISHED_BOTS, timeout=TIMEOUT_MS)
@@ -250,7 +250,7 @@ def test_dashboard(server: tuple[str, Path], open_page: OpenPage, tmp_path: Path
     done_row = page.locator("tr[data-phase=done]").first
     done_id = done_row.get_attribute("data-participant")
     done_row.locator("a").first.click()
-    page.wait_for_url(f"{url}/admin/participants/{done_id}")
+    page.wait_for_url(f"{url}/admin/participants/{done_id}", timeout=TIMEOUT_MS)
     page.wait_for_selector("section.run table.throws tbody tr")
     assert page.locator("section.run").count() == 2
     svg = page.locator("#distance-chart svg")
@@ -310,7 +310,7 @@ def test_dashboard(server: tuple[str, Path], open_page: OpenPage, tmp_path: Path
 
     # -- results against the simulated-rater baseline
     page.click("#nav-results")
-    page.wait_for_url(f"{url}/admin/studies/{SLUG}/results")
+    page.wait_for_url(f"{url}/admin/studies/{SLUG}/results", timeout=TIMEOUT_MS)
     page.wait_for_selector("#baseline-status.ok", timeout=600_000)
     page.wait_for_function(
         "() => document.querySelectorAll('#curve-chart svg path[stroke-dasharray]').length >= 2")
@@ -356,7 +356,7 @@ def test_preview_exclusion_and_withdrawal(server: tuple[str, Path], open_page: O
     page.goto(f"{url}/admin/login?next=/admin/studies/{MANAGED}")
     page.fill("#token", TOKEN)
     page.click("#login-button")
-    page.wait_for_url(f"{url}/admin/studies/{MANAGED}")
+    page.wait_for_url(f"{url}/admin/studies/{MANAGED}", timeout=TIMEOUT_MS)
 
     # -- Preview: a test participant in a new tab, listed apart, not among the participants
     with context.expect_page() as popup_info:
@@ -407,7 +407,8 @@ def test_preview_exclusion_and_withdrawal(server: tuple[str, Path], open_page: O
         "runs"]  # still there
     page.click("#withdraw-button")
     page.click("#withdraw-yes")
-    page.wait_for_url(re.compile(rf".*/admin/studies/{MANAGED}\?withdrawn={withdrawn}$"))
+    page.wait_for_url(re.compile(rf".*/admin/studies/{MANAGED}\?withdrawn={withdrawn}$"),
+                      timeout=TIMEOUT_MS)
     page.wait_for_selector(f"#withdrawn-table tr[data-participant='{withdrawn}']",
                            timeout=TIMEOUT_MS)
     page.wait_for_selector(f"#participants-table tr[data-participant='{excluded}'] "

@@ -30,7 +30,7 @@ from tests.utils.server import prepare
 
 pytestmark = [pytest.mark.slow,
               pytest.mark.skipif(not pg_instance.available(),
-                                 reason="no PostgreSQL binaries in /usr/lib/postgresql/15/bin")]
+                                 reason="no PostgreSQL binaries in /usr/lib/postgresql/*/bin")]
 
 BOTS = 6
 RESTARTS = 2

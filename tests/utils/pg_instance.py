@@ -17,7 +17,19 @@ from pathlib import Path
 
 from server.loadtest.live import free_port
 
-PG_BIN = Path(os.environ.get("THROWLAB_TEST_PG_BIN", "/usr/lib/postgresql/15/bin"))
+
+def _pg_bin() -> Path:
+    """Debian's binaries of the newest PostgreSQL here (15 on this machine), or
+    ``THROWLAB_TEST_PG_BIN``."""
+    if "THROWLAB_TEST_PG_BIN" in os.environ:
+        return Path(os.environ["THROWLAB_TEST_PG_BIN"])
+    found = sorted(Path("/usr/lib/postgresql").glob("*/bin/initdb"),
+                   key=lambda p: int(p.parent.parent.name) if p.parent.parent.name.isdigit()
+                   else 0)
+    return found[-1].parent if found else Path("/usr/lib/postgresql/15/bin")
+
+
+PG_BIN = _pg_bin()
 
 
 def available() -> bool:
