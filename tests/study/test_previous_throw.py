@@ -145,3 +145,45 @@ def test_the_likelihood_ratio_is_chi_squared_with_one_degree_of_freedom() -> Non
         half = fit.p / 2
         assert fit.p_directed == pytest.approx(half if fit.beta_change < 0 else 1 - half)
     assert checked >= 3, checked
+
+
+def test_the_likelihood_ratio_is_twice_the_models_log_likelihood_difference() -> None:
+    """LR = 2·(log L₁ − log L₀) of the two models refitted here from the same columns (found by
+    mutation testing: 3·(…) and max(1, …) passed)."""
+    d, grades = _noisy_run(30, 3)
+    fit = pt.fit_run(d, grades)
+    assert fit is not None
+    g = np.asarray(grades, dtype=float)
+    current, change, before, y_raw = d[1:], d[1:] - d[:-1], g[:-1], g[1:]
+    y = np.searchsorted(np.unique(y_raw), y_raw)
+    base = np.column_stack([pt._standardised(current), pt._standardised(before)])
+    new = pt._beyond(change, base)
+    assert new is not None
+    ll0, _ = pt.fit_ordinal(base, y)
+    ll1, beta = pt.fit_ordinal(np.column_stack([base, new]), y)
+    assert fit.lr == pytest.approx(max(0.0, 2 * (ll1 - ll0)), rel=1e-6, abs=1e-9)
+    assert fit.beta_change == pytest.approx(beta[-1], rel=1e-6)
+    small = [pt.fit_run(*_noisy_run(30, seed)) for seed in range(20)]
+    assert any(f is not None and 0 < f.lr < 1 for f in small)  # (so max(1, …) would show)
+
+
+def test_unrated_throws_and_throws_without_a_landing_are_left_out() -> None:
+    """A throw without a grade or without a distance is dropped before the model (found by
+    mutation testing): the fit equals that of the run without it."""
+    d, grades = _noisy_run(30, 4)
+    whole = pt.fit_run(d, grades)
+    holes = pt.fit_run(np.insert(d, 10, np.nan), [*grades[:10], 2, *grades[10:]])
+    unrated = pt.fit_run(np.insert(d, 10, 0.3), [*grades[:10], None, *grades[10:]])
+    assert whole is not None and holes is not None and unrated is not None
+    for other in (holes, unrated):
+        assert (other.n, other.lr, other.beta_change) == pytest.approx(
+            (whole.n, whole.lr, whole.beta_change))
+
+
+def test_rerate_labels_only_landed_throws_and_needs_both_errors() -> None:
+    rater = MODEL.rater("unsigned", 0)  # type: ignore[arg-type]
+    labels = pt.rerate(rater, [0.0, float("nan"), 0.2, 0.1], [0.0, 0.0, float("inf"), 0.0])
+    assert labels[1] is None and labels[2] is None
+    assert labels[0] is not None and labels[3] is not None
+    with pytest.raises(ValueError):
+        pt.rerate(rater, [0.0, 0.1], [0.0])
