@@ -21,7 +21,7 @@ from server.core.schemas import (
     ParticipantState,
     RatingRequest,
 )
-from server.participants import protocol, throws
+from server.participants import errors, protocol, state, throws
 
 ERRORS: dict[int | str, dict[str, object]] = {
     404: {"model": ErrorOut, "description": "Unknown participant token, study or throw"},
@@ -62,7 +62,7 @@ def join_study(
 @router.get("/participants/{token}", response_model=ParticipantState, summary="Current state")
 def get_state(token: Token, session: SessionDep) -> ParticipantState:
     """Where the participant is: phase, condition, the current throw, the allowed labels."""
-    return protocol.participant_state(session, token)
+    return state.participant_state(session, token)
 
 
 @router.post("/participants/{token}/consent", response_model=ParticipantState)
@@ -148,5 +148,5 @@ def throw_recording(
     found = recording_response(session, settings, throws.recording_path(session, token, throw_id),
                                {"Cache-Control": "private, max-age=31536000, immutable"})
     if found is None:
-        raise protocol.not_found(f"the recording of throw {throw_id} is missing")
+        raise errors.not_found(f"the recording of throw {throw_id} is missing")
     return found
