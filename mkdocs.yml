@@ -63,6 +63,7 @@ nav:
       - Tuning the learner: reproduce/tuning.md
   - Operating:
       - Deployment: deployment.md
+      - Several hosts: deployment-several-hosts.md
       - Reliability and security: reliability-security.md
       - Scale and measurements: server-measurements.md
       - "Load: 1 worker": load/workers-1.md

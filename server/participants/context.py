@@ -24,6 +24,7 @@ class Context:
     engine: LearningEngineProtocol
     recordings_dir: Path
     test_pause_dir: Path | None = None
+    recordings_in_database: bool = False  # into recording_blobs with their throws, not files
 
 
 def load_study_params(session: Session, config_id: int) -> StudyParams:

@@ -21,7 +21,8 @@ def write_recording(ctx: Context, participant_id: int, run_index: int, a: Attemp
     rel = Path(f"p{participant_id}") / name
     recording = a.recording
     # No fsync: this is on every rating's path; the file survives a killed server, as the rating.
-    atomic_write_bytes(ctx.recordings_dir / rel, lambda fh: fh.write(recording), fsync=False)
+    if not ctx.recordings_in_database:  # (else stored with its throw: insert_throws)
+        atomic_write_bytes(ctx.recordings_dir / rel, lambda fh: fh.write(recording), fsync=False)
     return rel.as_posix(), len(recording)
 
 

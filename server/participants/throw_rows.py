@@ -12,6 +12,7 @@ from typing import Any
 from sqlalchemy import Connection, insert
 
 from server.core.models import THROWS as _T
+from server.core.recordings_store import BLOB_KEY, store_blobs
 from server.participants.context import Context
 from server.participants.engine import Iteration
 from server.participants.events import event_row
@@ -40,7 +41,8 @@ def throw_rows(
         if a.recording is not None and a.showable:
             tw = time.perf_counter()
             rel, size = write_recording(ctx, participant_id, run_index, a, iteration)
-            written.append(ctx.recordings_dir / rel)
+            if not ctx.recordings_in_database:
+                written.append(ctx.recordings_dir / rel)
             if timings is not None:
                 timings["files"] = timings.get("files", 0.0) + elapsed_ms(tw)
         landing, mean_landing = a.landing, a.mean_landing
@@ -64,6 +66,8 @@ def throw_rows(
             "recording_bytes": size,
             "timings": dict(it.timings) if a is it.shown else (a.timings or None),
         })
+        if rel is not None and ctx.recordings_in_database:
+            rows[-1][BLOB_KEY] = a.recording
     return rows
 
 
@@ -80,6 +84,7 @@ def insert_throws(
     the shown one) in one call and queue their events; returns the shown throw's id."""
     if not rows:
         return None
+    store_blobs(conn, rows, participant_id, now)  # THROWLAB_RECORDINGS_STORE=database
     for row in rows:
         row["run_id"] = run_id
         row["created_at"] = now

@@ -35,7 +35,7 @@ from server.loadtest.bots import BotsReport, run_bots
 from server.loadtest.live import live_server
 from server.participants.recording import HOLD_SECONDS
 from tests.utils.axe import VIEWER_IFRAME, check_accessible
-from tests.utils.browser import OpenPage, shot_path
+from tests.utils.browser import OpenPage, frames_drawn, settled, shot_path
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -110,8 +110,10 @@ def _check_replay_bar(page: Any) -> None:
                            timeout=TIMEOUT_MS)
     page.wait_for_selector("#replay-play:text-is('Play')", timeout=TIMEOUT_MS)
     stopped = page.evaluate(CLIENT_CLOCK)[0]
-    assert end + 0.4 <= stopped < end + 2.0, (stopped, end)
-    page.wait_for_timeout(500)
+    # stopped once past the landing (the page stops the client from half a second after it),
+    # early in the hold rather than played through it
+    assert end + 0.5 - 0.01 <= stopped < end + HOLD_SECONDS / 2, (stopped, end)
+    frames_drawn(page, 30, "#viewer")  # 30 frames in which a running client would move on
     assert page.evaluate(CLIENT_CLOCK)[0] == stopped
     # the clock shows the landing to 0.1 s (the page rounds its unrounded time, `end` is the
     # bar's 0.01 s value, so a half-way value may round either way)
@@ -120,12 +122,16 @@ def _check_replay_bar(page: Any) -> None:
     # Dragging our bar seeks the client (and pauses it).
     page.fill("#replay-time", f"{end / 2:.2f}")
     page.wait_for_function(f"() => Math.abs(({CLIENT_CLOCK})()[0] - {end / 2:.2f}) < 0.02")
-    page.wait_for_timeout(400)
+    frames_drawn(page, 30, "#viewer")  # paused there: it does not move on
     assert abs(page.evaluate(CLIENT_CLOCK)[0] - end / 2) < 0.02
     # Play goes on from there; at the end, Play starts the throw again.
     page.click("#replay-play")
     page.wait_for_function(f"() => ({CLIENT_CLOCK})()[0] > {end / 2 + 0.2:.2f}", timeout=TIMEOUT_MS)
-    page.wait_for_selector("#replay-play:text-is('Play')", timeout=TIMEOUT_MS)
+    # stopped at the landing: the client's clock there and the button back to Play (the label
+    # alone also flips when a starved client draws nothing for 300 ms)
+    page.wait_for_function(f"() => ({CLIENT_CLOCK})()[0] >= {end + 0.49:.2f} && document"
+                           ".getElementById('replay-play').textContent === 'Play'",
+                           timeout=TIMEOUT_MS)
     page.click("#replay-play")
     page.wait_for_function(f"() => ({CLIENT_CLOCK})()[0] < {end / 2:.2f}", timeout=TIMEOUT_MS)
 
@@ -180,7 +186,7 @@ def test_dashboard(server: tuple[str, Path], open_page: OpenPage, tmp_path: Path
     page.fill("#token", TOKEN)
     page.click("#login-button")
     page.wait_for_selector("tr[data-slug=demo]")
-    page.wait_for_timeout(500)
+    page.wait_for_load_state("networkidle")  # the studies page's requests have all answered
     assert tab.console_errors == wrong_token_errors, tab.console_errors
     check_accessible(page, "studies page")
     cookies = {c["name"]: c for c in context.cookies()}
@@ -218,7 +224,7 @@ def test_dashboard(server: tuple[str, Path], open_page: OpenPage, tmp_path: Path
     slow_thread, slow = in_thread(url, SLOW_BOTS, 0.6, seed=12)
     try:
         page.click(f"tr[data-slug={SLUG}] a[href='/admin/studies/{SLUG}']")
-        page.wait_for_url(f"{url}/admin/studies/{SLUG}")
+        page.wait_for_url(f"{url}/admin/studies/{SLUG}", timeout=TIMEOUT_MS)
         page.wait_for_function(
             "(n) => document.querySelectorAll('tr[data-phase=done]').length >= n",
             arg=FINISHED_BOTS, timeout=TIMEOUT_MS)
@@ -233,7 +239,7 @@ def test_dashboard(server: tuple[str, Path], open_page: OpenPage, tmp_path: Path
             " return !c || c.textContent !== old; }", arg=[cell, before], timeout=TIMEOUT_MS)
         assert page.inner_text("#live").startswith("Live")
         check_accessible(page, "participants page")
-        page.wait_for_timeout(300)
+        settled(page)
         page.screenshot(path=str(shot_path("dashboard-participants.png", tmp_path)),
                         full_page=True)
     finally:
@@ -244,7 +250,7 @@ def test_dashboard(server: tuple[str, Path], open_page: OpenPage, tmp_path: Path
     done_row = page.locator("tr[data-phase=done]").first
     done_id = done_row.get_attribute("data-participant")
     done_row.locator("a").first.click()
-    page.wait_for_url(f"{url}/admin/participants/{done_id}")
+    page.wait_for_url(f"{url}/admin/participants/{done_id}", timeout=TIMEOUT_MS)
     page.wait_for_selector("section.run table.throws tbody tr")
     assert page.locator("section.run").count() == 2
     svg = page.locator("#distance-chart svg")
@@ -304,7 +310,7 @@ def test_dashboard(server: tuple[str, Path], open_page: OpenPage, tmp_path: Path
 
     # -- results against the simulated-rater baseline
     page.click("#nav-results")
-    page.wait_for_url(f"{url}/admin/studies/{SLUG}/results")
+    page.wait_for_url(f"{url}/admin/studies/{SLUG}/results", timeout=TIMEOUT_MS)
     page.wait_for_selector("#baseline-status.ok", timeout=600_000)
     page.wait_for_function(
         "() => document.querySelectorAll('#curve-chart svg path[stroke-dasharray]').length >= 2")
@@ -315,12 +321,15 @@ def test_dashboard(server: tuple[str, Path], open_page: OpenPage, tmp_path: Path
     assert first.count() == 4  # two conditions × (participants, simulated)
     assert page.locator("#order-table tbody tr").count() == 4
     assert page.locator("#order-chart svg rect").count() >= 4
-    page.wait_for_timeout(300)
+    settled(page)
     page.screenshot(path=str(shot_path("dashboard-results.png", tmp_path)), full_page=True)
     check_accessible(page, "results page")
     page.click("#report-make")  # the report: the paper's figures from this study
     page.wait_for_selector("#report-figures img", timeout=TIMEOUT_MS)
-    page.wait_for_timeout(300)
+    page.wait_for_function("() => [...document.querySelectorAll('#report-figures img')]"
+                           ".every((img) => img.complete && img.naturalWidth > 0)",
+                           timeout=TIMEOUT_MS)
+    settled(page)
     check_accessible(page, "results page with the report")
 
     assert not errors, errors
@@ -347,7 +356,7 @@ def test_preview_exclusion_and_withdrawal(server: tuple[str, Path], open_page: O
     page.goto(f"{url}/admin/login?next=/admin/studies/{MANAGED}")
     page.fill("#token", TOKEN)
     page.click("#login-button")
-    page.wait_for_url(f"{url}/admin/studies/{MANAGED}")
+    page.wait_for_url(f"{url}/admin/studies/{MANAGED}", timeout=TIMEOUT_MS)
 
     # -- Preview: a test participant in a new tab, listed apart, not among the participants
     with context.expect_page() as popup_info:
@@ -398,12 +407,13 @@ def test_preview_exclusion_and_withdrawal(server: tuple[str, Path], open_page: O
         "runs"]  # still there
     page.click("#withdraw-button")
     page.click("#withdraw-yes")
-    page.wait_for_url(re.compile(rf".*/admin/studies/{MANAGED}\?withdrawn={withdrawn}$"))
+    page.wait_for_url(re.compile(rf".*/admin/studies/{MANAGED}\?withdrawn={withdrawn}$"),
+                      timeout=TIMEOUT_MS)
     page.wait_for_selector(f"#withdrawn-table tr[data-participant='{withdrawn}']",
                            timeout=TIMEOUT_MS)
     page.wait_for_selector(f"#participants-table tr[data-participant='{excluded}'] "
                            ".badge.flag:has-text('Excluded')")
-    page.wait_for_timeout(300)
+    settled(page)
     page.screenshot(path=str(shot_path("dashboard-manage.png", tmp_path)), full_page=True)
 
     # -- what is left: the stub and its one event; no throws, runs or recordings

@@ -104,3 +104,86 @@ def test_the_ridge_gives_the_change_no_direction_where_the_distance_orders_the_g
     # within the 99 % two-sided binomial bounds of one half
     assert stats.binom.ppf(0.005, 200, 0.5) <= negative <= stats.binom.ppf(0.995, 200, 0.5), \
         negative
+
+
+def _noisy_run(n: int, seed: int = 5) -> tuple[np.ndarray, list[int]]:
+    """``n`` throws graded 1–3 by noisy borders on the distance (no hits)."""
+    rng = np.random.default_rng(seed)
+    d = np.abs(rng.normal(0.6, 0.3, n)) + 0.06
+    grades = 3 - np.searchsorted(np.array([0.4, 0.8]), d + rng.normal(0, 0.15, n))
+    return d, [int(g) for g in np.clip(grades, 1, 3)]
+
+
+def test_a_run_needs_six_modelled_throws_and_six_are_enough() -> None:
+    """Six throws with a previous one (seven throws) are modelled, five are not; written out,
+    not read from ``MIN_THROWS``."""
+    assert pt.MIN_THROWS == 6
+    d, grades = _noisy_run(7)
+    assert len(set(grades[1:])) >= 2  # (so only the length can stop the fit)
+    six = pt.fit_run(d, grades)
+    assert six is not None and six.n == 6
+    assert pt.fit_run(d[:6], grades[:6]) is None
+    # hits are previous throws, not modelled: 7 modelled of 8 throws with one hit
+    fit = pt.fit_run(np.append(d, 0.01), [*grades, 4], hit_grade=4)
+    assert fit is not None and fit.n == 6
+
+
+def test_the_likelihood_ratio_is_chi_squared_with_one_degree_of_freedom() -> None:
+    """One added slope, one degree of freedom: p = P(χ²₁ > LR) = erfc(√(LR/2)), written out
+    (with two degrees of freedom p would be exp(−LR/2))."""
+    import math
+
+    checked = 0
+    for seed in range(12):
+        d, grades = _noisy_run(30, seed)
+        fit = pt.fit_run(d, grades)
+        if fit is None or fit.lr < 0.5:
+            continue
+        checked += 1
+        assert fit.p == pytest.approx(math.erfc(math.sqrt(fit.lr / 2)), rel=1e-9)
+        assert fit.p < math.exp(-fit.lr / 2)
+        half = fit.p / 2
+        assert fit.p_directed == pytest.approx(half if fit.beta_change < 0 else 1 - half)
+    assert checked >= 3, checked
+
+
+def test_the_likelihood_ratio_is_twice_the_models_log_likelihood_difference() -> None:
+    """LR = 2·(log L₁ − log L₀) of the two models refitted here from the same columns (found by
+    mutation testing: 3·(…) and max(1, …) passed)."""
+    d, grades = _noisy_run(30, 3)
+    fit = pt.fit_run(d, grades)
+    assert fit is not None
+    g = np.asarray(grades, dtype=float)
+    current, change, before, y_raw = d[1:], d[1:] - d[:-1], g[:-1], g[1:]
+    y = np.searchsorted(np.unique(y_raw), y_raw)
+    base = np.column_stack([pt._standardised(current), pt._standardised(before)])
+    new = pt._beyond(change, base)
+    assert new is not None
+    ll0, _ = pt.fit_ordinal(base, y)
+    ll1, beta = pt.fit_ordinal(np.column_stack([base, new]), y)
+    assert fit.lr == pytest.approx(max(0.0, 2 * (ll1 - ll0)), rel=1e-6, abs=1e-9)
+    assert fit.beta_change == pytest.approx(beta[-1], rel=1e-6)
+    small = [pt.fit_run(*_noisy_run(30, seed)) for seed in range(20)]
+    assert any(f is not None and 0 < f.lr < 1 for f in small)  # (so max(1, …) would show)
+
+
+def test_unrated_throws_and_throws_without_a_landing_are_left_out() -> None:
+    """A throw without a grade or without a distance is dropped before the model (found by
+    mutation testing): the fit equals that of the run without it."""
+    d, grades = _noisy_run(30, 4)
+    whole = pt.fit_run(d, grades)
+    holes = pt.fit_run(np.insert(d, 10, np.nan), [*grades[:10], 2, *grades[10:]])
+    unrated = pt.fit_run(np.insert(d, 10, 0.3), [*grades[:10], None, *grades[10:]])
+    assert whole is not None and holes is not None and unrated is not None
+    for other in (holes, unrated):
+        assert (other.n, other.lr, other.beta_change) == pytest.approx(
+            (whole.n, whole.lr, whole.beta_change))
+
+
+def test_rerate_labels_only_landed_throws_and_needs_both_errors() -> None:
+    rater = MODEL.rater("unsigned", 0)  # type: ignore[arg-type]
+    labels = pt.rerate(rater, [0.0, float("nan"), 0.2, 0.1], [0.0, 0.0, float("inf"), 0.0])
+    assert labels[1] is None and labels[2] is None
+    assert labels[0] is not None and labels[3] is not None
+    with pytest.raises(ValueError):
+        pt.rerate(rater, [0.0, 0.1], [0.0])
