@@ -135,10 +135,11 @@ def test_own_consent_questionnaire_and_completion_redirect(
                                  .map((a) => el.tagName + ' ' + a.name))""")
     assert handlers == []
     scripts = page.evaluate("() => [...document.scripts].map((s) => s.type || s.src)")
-    assert scripts == ["application/json", "application/json",
+    assert scripts == ["application/json", "application/json", "application/json",
                        f"{server.url}/static/view_camera.js",
-                       *(f"{server.url}/static/participant{m}.js" for m in
-                         (".text", ".questionnaire", ".viewer", ""))]
+                       *(f"{server.url}/static/{m}.js" for m in
+                         ("participant.text", "participant.questionnaire", "view_pixels",
+                          "participant.viewer", "participant"))]
     link = consent.get_by_role("link", name="information sheet")
     assert link.get_attribute("href") == "https://example.org/sheet"
     assert link.get_attribute("rel") == "noopener noreferrer"
