@@ -203,7 +203,7 @@ class SpeedAxis:
         s_max = sm.feasible_scale(q, qd, qdd, pose, limits) * (1.0 - 1e-9)
         yq = q[:, yaw_joint]
         p = float(limits.position[yaw_joint])
-        yaw_bounds = (float(-p - yq.min()) * (1 - 1e-9), float(p - yq.max()) * (1 - 1e-9))
+        yaw_bounds = (float(-p - np.min(yq)) * (1 - 1e-9), float(p - np.max(yq)) * (1 - 1e-9))
         for array in (theta0, rest):
             array.flags.writeable = False
         return cls(theta0, rest, float(s_max), (g.start + yaw_joint, y0.start + yaw_joint),
