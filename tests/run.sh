@@ -61,6 +61,10 @@ DO \$\$ BEGIN
     CREATE ROLE throwlab LOGIN PASSWORD 'throwlab' CREATEDB;
   END IF;
 END \$\$;
+-- DROP DATABASE ... WITH (FORCE) of a test database must end an autovacuum worker that happens to
+-- be in it, which PostgreSQL 15 allows only to members of pg_signal_backend (without it one
+-- teardown in leg 2 failed: "must be a member of the role whose process is being terminated")
+GRANT pg_signal_backend TO throwlab;
 SQL
   export THROWLAB_TEST_POSTGRES_URL="postgresql+psycopg://throwlab:throwlab@127.0.0.1:${pg_port}/postgres"
 fi
