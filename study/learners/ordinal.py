@@ -1,10 +1,10 @@
 r"""``ordinal``: a learner that models the rating given θ (beyond the paper).
 
-PoWER (:mod:`study.learners.power`) only ranks rewards; a rating says more. The signed buttons say on which
-side of the target the ball fell and roughly how far (within or beyond the short / long border),
-the stars how far, the exact sensor the distance. This learner keeps a model of the throw's
-signed error :math:`e` (m, positive = long) as a function of the policy parameters and throws where
-the model says a hit is most probable.
+PoWER (:mod:`study.learners.power`) only ranks rewards; a rating says more. The signed buttons say
+on which side of the target the ball fell and roughly how far (within or beyond the short / long
+border), the stars how far, the exact sensor the distance. This learner keeps a model of the
+throw's signed error :math:`e` (m, positive = long) as a function of the policy parameters and
+throws where the model says a hit is most probable.
 
 Model
 -----
